@@ -1,0 +1,66 @@
+"""Constant communication delay y(t) = u(t - T) on sampled signals.
+
+The buffer holds the samples u(t_k) taken at the communication points. A query
+at tau returns the sample at tau when tau is a sample time (so a delay that is a
+multiple of the communication step is exact), the linear interpolation between
+the two neighbouring samples otherwise, the first sample for tau before it (the
+history before the start is the first input), and the latest sample for tau
+after it (no extrapolation: a delay shorter than one step acts as one step).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+
+class DelayBuffer:
+    """History of a vector signal for constant-delay lookups."""
+
+    def __init__(self, T: float, width: int) -> None:
+        if not np.isfinite(T) or T < 0.0:
+            raise ValueError(f"T must be a finite delay >= 0, got {T}")
+        self.T = float(T)
+        self.width = width
+        self.times: list[float] = []
+        self.values: list[np.ndarray] = []
+        self._read = 0  # index of the newest sample not after the last query
+
+    def reset(self, t0: float, u0: np.ndarray) -> None:
+        """Start the history at t0 with value u0 (also used for all tau < t0)."""
+        self.times = [float(t0)]
+        self.values = [np.array(u0, dtype=float)]
+        self._read = 0
+
+    def push(self, t: float, u: np.ndarray) -> None:
+        """Append the sample u(t); a repeated time overwrites the newest sample."""
+        if self.times and t <= self.times[-1] + 1e-12 * max(1.0, abs(t)):
+            if t < self.times[-1] - 1e-12 * max(1.0, abs(t)):
+                raise ValueError(f"sample time {t} is before the newest sample {self.times[-1]}")
+            self.values[-1] = np.array(u, dtype=float)
+            return
+        self.times.append(float(t))
+        self.values.append(np.array(u, dtype=float))
+
+    def value(self, tau: float) -> np.ndarray:
+        """u(tau) from the history (see the module docstring)."""
+        times = self.times
+        tol = 1e-9 * max(1.0, abs(tau))
+        i = min(self._read, len(times) - 1)
+        while i > 0 and times[i] > tau + tol:
+            i -= 1
+        while i + 1 < len(times) and times[i + 1] <= tau + tol:
+            i += 1
+        self._read = i
+        if abs(times[i] - tau) <= tol or tau < times[i] or i + 1 == len(times):
+            return self.values[i].copy()
+        w = (tau - times[i]) / (times[i + 1] - times[i])
+        return (1.0 - w) * self.values[i] + w * self.values[i + 1]
+
+    def prune(self, tau_min: float) -> None:
+        """Forget samples that no query at or after tau_min can need."""
+        keep = 0
+        while keep + 1 < len(self.times) and self.times[keep + 1] <= tau_min:
+            keep += 1
+        if keep > 1024:  # amortize the list copy
+            del self.times[:keep]
+            del self.values[:keep]
+            self._read = max(0, self._read - keep)

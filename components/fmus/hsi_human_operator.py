@@ -1,0 +1,45 @@
+"""FMU source: the human operator of Fig. 2 (Sec. V)."""
+from __future__ import annotations
+
+from components.fmus.slave_base import HsiSlave as Fmi2Slave  # the pythonfmu loader finds "class X(Fmi2Slave):"
+from components.fmus.slave_base import ParameterError, Var
+from components.human import HumanOperator as HumanModel
+from components.human import parse_schedule
+
+PAPER_SCHEDULE = "20: 8, 2, 4; 50: 8, 2, 15; 80: 14, 2, 15; 100: 14, 2, 4"
+
+
+class HumanOperator(Fmi2Slave):
+    """Spring-damper human: F_l = K (X_d(t) - X_l) - B dX_l; F_l = 0 before the first segment.
+
+    Feedthrough: F_l depends directly on X_l and dX_l. Initial output: the force
+    at the start time for the inputs given in Initialization Mode.
+    """
+
+    model_description = "Human operator: spring-damper towards a scheduled end-effector target"
+
+    @classmethod
+    def interface(cls, structure: dict[str, int]) -> list[Var]:
+        return [
+            Var("X_l", "input", "Master end-effector position X_l", "m", 3),
+            Var("dX_l", "input", "Master end-effector velocity dX_l", "m/s", 3),
+            Var("F_l", "output", "Force of the human on the end-effector F_l", "N", 3, depends=("X_l", "dX_l")),
+            Var("K", "parameter", "Stiffness of the human's arm", "N/m", start=1.0, min=0.0),
+            Var("B", "parameter", "Damping of the human's arm", "N.s/m", start=1.0, min=0.0),
+            Var("schedule", "parameter", "Target schedule 'start_time: x, y, z; ...' (times in s, "
+                "targets in m, increasing times; free motion before the first)", type="String",
+                start=PAPER_SCHEDULE),
+        ]
+
+    def configure(self) -> None:
+        try:
+            segments = parse_schedule(self.schedule)
+        except ValueError as exc:
+            raise ParameterError("schedule", str(exc)) from None
+        self.model = HumanModel(self.K, self.B, segments)
+
+    def compute_outputs(self) -> None:
+        self.F_l[:] = self.model.force(self.time, self.X_l, self.dX_l)
+
+    def advance(self, t: float, h: float) -> None:
+        pass  # memoryless

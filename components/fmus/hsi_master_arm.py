@@ -1,0 +1,94 @@
+"""FMU source: the master arm of Fig. 2, a 3-DOF Phantom Omni, eqs. (1)-(2)."""
+from __future__ import annotations
+
+import numpy as np
+
+from components import phantom_omni as omni
+from components.fmus.slave_base import HsiSlave as Fmi2Slave  # the pythonfmu loader finds "class X(Fmi2Slave):"
+from components.fmus.slave_base import Var, positive, require
+from components.integrators import rk4_integrate
+
+_PHYSICAL = [
+    ("m1", "Mass of the turret (drops out of the dynamics)", "kg", 0.5),
+    ("m2", "Mass of the upper arm", "kg", 0.3),
+    ("m3", "Mass of the forearm", "kg", 0.6),
+    ("l1", "Length of the upper arm", "m", 25.0),
+    ("l2", "Length of the forearm", "m", 25.0),
+    ("I1x", "Turret inertia about x (drops out)", "kg.m2", 0.2),
+    ("I1y", "Turret inertia about y", "kg.m2", 0.2),
+    ("I1z", "Turret inertia about z (drops out)", "kg.m2", 0.1),
+    ("I2x", "Upper-arm inertia about x", "kg.m2", 0.4),
+    ("I2y", "Upper-arm inertia about y", "kg.m2", 0.1),
+    ("I2z", "Upper-arm inertia about z", "kg.m2", 0.3),
+    ("I3x", "Forearm inertia about x", "kg.m2", 0.1),
+    ("I3y", "Forearm inertia about y", "kg.m2", 0.2),
+    ("I3z", "Forearm inertia about z", "kg.m2", 0.3),
+    ("g", "Gravitational acceleration (along -y)", "m/s2", 0.0),
+]
+
+
+class MasterArm(Fmi2Slave):
+    """Phantom Omni dynamics M_l ddq_l + C_l dq_l + g_l = u_l + J_l^T F_l (1), X_l = f_l(q_l) (2).
+
+    doStep integrates the dynamics with u_l and F_l held, by RK4 sub-steps no
+    longer than h_max. No output depends directly on an input. Initial output:
+    q_l_0, dq_l_0 and their images under f_l and J_l. Theta_l is the true
+    parameter vector of the regressor (model_equations.md), for analyses.
+    """
+
+    model_description = "3-DOF Phantom Omni master arm (Liu, eqs. 1-2)"
+
+    @classmethod
+    def interface(cls, structure: dict[str, int]) -> list[Var]:
+        return [
+            Var("u_l", "input", "Joint control torques u_l", "N.m", 3),
+            Var("F_l", "input", "Force of the human on the end-effector F_l", "N", 3),
+            Var("q_l", "output", "Joint angles q_l", "rad", 3),
+            Var("dq_l", "output", "Joint velocities dq_l", "rad/s", 3),
+            Var("X_l", "output", "End-effector position X_l = f_l(q_l)", "m", 3),
+            Var("dX_l", "output", "End-effector velocity dX_l = J_l dq_l", "m/s", 3),
+            Var("Theta_l", "calculatedParameter", "True dynamic parameters Theta_l of the regressor Y_l",
+                size=omni.N_THETA),
+            *[Var(name, "parameter", text, unit, start=value, min=0.0) for name, text, unit, value in _PHYSICAL],
+            Var("q_l_0", "parameter", "Initial joint angles q_l(0)", "rad", 3, start=[-0.2, 0.1, 0.2]),
+            Var("dq_l_0", "parameter", "Initial joint velocities dq_l(0)", "rad/s", 3, start=0.0),
+            Var("h_max", "parameter", "Longest internal RK4 sub-step", "s", start=1e-3, min=0.0),
+        ]
+
+    def configure(self) -> None:
+        positive("l1", self.l1)
+        positive("l2", self.l2)
+        positive("h_max", self.h_max)
+        params = omni.OmniParameters(**{name: float(getattr(self, name)) for name, *_ in _PHYSICAL})
+        self.Theta_l[:] = omni.theta_l(params)
+        # M_l must be positive definite for the dynamics (1) to be defined.
+        require(bool(np.all(np.linalg.eigvalsh(omni.M_l(self.q_l_0, self.Theta_l)) > 0.0)), "m2",
+                "the masses and inertias give an inertia matrix M_l that is not positive definite")
+        self.x: np.ndarray | None = None
+
+    def start(self) -> None:
+        self.x = np.concatenate([self.q_l_0, self.dq_l_0])
+
+    def compute_outputs(self) -> None:
+        x = self.x
+        if x is None:  # Initialization Mode: the state is the start value
+            x = np.concatenate([self.q_l_0, self.dq_l_0])
+        q, dq = x[:3], x[3:]
+        self.q_l[:] = q
+        self.dq_l[:] = dq
+        self.X_l[:] = omni.f_l(q, self.l1, self.l2)
+        self.dX_l[:] = omni.J_l(q, self.l1, self.l2) @ dq
+
+    def advance(self, t: float, h: float) -> None:
+        th, l1, l2 = self.Theta_l, self.l1, self.l2
+        u, F = self.u_l.copy(), self.F_l.copy()
+
+        def rhs(_t: float, x: np.ndarray) -> np.ndarray:
+            q, dq = x[:3], x[3:]
+            tau = u + omni.J_l(q, l1, l2).T @ F  # right-hand side of (1)
+            return np.concatenate([dq, omni.forward_dynamics(q, dq, tau, th)])
+
+        x = rk4_integrate(rhs, t, self.x, h, self.h_max)
+        if not np.all(np.isfinite(x)):
+            raise FloatingPointError(f"non-finite arm state {x.tolist()}")
+        self.x = x

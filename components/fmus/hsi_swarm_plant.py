@@ -1,0 +1,58 @@
+"""FMU source: the swarm of Fig. 2, eqs. (3)-(4)."""
+from __future__ import annotations
+
+import numpy as np
+
+from components import swarm
+from components.fmus.slave_base import HsiSlave as Fmi2Slave  # the pythonfmu loader finds "class X(Fmi2Slave):"
+from components.fmus.slave_base import Var, positive, robot_labels
+
+
+class SwarmPlant(Fmi2Slave):
+    """n robots in R^r: m_i ddq_ri + c_i dq_ri = u_ri + u_ei (3)-(4), coordinates robot-major.
+
+    doStep advances the linear dynamics exactly for u_r + u_e held over the step
+    (matrix exponential of the zero-order-hold system). No output depends
+    directly on an input. Initial output: q_r_0, dq_r_0. Theta_r = [m per
+    coordinate, c per coordinate] is the true parameter vector of Y_r.
+    """
+
+    STRUCTURE = {"robots": 8, "dims": 2}
+    model_description = "Swarm of fully actuated point robots (Liu, eqs. 3-4)"
+
+    @classmethod
+    def interface(cls, structure: dict[str, int]) -> list[Var]:
+        n, r = structure["robots"], structure["dims"]
+        rn, lab = n * r, robot_labels(n, r)
+        grid = np.array([[40.0 + 8.0 * (i % 4), 14.0 + 10.0 * (i // 4)] + [0.0] * (r - 2) for i in range(n)])
+        return [
+            Var("robots", "local", "Number of robots n (structural)", type="Integer", start=n),
+            Var("dims", "local", "Coordinates per robot r (structural)", type="Integer", start=r),
+            Var("u_r", "input", "Control forces u_r", "N", rn, labels=lab),
+            Var("u_e", "input", "External forces u_e", "N", rn, labels=lab),
+            Var("q_r", "output", "Robot positions q_r", "m", rn, labels=lab),
+            Var("dq_r", "output", "Robot velocities dq_r", "m/s", rn, labels=lab),
+            Var("Theta_r", "calculatedParameter", "True dynamic parameters Theta_r = [m..., c...] of Y_r",
+                size=2 * rn),
+            Var("m", "parameter", "Mass of each robot", "kg", n, start=2.0, labels=tuple(f"robot {i + 1}" for i in range(n))),
+            Var("c", "parameter", "Damping of each robot", "kg/s", n, start=1.0, min=0.0,
+                labels=tuple(f"robot {i + 1}" for i in range(n))),
+            Var("q_r_0", "parameter", "Initial positions q_r(0)", "m", rn, start=grid.ravel(), labels=lab),
+            Var("dq_r_0", "parameter", "Initial velocities dq_r(0)", "m/s", rn, start=0.0, labels=lab),
+        ]
+
+    def configure(self) -> None:
+        positive("m", self.m)
+        r = self.structure["dims"]
+        self.Theta_r[:] = swarm.theta_r(self.m, self.c, r)
+        self.zoh = swarm.ZohSwarm(self.m, self.c, r)
+        self.q, self.dq = self.q_r_0.copy(), self.dq_r_0.copy()
+
+    def compute_outputs(self) -> None:
+        self.q_r[:] = self.q
+        self.dq_r[:] = self.dq
+
+    def advance(self, t: float, h: float) -> None:
+        self.q, self.dq = self.zoh.step(self.q, self.dq, self.u_r + self.u_e, h)
+        if not (np.all(np.isfinite(self.q)) and np.all(np.isfinite(self.dq))):
+            raise FloatingPointError("non-finite swarm state")

@@ -1,0 +1,424 @@
+"""Common machinery of the hsi-cosim FMUs, on top of pythonfmu's Fmi2Slave.
+
+One declaration per FMU, a list of :class:`Var`, is the single source of truth
+for the modelDescription (names, causality, variability, units, descriptions,
+ModelStructure with true output dependencies and InitialUnknowns) and for the
+class docstring's interface table. Values live in numpy arrays named after the
+variables; getReal/setReal address them through a value-reference table.
+
+Lifecycle: parameters may be set until exitInitializationMode. Outputs are
+recomputed lazily on the first getReal after an input changed or a step was
+taken. The FMU state (getFMUstate) is a deep copy of every attribute that is not
+part of the fixed interface description, so delay buffers, integrator states and
+adaptive estimates are included; it serializes with pickle.
+
+Errors: a parameter that makes no sense raises :class:`ParameterError` when the
+FMU initializes; an exception inside doStep is logged with its text (category
+logStatusError) and doStep returns fmi2Discard; an exception inside getReal
+(e.g. a singular Jacobian) propagates, and pythonfmu reports its text as fmi2Fatal.
+"""
+from __future__ import annotations
+
+import copy
+import datetime
+import json
+import pickle
+import uuid
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, ClassVar
+from xml.etree.ElementTree import Element, SubElement
+
+import numpy as np
+from pythonfmu import Fmi2Slave as _PythonFmuSlave
+from pythonfmu.enums import Fmi2Status
+
+# SI base-unit exponents of every unit the FMUs use (FMI 2 UnitDefinitions).
+UNITS: dict[str, dict[str, int]] = {
+    "s": {"s": 1},
+    "1/s": {"s": -1},
+    "m": {"m": 1},
+    "m2": {"m": 2},
+    "m/s": {"m": 1, "s": -1},
+    "m2/s": {"m": 2, "s": -1},
+    "rad": {"rad": 1},
+    "rad/s": {"rad": 1, "s": -1},
+    "kg": {"kg": 1},
+    "kg.m2": {"kg": 1, "m": 2},
+    "kg/s": {"kg": 1, "s": -1},
+    "m/s2": {"m": 1, "s": -2},
+    "N": {"kg": 1, "m": 1, "s": -2},
+    "N/m": {"kg": 1, "s": -2},
+    "N.s/m": {"kg": 1, "s": -1},
+    "N.m": {"kg": 1, "m": 2, "s": -2},
+}
+
+
+class ParameterError(ValueError):
+    """A parameter value that makes no sense; the message names the parameter."""
+
+    def __init__(self, name: str, why: str) -> None:
+        super().__init__(f"parameter {name}: {why}")
+        self.name = name
+
+
+@dataclass(frozen=True)
+class Var:
+    """One interface variable (a vector when size is given: name[1] .. name[size]).
+
+    causality: "input", "output", "parameter", "calculatedParameter" or
+    "local" (a structural constant). depends: for outputs, the inputs the output
+    depends on directly (empty: no direct feedthrough). init_depends: the inputs
+    it depends on in Initialization Mode (default: depends).
+    """
+
+    name: str
+    causality: str
+    description: str
+    unit: str | None = None
+    size: int | None = None
+    start: Any = 0.0
+    type: str = "Real"
+    depends: tuple[str, ...] = ()
+    init_depends: tuple[str, ...] | None = None
+    labels: tuple[str, ...] | None = None
+    min: float | None = None
+
+    @property
+    def elements(self) -> list[str]:
+        if self.size is None:
+            return [self.name]
+        return [f"{self.name}[{i + 1}]" for i in range(self.size)]
+
+    def element_description(self, k: int) -> str:
+        if self.size is None:
+            return self.description
+        label = self.labels[k] if self.labels else f"element {k + 1}"
+        return f"{self.description} ({label})"
+
+    def initial_value(self) -> Any:
+        if self.type == "String":
+            return str(self.start)
+        if self.type == "Integer":
+            return int(self.start)
+        if self.size is None:
+            return float(self.start)
+        return np.array(np.broadcast_to(np.asarray(self.start, dtype=float), (self.size,)))
+
+
+def robot_labels(n: int, r: int) -> tuple[str, ...]:
+    """Labels of a robot-major vector of n robots with r coordinates each."""
+    return tuple(f"robot {i + 1}, coordinate {j + 1}" for i in range(n) for j in range(r))
+
+
+def _fmt(x: float) -> str:
+    return f"{x:.16g}"
+
+
+class HsiSlave(_PythonFmuSlave):
+    """Base class of the hsi-cosim FMUs. Subclasses define:
+
+    - ``STRUCTURE``: default structural parameters (fixed when the FMU is built);
+    - ``interface(structure)``: the list of :class:`Var`;
+    - ``configure()``: check parameters (raise ParameterError) and build the model;
+    - ``compute_outputs()``: outputs from inputs and state at ``self.time``;
+    - ``advance(t, h)``: the state from t to t + h with inputs held.
+    - optionally ``start()``: commit the initial state at exitInitializationMode.
+    """
+
+    STRUCTURE: ClassVar[dict[str, int]] = {}
+    model_description: ClassVar[str] = ""
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__(**kwargs)
+        self.description = self.model_description
+        self.author = "hsi-cosim"
+        self.license = "MIT"
+        self.structure = self._read_structure(kwargs.get("resources"))
+        self._vars = self.interface(self.structure)
+        self._refs: dict[str, list[tuple[str, int]]] = {"Real": [], "Integer": [], "String": []}
+        for var in self._vars:
+            setattr(self, var.name, var.initial_value())
+            for k in range(len(var.elements)):
+                self._refs[var.type].append((var.name, -1 if var.size is None else k))
+        self._vr_base = self._value_references()
+        self._inputs = {v.name for v in self._vars if v.causality == "input"}
+        self._parameters = {v.name for v in self._vars if v.causality == "parameter"}
+        self.time = 0.0
+        self._configured = False
+        self._stale = True
+        self._plans: dict[tuple[int, ...], list[tuple[str, Any, int]]] = {}
+
+    # ---- structure ------------------------------------------------------------------
+    @classmethod
+    def interface(cls, structure: dict[str, int]) -> list[Var]:
+        raise NotImplementedError
+
+    @classmethod
+    def structure_file(cls) -> str:
+        return f"{cls.__module__}.structure.json"
+
+    def _read_structure(self, resources: str | None) -> dict[str, int]:
+        structure = dict(self.STRUCTURE)
+        if resources:
+            path = Path(resources) / self.structure_file()
+            if path.is_file():
+                structure.update(json.loads(path.read_text())["structure"])
+        return structure
+
+    def _value_references(self) -> dict[str, int]:
+        """First valueReference of each variable; Real, Integer and String count separately."""
+        base: dict[str, int] = {}
+        count = {"Real": 0, "Integer": 0, "String": 0}
+        for var in self._vars:
+            base[var.name] = count[var.type]
+            count[var.type] += len(var.elements)
+        return base
+
+    # ---- modelDescription ------------------------------------------------------------
+    def to_xml(self, model_options: dict[str, str] | None = None) -> Element:
+        root = Element("fmiModelDescription", dict(
+            fmiVersion="2.0", modelName=self.modelName, guid=f"{{{uuid.uuid4()}}}",
+            description=self.model_description, author=self.author, license=self.license,
+            generationTool="hsi-cosim fmu_build (pythonfmu)",
+            generationDateAndTime=datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+            variableNamingConvention="structured", numberOfEventIndicators="0"))
+        SubElement(root, "CoSimulation", dict(
+            modelIdentifier=self.modelName, needsExecutionTool="false",
+            canHandleVariableCommunicationStepSize="true", canInterpolateInputs="false",
+            canBeInstantiatedOnlyOncePerProcess="false", canNotUseMemoryManagementFunctions="true",
+            canGetAndSetFMUstate="true", canSerializeFMUstate="true"))
+        used = sorted({v.unit for v in self._vars if v.unit})
+        if used:
+            units = SubElement(root, "UnitDefinitions")
+            for name in used:
+                SubElement(SubElement(units, "Unit", name=name), "BaseUnit",
+                           {k: str(e) for k, e in UNITS[name].items()})
+        cats = SubElement(root, "LogCategories")
+        for name, text in self.log_categories.items():
+            SubElement(cats, "Category", name=name, description=text)
+        variables = SubElement(root, "ModelVariables")
+        index: dict[str, list[int]] = {}
+        position = 0
+        for var in self._vars:
+            index[var.name] = []
+            value = getattr(self, var.name)
+            for k, element in enumerate(var.elements):
+                position += 1
+                index[var.name].append(position)
+                attrs = dict(name=element, valueReference=str(self._vr_base[var.name] + k),
+                             description=var.element_description(k), causality=var.causality)
+                typed: dict[str, str] = {}
+                if var.causality in ("parameter",):
+                    attrs.update(variability="fixed", initial="exact")
+                elif var.causality == "calculatedParameter":
+                    attrs.update(variability="fixed", initial="calculated")
+                elif var.causality == "local":
+                    attrs.update(variability="constant", initial="exact")
+                elif var.causality == "input":
+                    attrs["variability"] = "continuous" if var.type == "Real" else "discrete"
+                else:
+                    attrs.update(variability="continuous" if var.type == "Real" else "discrete",
+                                 initial="calculated")
+                if var.causality in ("parameter", "local", "input"):
+                    start = value if var.size is None else value[k]
+                    typed["start"] = _fmt(start) if var.type == "Real" else str(start)
+                if var.unit:
+                    typed["unit"] = var.unit
+                if var.min is not None:
+                    typed["min"] = _fmt(var.min)
+                sv = SubElement(variables, "ScalarVariable", attrs)
+                SubElement(sv, var.type, typed)
+        structure = SubElement(root, "ModelStructure")
+        outputs = [v for v in self._vars if v.causality == "output"]
+        if outputs:
+            node = SubElement(structure, "Outputs")
+            for var in outputs:
+                deps = " ".join(str(i) for name in var.depends for i in index[name])
+                for i in index[var.name]:
+                    SubElement(node, "Unknown", index=str(i), dependencies=deps)
+        unknowns = [v for v in self._vars if v.causality in ("output", "calculatedParameter")]
+        if unknowns:
+            params = [i for v in self._vars if v.causality == "parameter" for i in index[v.name]]
+            node = SubElement(structure, "InitialUnknowns")
+            for var in unknowns:
+                names = var.depends if var.init_depends is None else var.init_depends
+                deps = sorted(params + [i for name in names for i in index[name]])
+                for i in index[var.name]:
+                    SubElement(node, "Unknown", index=str(i), dependencies=" ".join(map(str, deps)))
+        return root
+
+    @classmethod
+    def interface_doc(cls, structure: dict[str, int] | None = None) -> str:
+        """The interface table of the class docstring, generated from ``interface``."""
+        st = dict(cls.STRUCTURE, **(structure or {}))
+        lines = [f"Interface (sizes for the structure {st}):", ""]
+        for var in cls.interface(st):
+            size = "" if var.size is None else f"[{var.size}]"
+            unit = f" [{var.unit}]" if var.unit else ""
+            extra = ""
+            if var.causality == "output":
+                extra = f"; feedthrough from {', '.join(var.depends)}" if var.depends else "; no direct feedthrough"
+                if var.init_depends is not None and var.init_depends != var.depends:
+                    extra += f"; at initialization from {', '.join(var.init_depends) or 'parameters only'}"
+            elif var.causality in ("parameter", "input"):
+                start = var.start if var.type == "String" or np.ndim(var.start) == 0 else list(var.start)
+                extra = f"; default {start!r}"
+            lines.append(f"- {var.causality} {var.name}{size}{unit}: {var.description}{extra}")
+        return "\n".join(lines)
+
+    def __init_subclass__(cls, **kwargs: Any) -> None:
+        super().__init_subclass__(**kwargs)
+        if cls.STRUCTURE is not HsiSlave.STRUCTURE or "interface" in cls.__dict__:
+            cls.__doc__ = (cls.__doc__ or "") + "\n\n" + cls.interface_doc()
+
+    # ---- FMI calls ---------------------------------------------------------------------
+    def setup_experiment(self, start_time: float, stop_time: float | None = None,
+                         tolerance: float | None = None) -> None:
+        self.time = float(start_time)
+        self._stale = True
+
+    def exit_initialization_mode(self) -> None:
+        self._ensure_configured()
+        self.start()
+        self._stale = True
+
+    def do_step(self, current_time: float, step_size: float) -> bool:
+        try:
+            self._ensure_configured()
+            if self._stale:
+                self.compute_outputs()
+                self._stale = False
+            self.advance(current_time, step_size)
+        except Exception as exc:  # noqa: BLE001 - every failure must reach the host's logger
+            self.log(f"{self.instance_name}: doStep at t={current_time:.9g}: {type(exc).__name__}: {exc}",
+                     Fmi2Status.error)
+            return False
+        self.time = current_time + step_size
+        self._stale = True
+        return True
+
+    def _ensure_configured(self) -> None:
+        if not self._configured:
+            for var in self._vars:
+                if var.causality == "parameter" and var.type == "Real":
+                    value = np.asarray(getattr(self, var.name))
+                    if not np.all(np.isfinite(value)):
+                        raise ParameterError(var.name, f"must be finite, got {value.tolist()}")
+                    if var.min is not None and np.any(value < var.min):
+                        raise ParameterError(var.name, f"must be >= {var.min:g}, got {value.tolist()}")
+            self.configure()
+            self._configured = True
+
+    def _refresh(self) -> None:
+        if self._stale:
+            self._ensure_configured()
+            self.compute_outputs()
+            self._stale = False
+
+    def _plan(self, vrs: list[int], kind: str) -> list[tuple[str, Any, int]]:
+        """Group a valueReference list into (attribute, indices, count) runs, cached."""
+        key = (kind, *vrs)
+        plan = self._plans.get(key)
+        if plan is None:
+            refs = self._refs[kind]
+            plan = []
+            for vr in vrs:
+                if not 0 <= vr < len(refs):
+                    raise KeyError(f"{self.instance_name}: no {kind} variable with valueReference {vr}")
+                name, k = refs[vr]
+                if plan and plan[-1][0] == name and k >= 0:
+                    plan[-1][1].append(k)
+                else:
+                    plan.append((name, [k] if k >= 0 else None, 0))
+            plan = [(name, None if ks is None else np.array(ks), 1 if ks is None else len(ks))
+                    for name, ks, _ in plan]
+            self._plans[key] = plan
+        return plan
+
+    def get_real(self, vrs: list[int]) -> list[float]:
+        if any(v.causality == "output" for v in self._vars):
+            self._refresh()
+        out: list[float] = []
+        for name, ks, _ in self._plan(vrs, "Real"):
+            value = getattr(self, name)
+            if ks is None:
+                out.append(float(value))
+            else:
+                out.extend(value[ks].tolist())
+        return out
+
+    def set_real(self, vrs: list[int], values: list[float]) -> None:
+        pos = 0
+        for name, ks, count in self._plan(vrs, "Real"):
+            if ks is None:
+                setattr(self, name, float(values[pos]))
+            else:
+                getattr(self, name)[ks] = values[pos:pos + count]
+            self._touch(name)
+            pos += count
+
+    def _touch(self, name: str) -> None:
+        self._stale = True
+        if name in self._parameters:
+            self._configured = False
+
+    def get_integer(self, vrs: list[int]) -> list[int]:
+        return [int(getattr(self, name)) for name, _, _ in self._plan(vrs, "Integer")]
+
+    def set_integer(self, vrs: list[int], values: list[int]) -> None:
+        names = [name for name, _, _ in self._plan(vrs, "Integer")]
+        raise KeyError(f"{self.instance_name}: {', '.join(names)}: structural constants, fixed when the FMU is built")
+
+    def get_string(self, vrs: list[int]) -> list[str]:
+        return [str(getattr(self, name)) for name, _, _ in self._plan(vrs, "String")]
+
+    def set_string(self, vrs: list[int], values: list[str]) -> None:
+        for (name, _, _), value in zip(self._plan(vrs, "String"), values):
+            setattr(self, name, str(value))
+            self._touch(name)
+
+    # ---- FMU state -------------------------------------------------------------------
+    _NOT_STATE: ClassVar[frozenset[str]] = frozenset(
+        {"vars", "log_queue", "resources", "visible", "guid", "instance_name", "structure",
+         "_vars", "_refs", "_vr_base", "_inputs", "_parameters", "_plans", "logger"})
+
+    def _get_fmu_state(self) -> dict[str, Any]:
+        return copy.deepcopy({k: v for k, v in self.__dict__.items() if k not in self._NOT_STATE})
+
+    def _set_fmu_state(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(copy.deepcopy(state))
+
+    @staticmethod
+    def _fmu_state_to_bytes(state: dict[str, Any]) -> bytes:
+        return pickle.dumps(state)
+
+    @staticmethod
+    def _fmu_state_from_bytes(state: bytes) -> dict[str, Any]:
+        return pickle.loads(state)
+
+    # ---- model hooks -----------------------------------------------------------------
+    def configure(self) -> None:
+        """Check the parameters (raise ParameterError) and build the model objects."""
+
+    def start(self) -> None:
+        """Commit the initial state at exitInitializationMode (inputs are known then)."""
+
+    def compute_outputs(self) -> None:
+        """Set the outputs for the inputs and state at self.time."""
+
+    def advance(self, t: float, h: float) -> None:
+        """Advance the state from t to t + h with the inputs held."""
+
+
+def require(condition: bool, name: str, why: str) -> None:
+    """Raise ParameterError(name, why) unless condition holds."""
+    if not condition:
+        raise ParameterError(name, why)
+
+
+def positive(name: str, value: Any) -> None:
+    require(bool(np.all(np.asarray(value) > 0.0)), name, f"must be > 0, got {np.asarray(value).tolist()}")
+
+
+__all__ = ["HsiSlave", "ParameterError", "Var", "positive", "require", "robot_labels"]

@@ -1,0 +1,88 @@
+"""Swarm of n fully actuated robots in R^r, eqs. (3)-(4).
+
+Robot i obeys m_i ddq_ri + c_i dq_ri = u_ri + u_ei (M_ri = m_i I_r, C_ri = c_i I_r,
+g_ri = 0; the paper uses m = 2, c = 1). Coordinates are stacked robot-major:
+q_r = [q_r1^T, ..., q_rn^T]^T, so entry i*r + j is coordinate j of robot i.
+
+The dynamics are linear in theta_r = [m per coordinate (rn), c per coordinate (rn)]:
+M_r dxi + C_r xi = Y_r(xi, dxi) theta_r with Y_r = [diag(dxi), diag(xi)].
+"""
+from __future__ import annotations
+
+import numpy as np
+from scipy.linalg import expm
+
+
+def coordinate_values(per_robot: np.ndarray, r: int) -> np.ndarray:
+    """Repeat one value per robot for each of its r coordinates (length rn)."""
+    return np.repeat(np.asarray(per_robot, dtype=float), r)
+
+
+def theta_r(m: np.ndarray, c: np.ndarray, r: int) -> np.ndarray:
+    """True parameter vector Theta_r (2rn) for per-robot masses m and dampings c."""
+    return np.concatenate([coordinate_values(m, r), coordinate_values(c, r)])
+
+
+def Y_r(xi: np.ndarray, dxi: np.ndarray) -> np.ndarray:
+    """Regressor matrix Y_r(xi, dxi) = [diag(dxi), diag(xi)] (rn x 2rn)."""
+    return np.hstack([np.diag(dxi), np.diag(xi)])
+
+
+def Y_r_times(xi: np.ndarray, dxi: np.ndarray, th: np.ndarray) -> np.ndarray:
+    """Y_r(xi, dxi) th without forming the matrix."""
+    k = xi.size
+    return dxi * th[:k] + xi * th[k:]
+
+
+def Y_r_transpose_times(xi: np.ndarray, dxi: np.ndarray, s: np.ndarray) -> np.ndarray:
+    """Y_r(xi, dxi)^T s without forming the matrix."""
+    return np.concatenate([dxi * s, xi * s])
+
+
+def acceleration(dq: np.ndarray, u: np.ndarray, m_coord: np.ndarray, c_coord: np.ndarray) -> np.ndarray:
+    """ddq_r from eq. (4) with u = u_r + u_e."""
+    return (u - c_coord * dq) / m_coord
+
+
+def zoh_matrices(m: float, c: float, h: float) -> tuple[np.ndarray, np.ndarray]:
+    """Exact discretization of m ddq + c dq = u for u held over h.
+
+    Returns (Phi, Gam) with [q, dq](t + h) = Phi [q, dq](t) + Gam u, from the
+    matrix exponential of the augmented system [[A, B], [0, 0]] h.
+    """
+    aug = np.zeros((3, 3))
+    aug[0, 1] = 1.0
+    aug[1, 1] = -c / m
+    aug[1, 2] = 1.0 / m
+    E = expm(aug * h)
+    return E[:2, :2], E[:2, 2]
+
+
+class ZohSwarm:
+    """Exact zero-order-hold integrator of the swarm dynamics (4), cached per step size."""
+
+    def __init__(self, m: np.ndarray, c: np.ndarray, r: int) -> None:
+        self.m = np.asarray(m, dtype=float)
+        self.c = np.asarray(c, dtype=float)
+        self.r = r
+        self._h: float | None = None
+
+    def _discretize(self, h: float) -> None:
+        mats = [zoh_matrices(mi, ci, h) for mi, ci in zip(self.m, self.c)]
+        rep = self.r
+        # Per-coordinate coefficients of the 2x2 maps, robot-major like q_r.
+        self.p11 = np.repeat([P[0, 0] for P, _ in mats], rep)
+        self.p12 = np.repeat([P[0, 1] for P, _ in mats], rep)
+        self.p21 = np.repeat([P[1, 0] for P, _ in mats], rep)
+        self.p22 = np.repeat([P[1, 1] for P, _ in mats], rep)
+        self.g1 = np.repeat([G[0] for _, G in mats], rep)
+        self.g2 = np.repeat([G[1] for _, G in mats], rep)
+        self._h = h
+
+    def step(self, q: np.ndarray, dq: np.ndarray, u: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray]:
+        """Advance (q_r, dq_r) over h with u = u_r + u_e held constant."""
+        if self._h is None or abs(h - self._h) > 1e-15 * max(1.0, h):
+            self._discretize(h)
+        q_next = self.p11 * q + self.p12 * dq + self.g1 * u
+        dq_next = self.p21 * q + self.p22 * dq + self.g2 * u
+        return q_next, dq_next

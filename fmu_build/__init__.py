@@ -1,0 +1,18 @@
+"""Turns the FMU sources in ``components/fmus`` into FMI 2.0 co-simulation FMUs.
+
+``build_fmu(type, out_dir, structure)`` builds one FMU type for one structure
+(number of robots, coordinates, obstacles, channel width) and skips the build
+when an FMU with the same sources and structure is already there.
+"""
+from fmu_build.build import (
+    DEFAULT_FMU_DIR,
+    FMU_TYPES,
+    STRUCTURE_KEYS,
+    build_all,
+    build_fmu,
+    fmu_filename,
+    resolve_structure,
+)
+
+__all__ = ["DEFAULT_FMU_DIR", "FMU_TYPES", "STRUCTURE_KEYS", "build_all", "build_fmu", "fmu_filename",
+           "resolve_structure"]

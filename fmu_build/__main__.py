@@ -1,0 +1,30 @@
+"""python -m fmu_build --out DIR [--robots N --dims R --obstacles K --width W] [--force]"""
+from __future__ import annotations
+
+import argparse
+import sys
+
+from fmu_build.build import DEFAULT_FMU_DIR, build_all
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m fmu_build", description="Build the hsi-cosim FMUs.")
+    parser.add_argument("--out", default=str(DEFAULT_FMU_DIR), help="output folder (default: %(default)s)")
+    parser.add_argument("--robots", type=int, default=8, help="number of robots n")
+    parser.add_argument("--dims", type=int, default=2, help="coordinates per robot r")
+    parser.add_argument("--obstacles", type=int, default=3, help="number of obstacles")
+    parser.add_argument("--width", type=int, default=6, help="channels of the delay line")
+    parser.add_argument("--force", action="store_true", help="rebuild even when up to date")
+    args = parser.parse_args(argv)
+    try:
+        paths = build_all(args.out, args.robots, args.dims, args.obstacles, args.width, force=args.force)
+    except ValueError as exc:
+        print(f"fmu_build: {exc}", file=sys.stderr)
+        return 2
+    for path in paths:
+        print(path)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

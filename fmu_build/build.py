@@ -1,0 +1,131 @@
+"""Build the hsi-cosim FMUs with pythonfmu, one per FMU type and structure."""
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import importlib
+import io
+import json
+import os
+import sys
+import tempfile
+import zipfile
+from pathlib import Path
+
+import components
+from components.fmus import FMU_MODULES
+
+COMPONENTS_DIR = Path(components.__file__).resolve().parent
+FMU_SOURCE_DIR = COMPONENTS_DIR / "fmus"
+FMU_TYPES = tuple(FMU_MODULES)
+DEFAULT_FMU_DIR = Path(os.environ.get("HSI_COSIM_FMU_DIR",
+                                      Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache"))
+                                      / "hsi-cosim" / "fmus"))
+# Short names of the structural parameters, for file names.
+STRUCTURE_KEYS = {"robots": "n", "dims": "r", "obstacles": "o", "width": "w"}
+
+
+def _slave_class(fmu_type: str) -> type:
+    if fmu_type not in FMU_MODULES:
+        raise KeyError(f"unknown FMU type {fmu_type!r}; known: {', '.join(FMU_TYPES)}")
+    module = importlib.import_module(f"components.fmus.{FMU_MODULES[fmu_type]}")
+    return getattr(module, fmu_type)
+
+
+def resolve_structure(fmu_type: str, structure: dict[str, int] | None = None) -> dict[str, int]:
+    """The full structure of an FMU type: its defaults updated by ``structure``.
+
+    Raises ValueError for a key the type does not have or a value that is not a positive integer.
+    """
+    defaults = dict(_slave_class(fmu_type).STRUCTURE)
+    for key, value in (structure or {}).items():
+        if key not in defaults:
+            known = ", ".join(defaults) or "none"
+            raise ValueError(f"{fmu_type} has no structural parameter {key!r} (it has: {known})")
+        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+            raise ValueError(f"structural parameter {key!r} must be a positive integer, got {value!r}")
+        defaults[key] = value
+    return defaults
+
+
+def fmu_filename(fmu_type: str, structure: dict[str, int] | None = None) -> str:
+    """E.g. SwarmController_n8_r2_o3.fmu."""
+    full = resolve_structure(fmu_type, structure)
+    suffix = "".join(f"_{STRUCTURE_KEYS[k]}{v}" for k, v in full.items())
+    return f"{fmu_type}{suffix}.fmu"
+
+
+def source_hash() -> str:
+    """Hash of every source file that goes into an FMU, and of the pythonfmu version."""
+    import pythonfmu
+
+    digest = hashlib.sha256(pythonfmu.__version__.encode())
+    for path in sorted(COMPONENTS_DIR.rglob("*.py")):
+        digest.update(str(path.relative_to(COMPONENTS_DIR)).encode())
+        digest.update(path.read_bytes())
+    return digest.hexdigest()
+
+
+def _build_info(fmu_type: str, structure: dict[str, int]) -> dict:
+    return {"type": fmu_type, "structure": structure, "source_hash": source_hash()}
+
+
+def _is_current(path: Path, info: dict, module: str) -> bool:
+    try:
+        with zipfile.ZipFile(path) as zf:
+            stored = json.loads(zf.read(f"resources/{module}.structure.json"))
+    except (OSError, KeyError, zipfile.BadZipFile, json.JSONDecodeError):
+        return False
+    return stored == info
+
+
+def build_fmu(fmu_type: str, out_dir: Path | str = DEFAULT_FMU_DIR, structure: dict[str, int] | None = None,
+              force: bool = False) -> Path:
+    """Build one FMU (or reuse an up-to-date one) and return its path."""
+    from pythonfmu import FmuBuilder
+
+    full = resolve_structure(fmu_type, structure)
+    module = FMU_MODULES[fmu_type]
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    target = out_dir / fmu_filename(fmu_type, full)
+    info = _build_info(fmu_type, full)
+    if not force and _is_current(target, info, module):
+        return target
+    with tempfile.TemporaryDirectory(prefix="hsi_fmu_") as tmp:
+        structure_file = Path(tmp) / f"{module}.structure.json"
+        structure_file.write_text(json.dumps(info, indent=1))
+        partial = out_dir / f".partial_{target.name}"
+        # pythonfmu imports the script by module name from its folder; keep sys.path as it was.
+        saved_path = list(sys.path)
+        try:
+            with contextlib.redirect_stdout(io.StringIO()):
+                FmuBuilder.build_FMU(FMU_SOURCE_DIR / f"{module}.py", dest=partial,
+                                     project_files=[COMPONENTS_DIR, structure_file],
+                                     needsExecutionTool="false", canGetAndSetFMUstate="true",
+                                     canSerializeFMUstate="true")
+        finally:
+            sys.path[:] = saved_path
+        _strip_caches(partial)
+        os.replace(partial, target)  # never leave a half-written FMU
+    return target
+
+
+def _strip_caches(path: Path) -> None:
+    """Drop byte-code caches and the nested copy of the FMU scripts' __pycache__ from the archive."""
+    with zipfile.ZipFile(path) as zf:
+        items = [(i, zf.read(i)) for i in zf.infolist() if "__pycache__" not in i.filename]
+    with zipfile.ZipFile(path, "w", zipfile.ZIP_DEFLATED) as zf:
+        for item, data in items:
+            zf.writestr(item, data)
+
+
+def build_all(out_dir: Path | str = DEFAULT_FMU_DIR, robots: int = 8, dims: int = 2, obstacles: int = 3,
+              width: int = 6, force: bool = False) -> list[Path]:
+    """Build every FMU type for one swarm size."""
+    sizes = {"robots": robots, "dims": dims, "obstacles": obstacles, "width": width}
+    paths = []
+    for fmu_type in FMU_TYPES:
+        keys = resolve_structure(fmu_type)
+        paths.append(build_fmu(fmu_type, out_dir, {k: sizes[k] for k in keys}, force=force))
+    return paths

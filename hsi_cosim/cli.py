@@ -1,0 +1,128 @@
+"""The hsi-cosim command line.
+
+Exit status: 0 on success, 2 for bad input (one line on stderr, nothing
+written), 1 for a simulation that failed (its partial results are written).
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from hsi_cosim.errors import InputError
+
+
+def _run(args: argparse.Namespace) -> int:
+    from hsi_cosim import scenario
+    from hsi_cosim.run import simulate, write_outputs
+
+    overrides = {"algorithm": args.algorithm, "step": args.step, "stop_time": args.stop_time}
+    sc = scenario.load(args.scenario, overrides, args.fmu_dir)
+    scenario.check_initialization(sc)
+    out = Path(args.out) if args.out else Path("results") / sc.name
+    result = simulate(sc, progress=not args.quiet)
+    files = write_outputs(sc, result, out, plots=not args.no_plots)
+    if not args.quiet:
+        _print_summary(result.summary, files)
+    if result.info.error:
+        print(f"hsi-cosim: simulation failed: {result.info.error}; partial results in {out}", file=sys.stderr)
+        return 1
+    return 0
+
+
+def _print_summary(s: dict, files: list[Path]) -> None:
+    rows = [("scenario", s["scenario"]), ("algorithm", s["algorithm"]),
+            ("step [s]", f"{s['communication_step_s']:g}"), ("steps", s["steps"]),
+            ("wall time [s]", f"{s['wall_time_s']:.2f}"),
+            ("real-time factor", f"{s['real_time_factor']:.2f}" if s["real_time_factor"] else "-"),
+            ("partial", s["partial"])]
+    if "tracking_error_final" in s:
+        rows.append(("alpha X_l - X_r at stop", ", ".join(f"{e:+.4f}" for e in s["tracking_error_final"])))
+        for t, e in s["tracking_error_at"].items():
+            rows.append((f"  at t = {t} s", ", ".join(f"{x:+.4f}" for x in e)))
+        for o in s["min_obstacle_distance"]:
+            rows.append((f"min dist to obstacle {o['centre']}", f"{o['min_distance']:.3f} "
+                         f"(r_o = {o['r_o']:g}, R_o = {o['R_o']:g})"))
+        rows.append(("min inter-robot distance", f"{s['min_inter_robot_distance']:.3f} (r = {s['collision_radius']:g})"))
+        for name, ok in s["paper_checks"].items():
+            rows.append((f"check {name}", "pass" if ok else "FAIL"))
+    width = max(len(k) for k, _ in rows)
+    for k, v in rows:
+        print(f"{k:<{width}}  {v}")
+    print("wrote " + ", ".join(str(f) for f in files))
+
+
+def _validate(args: argparse.Namespace) -> int:
+    from hsi_cosim import scenario
+
+    sc = scenario.load(args.scenario, None, args.fmu_dir)
+    scenario.check_initialization(sc)
+    print(f"{args.scenario}: valid ({len(sc.instances)} instances, {len(sc.connections)} scalar connections, "
+          f"{sc.experiment.steps} steps of {sc.experiment.step:g} s)")
+    return 0
+
+
+def _build(args: argparse.Namespace) -> int:
+    from fmu_build import DEFAULT_FMU_DIR, build_all
+
+    out = args.out or args.fmu_dir or DEFAULT_FMU_DIR
+    if args.scenario:
+        from hsi_cosim import scenario
+
+        sc = scenario.load(args.scenario, None, out)
+        paths = sorted({s.path for s in sc.instances})
+    else:
+        paths = [str(p) for p in build_all(out)]
+    for p in paths:
+        print(p)
+    return 0
+
+
+def _info(args: argparse.Namespace) -> int:
+    from hsi_cosim.info import describe
+
+    print(describe(args.fmu, args.fmu_dir))
+    return 0
+
+
+def parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="hsi-cosim", description="FMI co-simulation of bilateral human-swarm "
+                                "interaction with constant time delay (Liu).")
+    p.add_argument("--fmu-dir", help="folder of built FMUs (default: $HSI_COSIM_FMU_DIR or ~/.cache/hsi-cosim/fmus)")
+    sub = p.add_subparsers(dest="command", required=True)
+    r = sub.add_parser("run", help="run a scenario and write results, summary and figures")
+    r.add_argument("scenario")
+    r.add_argument("--out", help="output folder (default: results/<scenario name>)")
+    r.add_argument("--algorithm", choices=["gauss-seidel", "jacobi"])
+    r.add_argument("--step", type=float, help="communication step [s]")
+    r.add_argument("--stop-time", type=float, help="stop time [s]")
+    r.add_argument("--no-plots", action="store_true", help="skip the figures")
+    r.add_argument("--quiet", action="store_true", help="no progress bar and no summary table")
+    r.set_defaults(func=_run)
+    v = sub.add_parser("validate", help="check a scenario and its FMUs without simulating")
+    v.add_argument("scenario")
+    v.set_defaults(func=_validate)
+    b = sub.add_parser("build", help="build the FMUs (of a scenario, or the default set)")
+    b.add_argument("scenario", nargs="?")
+    b.add_argument("--out", help="output folder")
+    b.set_defaults(func=_build)
+    i = sub.add_parser("info", help="variables of an FMU (a .fmu file or a built-in type)")
+    i.add_argument("fmu")
+    i.set_defaults(func=_info)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except InputError as exc:
+        print(f"hsi-cosim: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("hsi-cosim: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,112 @@
+"""The paper's Figs. 3-6 as PNG files, from a run's recorded signals."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from hsi_cosim.analysis import HumanSwarmRoles, columns, robot_positions, tracking_error  # noqa: E402
+
+TASK_LABELS = ("task 1 (mean x)", "task 2 (mean y)", "task 3 (variance)")
+
+
+def _save(fig: plt.Figure, path: Path) -> Path:
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def task_functions(roles: HumanSwarmRoles, t: np.ndarray, cols: list[str], v: np.ndarray, path: Path) -> Path:
+    """Fig. 3: each task function of the master (scaled by alpha) and of the swarm."""
+    X_l = v[:, columns(cols, roles.master_arm, "X_l")]
+    X_r = v[:, columns(cols, roles.swarm_controller, "X_r")]
+    fig, axes = plt.subplots(3, 1, figsize=(8, 7), sharex=True)
+    for i, ax in enumerate(axes):
+        ax.plot(t, roles.alpha * X_l[:, i], label=r"master $\alpha X_l$")
+        ax.plot(t, X_r[:, i], "--", label=r"swarm $X_r$")
+        ax.set_ylabel(TASK_LABELS[i])
+        ax.grid(alpha=0.3)
+    axes[0].legend(loc="best")
+    axes[-1].set_xlabel("time [s]")
+    fig.suptitle("Teleoperation task functions (Fig. 3)")
+    return _save(fig, path)
+
+
+def tracking_errors(roles: HumanSwarmRoles, t: np.ndarray, cols: list[str], v: np.ndarray, path: Path) -> Path:
+    """Fig. 4: scaled tracking errors alpha X_l - X_r."""
+    err = tracking_error(roles, cols, v)
+    fig, ax = plt.subplots(figsize=(8, 4))
+    for i in range(err.shape[1]):
+        ax.plot(t, err[:, i], label=TASK_LABELS[i])
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel(r"$\alpha X_l - X_r$")
+    ax.grid(alpha=0.3)
+    ax.legend()
+    ax.set_title("Scaled tracking errors (Fig. 4)")
+    return _save(fig, path)
+
+
+def _obstacles(ax: plt.Axes, roles: HumanSwarmRoles) -> None:
+    for c, R, r in zip(roles.centres, roles.R_o, roles.r_o):
+        ax.add_patch(plt.Circle(c[:2], r, fill=False, color="k", lw=1.5))
+        ax.add_patch(plt.Circle(c[:2], R, fill=False, color="k", ls="--", lw=1.0))
+
+
+def snapshots(roles: HumanSwarmRoles, t: np.ndarray, cols: list[str], v: np.ndarray, path: Path) -> Path:
+    """Fig. 5: the robots at several times, obstacles with r_o solid and R_o dashed."""
+    P = robot_positions(roles, cols, v)
+    marks = [s for s, _ in roles.segments] + [t[-1]] if roles.segments else list(np.linspace(t[0], t[-1], 6))
+    marks = sorted({float(t[0]), *marks})
+    ks = sorted({int(np.argmin(np.abs(t - m))) for m in marks})
+    lo = np.minimum(P[..., :2].min(axis=(0, 1)), (roles.centres[:, :2] - roles.R_o[:, None]).min(axis=0)) - 5
+    hi = np.maximum(P[..., :2].max(axis=(0, 1)), (roles.centres[:, :2] + roles.R_o[:, None]).max(axis=0)) + 5
+    ncol = 3
+    nrow = int(np.ceil(len(ks) / ncol))
+    fig, axes = plt.subplots(nrow, ncol, figsize=(4.2 * ncol, 3.2 * nrow), squeeze=False)
+    for ax, k in zip(axes.flat, ks):
+        _obstacles(ax, roles)
+        ax.plot(P[: k + 1, :, 0], P[: k + 1, :, 1], color="0.8", lw=0.6)
+        ax.plot(P[k, :, 0], P[k, :, 1], "o", ms=5)
+        ax.plot(*P[k, :, :2].mean(axis=0), "k+", ms=9)
+        ax.set_title(f"t = {t[k]:.1f} s")
+        ax.set_xlim(lo[0], hi[0])
+        ax.set_ylim(lo[1], hi[1])
+        ax.set_aspect("equal")
+        ax.grid(alpha=0.3)
+    for ax in list(axes.flat)[len(ks):]:
+        ax.axis("off")
+    fig.suptitle("Swarm snapshots (Fig. 5): r_o solid, R_o dashed, + centroid")
+    return _save(fig, path)
+
+
+def obstacle_distances(roles: HumanSwarmRoles, t: np.ndarray, cols: list[str], v: np.ndarray, path: Path) -> Path:
+    """Fig. 6: each robot's distance to the largest obstacle's centre."""
+    P = robot_positions(roles, cols, v)
+    j = int(np.argmax(roles.R_o))
+    d = np.linalg.norm(P - roles.centres[j], axis=2)
+    fig, ax = plt.subplots(figsize=(8, 4))
+    ax.plot(t, d, lw=1.0)
+    ax.axhline(roles.r_o[j], color="k", lw=1.5, label=f"r_o = {roles.r_o[j]:g}")
+    ax.axhline(roles.R_o[j], color="k", ls="--", lw=1.0, label=f"R_o = {roles.R_o[j]:g}")
+    ax.set_ylim(0, max(3 * roles.R_o[j], float(np.percentile(d, 5)) * 1.2))
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel("distance to obstacle centre")
+    ax.set_title(f"Robot distances to the largest obstacle at {roles.centres[j].tolist()} (Fig. 6)")
+    ax.legend()
+    ax.grid(alpha=0.3)
+    return _save(fig, path)
+
+
+def paper_figures(roles: HumanSwarmRoles, t: np.ndarray, cols: list[str], v: np.ndarray, out: Path) -> list[Path]:
+    """Write Figs. 3-6 into out."""
+    return [
+        task_functions(roles, t, cols, v, out / "fig3_task_functions.png"),
+        tracking_errors(roles, t, cols, v, out / "fig4_tracking_errors.png"),
+        snapshots(roles, t, cols, v, out / "fig5_snapshots.png"),
+        obstacle_distances(roles, t, cols, v, out / "fig6_obstacle_distances.png"),
+    ]

@@ -1,0 +1,245 @@
+"""One FMU instance driven through FMPy's low-level API (fmpy.fmi2.FMU2Slave).
+
+Value references are resolved once; each batched getReal/setReal reuses
+preallocated ctypes buffers. Log messages of the FMU are collected per
+instance so that a failure can be reported with the FMU's own words.
+"""
+from __future__ import annotations
+
+import re
+import shutil
+from dataclasses import dataclass
+from functools import lru_cache
+from pathlib import Path
+
+import numpy as np
+from fmpy import calloc, extract, free, read_model_description
+from fmpy.fmi1 import FMICallException
+from fmpy.fmi2 import (
+    FMU2Slave,
+    fmi2CallbackAllocateMemoryTYPE,
+    fmi2CallbackFreeMemoryTYPE,
+    fmi2CallbackFunctions,
+    fmi2CallbackLoggerTYPE,
+    fmi2Real,
+    fmi2ValueReference,
+)
+from fmpy.model_description import ModelDescription
+
+from hsi_cosim.errors import SimulationError
+
+_ELEMENT = re.compile(r"^(?P<base>.+)\[(?P<index>\d+)\]$")
+STATUS = {0: "ok", 1: "warning", 2: "discard", 3: "error", 4: "fatal", 5: "pending"}
+
+
+@lru_cache(maxsize=None)
+def model_description(path: str) -> ModelDescription:
+    """The parsed modelDescription of an FMU file (cached per path)."""
+    return read_model_description(path)
+
+
+@dataclass(frozen=True)
+class VariableInfo:
+    """A scalar variable of an FMU."""
+
+    name: str
+    valueReference: int
+    type: str
+    causality: str
+    variability: str
+    start: str | None
+    unit: str | None
+    description: str | None
+
+
+def variables(path: str) -> dict[str, VariableInfo]:
+    """Scalar variables of an FMU by name."""
+    out = {}
+    for v in model_description(path).modelVariables:
+        out[v.name] = VariableInfo(v.name, v.valueReference, v.type, v.causality, v.variability,
+                                   v.start, v.unit, v.description)
+    return out
+
+
+def vectors(path: str) -> dict[str, list[str]]:
+    """Element names of each variable, grouping structured names base[1] .. base[k]."""
+    groups: dict[str, list[tuple[int, str]]] = {}
+    for name in variables(path):
+        match = _ELEMENT.match(name)
+        base, index = (match["base"], int(match["index"])) if match else (name, 0)
+        groups.setdefault(base, []).append((index, name))
+    return {base: [name for _, name in sorted(items)] for base, items in groups.items()}
+
+
+def output_dependencies(path: str, initial: bool = False) -> dict[str, list[str]]:
+    """For each output, the inputs it depends on directly (ModelStructure).
+
+    With initial=True, the dependencies in Initialization Mode (InitialUnknowns).
+    An output without a dependencies attribute depends on every input (FMI 2).
+    """
+    md = model_description(path)
+    inputs = [v.name for v in md.modelVariables if v.causality == "input"]
+    unknowns = md.initialUnknowns if initial else md.outputs
+    deps: dict[str, list[str]] = {}
+    for u in unknowns:
+        if u.variable.causality != "output":
+            continue
+        if u.dependencies is None:
+            deps[u.variable.name] = list(inputs)
+        else:
+            deps[u.variable.name] = [d.name for d in u.dependencies if d.causality == "input"]
+    for v in md.modelVariables:  # outputs missing from InitialUnknowns depend on nothing there
+        if v.causality == "output":
+            deps.setdefault(v.name, [] if initial else list(inputs))
+    return deps
+
+
+class FmuInstance:
+    """An instantiated FMU with batched, preallocated Real access."""
+
+    def __init__(self, name: str, path: str, unzip_dir: str) -> None:
+        md = model_description(path)
+        if md.coSimulation is None:
+            raise ValueError(f"{path} is not a co-simulation FMU")
+        self.name, self.path, self.time = name, path, 0.0
+        self.vars = variables(path)
+        self.messages: list[str] = []
+        self._callbacks = fmi2CallbackFunctions()
+        self._callbacks.logger = fmi2CallbackLoggerTYPE(self._log)
+        self._callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+        self._callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+        self.slave = FMU2Slave(guid=md.guid, unzipDirectory=unzip_dir,
+                               modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
+        self._instantiated = False
+        self._in: tuple = ()
+        self._out: tuple = ()
+
+    # ---- logging and errors -----------------------------------------------------------
+    def _log(self, env, instance, status, category, message) -> None:  # noqa: ANN001 - ctypes callback
+        text = message.decode("utf-8", "replace") if isinstance(message, bytes) else str(message)
+        self.messages.append(f"[{STATUS.get(status, status)}] {text}")
+
+    def failure(self, what: str, exc: Exception | None = None) -> SimulationError:
+        """A SimulationError for this instance with the FMU's last log messages."""
+        cause = what
+        if isinstance(exc, FMICallException):
+            cause += f" returned {STATUS.get(exc.status, exc.status)}"
+        elif exc is not None:
+            cause += f": {exc}"
+        if self.messages:
+            cause += " -- " + " | ".join(m.replace("\n", " ") for m in self.messages[-3:])
+        return SimulationError(self.name, self.time, cause)
+
+    def call(self, what: str, fn, *args):  # noqa: ANN001
+        try:
+            return fn(*args)
+        except Exception as exc:  # FMICallException, or an OSError from the library
+            raise self.failure(what, exc) from None
+
+    # ---- lifecycle --------------------------------------------------------------------
+    def instantiate(self, start_time: float, stop_time: float | None) -> None:
+        self.call("fmi2Instantiate", self.slave.instantiate, False, self._callbacks, True)
+        self._instantiated = True
+        self.time = start_time
+        self.call("fmi2SetupExperiment", self.slave.setupExperiment, None, start_time, stop_time)
+
+    def set_start_values(self, values: dict[str, float | str]) -> None:
+        """Set parameters and start values by scalar variable name."""
+        reals = [(self.vars[k].valueReference, float(v)) for k, v in values.items() if self.vars[k].type == "Real"]
+        strings = [(self.vars[k].valueReference, str(v)) for k, v in values.items() if self.vars[k].type == "String"]
+        ints = [(self.vars[k].valueReference, int(v)) for k, v in values.items()
+                if self.vars[k].type in ("Integer", "Boolean")]
+        if reals:
+            self.call("fmi2SetReal", self.slave.setReal, [r for r, _ in reals], [v for _, v in reals])
+        if strings:
+            self.call("fmi2SetString", self.slave.setString, [r for r, _ in strings],
+                      [v for _, v in strings])
+        if ints:
+            self.call("fmi2SetInteger", self.slave.setInteger, [r for r, _ in ints], [v for _, v in ints])
+
+    def enter_initialization(self) -> None:
+        self.call("fmi2EnterInitializationMode", self.slave.enterInitializationMode)
+
+    def exit_initialization(self) -> None:
+        self.call("fmi2ExitInitializationMode", self.slave.exitInitializationMode)
+
+    def close(self) -> None:
+        """Terminate and free, whatever state the instance is in."""
+        if self._instantiated:
+            try:
+                self.slave.terminate()
+            except Exception:  # noqa: BLE001 - a failed instance may refuse terminate; free it anyway
+                pass
+            try:
+                self.slave.freeInstance()
+            except Exception:  # noqa: BLE001
+                pass
+            self._instantiated = False
+
+    # ---- batched real access ----------------------------------------------------------
+    def bind(self, inputs: list[str], outputs: list[str]) -> None:
+        """Fix the scalar inputs and outputs that set_inputs/get_outputs exchange."""
+        self._in = self._buffers([self.vars[n].valueReference for n in inputs])
+        self._out = self._buffers([self.vars[n].valueReference for n in outputs])
+        self.inputs, self.outputs = list(inputs), list(outputs)
+
+    @staticmethod
+    def _buffers(vrs: list[int]) -> tuple:
+        n = len(vrs)
+        vr_array = (fmi2ValueReference * n)(*vrs)
+        value_array = (fmi2Real * n)()
+        view = np.frombuffer(value_array, dtype=np.float64) if n else np.zeros(0)
+        return vr_array, value_array, view, n
+
+    def set_inputs(self, values: np.ndarray, which: np.ndarray | None = None) -> None:
+        """One batched fmi2SetReal of the bound inputs (or of the subset ``which``)."""
+        vr_array, value_array, view, n = self._in if which is None else which
+        if n:
+            view[:] = values
+            try:
+                self.slave.fmi2SetReal(self.slave.component, vr_array, n, value_array)
+            except Exception as exc:  # noqa: BLE001
+                raise self.failure("fmi2SetReal", exc) from None
+
+    def subset(self, names: list[str]) -> tuple:
+        """Preallocated buffers for a subset of the inputs (see set_inputs)."""
+        return self._buffers([self.vars[n].valueReference for n in names])
+
+    def get_outputs(self) -> np.ndarray:
+        """One batched fmi2GetReal of the bound outputs (a view, valid until the next call)."""
+        vr_array, value_array, view, n = self._out
+        if n:
+            try:
+                self.slave.fmi2GetReal(self.slave.component, vr_array, n, value_array)
+            except Exception as exc:  # noqa: BLE001
+                raise self.failure("fmi2GetReal", exc) from None
+        return view
+
+    def do_step(self, t: float, h: float) -> None:
+        try:
+            self.slave.fmi2DoStep(self.slave.component, t, h, 1)
+        except Exception as exc:  # noqa: BLE001
+            self.time = t
+            raise self.failure(f"fmi2DoStep({t:.6g}, {h:.6g})", exc) from None
+        self.time = t + h
+
+    def get_reals(self, names: list[str]) -> list[float]:
+        return self.call("fmi2GetReal", self.slave.getReal, [self.vars[n].valueReference for n in names])
+
+
+class FmuLibrary:
+    """Extracts each FMU file once; instances of one FMU share the extracted folder."""
+
+    def __init__(self) -> None:
+        self._dirs: dict[str, str] = {}
+
+    def instance(self, name: str, path: str) -> FmuInstance:
+        path = str(Path(path).resolve())
+        if path not in self._dirs:
+            self._dirs[path] = extract(path)
+        return FmuInstance(name, path, self._dirs[path])
+
+    def cleanup(self) -> None:
+        for d in self._dirs.values():
+            shutil.rmtree(d, ignore_errors=True)
+        self._dirs.clear()

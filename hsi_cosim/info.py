@@ -1,0 +1,50 @@
+"""Interface tables of FMUs (``hsi-cosim info``), generated from their modelDescription."""
+from __future__ import annotations
+
+from pathlib import Path
+
+from hsi_cosim.errors import InputError
+from hsi_cosim.fmu import model_description, output_dependencies, vectors
+
+
+def resolve(fmu: str, fmu_dir: str | None = None) -> str:
+    """A .fmu path, or a built-in type name (built with its default structure)."""
+    from fmu_build import DEFAULT_FMU_DIR, FMU_TYPES, build_fmu
+
+    if fmu in FMU_TYPES:
+        return str(build_fmu(fmu, fmu_dir or DEFAULT_FMU_DIR))
+    if not Path(fmu).is_file():
+        raise InputError(fmu, "", f"no such FMU file, and not a built-in type ({', '.join(FMU_TYPES)})")
+    return fmu
+
+
+def describe(fmu: str, fmu_dir: str | None = None, markdown: bool = False) -> str:
+    """A table of an FMU's variables (vectors folded): causality, size, unit, feedthrough, description."""
+    path = resolve(fmu, fmu_dir)
+    md = model_description(path)
+    by_name = {v.name: v for v in md.modelVariables}
+    deps = output_dependencies(path)
+    rows = []
+    for base, elements in vectors(path).items():
+        v = by_name[elements[0]]
+        size = "" if elements == [base] else str(len(elements))
+        ft = ""
+        if v.causality == "output":
+            ins = sorted({_base(d) for e in elements for d in deps.get(e, [])})
+            ft = ", ".join(ins) if ins else "none"
+        start = "" if v.start is None or v.causality not in ("parameter", "input", "local") else str(v.start)
+        desc = (v.description or "").split(" (")[0]
+        rows.append((base, v.causality, v.type, size, v.unit or "", ft, start, desc))
+    head = ("name", "causality", "type", "size", "unit", "feedthrough from", "start", "description")
+    title = f"{md.modelName} ({Path(path).name}): {md.description or ''}"
+    if markdown:
+        lines = [f"**{title}**", "", "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+        lines += ["| " + " | ".join(str(c).replace("|", "/") for c in r) + " |" for r in rows]
+        return "\n".join(lines)
+    widths = [max(len(str(r[i])) for r in [head, *rows]) for i in range(len(head) - 1)]
+    fmt = "  ".join(f"{{:<{w}}}" for w in widths) + "  {}"
+    return "\n".join([title, fmt.format(*head)] + [fmt.format(*r) for r in rows])
+
+
+def _base(name: str) -> str:
+    return name.split("[")[0]

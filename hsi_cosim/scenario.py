@@ -1,0 +1,288 @@
+"""Scenario files: loading, validation and resolution into a runnable system.
+
+A scenario is JSON (schema: ``scenario_schema.json``). Everything is checked
+before anything runs, and every problem is reported as one line naming the
+file, the path inside it and what was expected (:class:`InputError`):
+
+1. the JSON Schema (unknown keys, wrong types, missing fields);
+2. the experiment (stop after start, stop - start a multiple of the step, ...);
+3. each instance's FMU (a built-in type, built on demand, or a .fmu file
+   relative to the scenario), its structure, and its parameters against the
+   modelDescription (name, causality, type, vector length, ``min``);
+4. connections (known instances and variables, output to input, equal widths,
+   each input fed once) and recorded signals;
+5. ``check_initialization``: each FMU is instantiated alone with its
+   parameters and initialized, so that a parameter it refuses is reported
+   against the scenario path of that parameter.
+"""
+from __future__ import annotations
+
+import copy
+import json
+import math
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import jsonschema
+
+from hsi_cosim.errors import InputError, SimulationError
+from hsi_cosim.fmu import FmuLibrary, model_description, variables, vectors
+from hsi_cosim.graph import AlgebraicLoopError, Connection, evaluation_order
+from hsi_cosim.master import Experiment, InstanceSetup
+from hsi_cosim.signals import expand, parse_signal
+
+_SCHEMA = json.loads((Path(__file__).parent / "scenario_schema.json").read_text())
+_REFUSED = re.compile(r"parameter (?P<name>[\w\[\]]+): (?P<why>[^'\"\\]+)")
+
+
+@dataclass
+class Scenario:
+    """A validated scenario, resolved to FMU files and scalar variable names."""
+
+    source: str
+    name: str
+    description: str
+    raw: dict[str, Any]
+    experiment: Experiment
+    output_interval: float
+    instances: list[InstanceSetup]
+    connections: list[Connection]
+    record: list[tuple[str, str]]
+    analysis: dict[str, str] = field(default_factory=dict)
+    fmu_types: dict[str, str] = field(default_factory=dict)
+
+    def parameter(self, instance: str, name: str) -> Any:
+        """A parameter's value as the run uses it: the scenario's, else the FMU's start value."""
+        setup = next(s for s in self.instances if s.name == instance)
+        info = vectors(setup.path).get(name, [name])
+        values = []
+        for element in info:
+            if element in setup.start_values:
+                values.append(setup.start_values[element])
+            else:
+                var = variables(setup.path)[element]
+                values.append(var.start if var.type == "String" else float(var.start))
+        return values[0] if len(info) == 1 and info[0] == name else values
+
+
+def _schema_error(source: str, error: jsonschema.ValidationError) -> InputError:
+    path = ".".join(str(p) for p in error.absolute_path)
+    message = error.message
+    if error.validator == "additionalProperties":
+        allowed = sorted(error.schema.get("properties", {}))
+        message += f" (allowed: {', '.join(allowed)})" if allowed else ""
+    return InputError(source, path, message)
+
+
+def load(path: str | Path, overrides: dict[str, Any] | None = None, fmu_dir: str | Path | None = None) -> Scenario:
+    """Read, validate and resolve a scenario file; raises InputError."""
+    source = str(path)
+    try:
+        raw = json.loads(Path(path).read_text())
+    except FileNotFoundError:
+        raise InputError(source, "", "no such file") from None
+    except json.JSONDecodeError as exc:
+        raise InputError(source, f"line {exc.lineno} column {exc.colno}", f"invalid JSON: {exc.msg}") from None
+    return from_dict(raw, source, Path(path).resolve().parent, overrides, fmu_dir)
+
+
+def from_dict(raw: dict[str, Any], source: str, base_dir: Path, overrides: dict[str, Any] | None = None,
+              fmu_dir: str | Path | None = None) -> Scenario:
+    """Validate and resolve a scenario given as a dict (see :func:`load`)."""
+    raw = copy.deepcopy(raw)
+    if overrides:
+        raw.setdefault("experiment", {}).update({k: v for k, v in overrides.items() if v is not None})
+    errors = sorted(jsonschema.Draft202012Validator(_SCHEMA).iter_errors(raw), key=lambda e: list(e.absolute_path))
+    if errors:
+        raise _schema_error(source, errors[0])
+    experiment, interval = _experiment(source, raw["experiment"])
+    instances, types = [], {}
+    for name, spec in raw["instances"].items():
+        fmu_path, fmu_type = _resolve_fmu(source, base_dir, name, spec, fmu_dir)
+        types[name] = fmu_type
+        instances.append(InstanceSetup(name, fmu_path, _parameters(source, name, fmu_path, spec.get("parameters", {}))))
+    paths = {s.name: s.path for s in instances}
+    connections = _connections(source, raw["connections"], paths)
+    record = _record(source, raw.get("record", []), paths)
+    analysis = raw.get("analysis", {})
+    for role, inst in analysis.items():
+        if inst not in paths:
+            raise InputError(source, f"analysis.{role}", f"unknown instance {inst!r}")
+    deps = {n: _deps(p) for n, p in paths.items()}
+    try:
+        evaluation_order(list(paths), connections, deps)
+    except AlgebraicLoopError as exc:
+        raise InputError(source, "connections", str(exc)) from None
+    return Scenario(source, raw["name"], raw.get("description", ""), raw, experiment, interval, instances,
+                    connections, record, analysis, types)
+
+
+def _deps(path: str) -> dict[str, list[str]]:
+    from hsi_cosim.fmu import output_dependencies
+
+    return output_dependencies(path)
+
+
+def _experiment(source: str, spec: dict[str, Any]) -> tuple[Experiment, float]:
+    t0, t1, h = float(spec.get("start_time", 0.0)), float(spec["stop_time"]), float(spec["step"])
+    if not all(map(math.isfinite, (t0, t1, h))):
+        raise InputError(source, "experiment", "start_time, stop_time and step must be finite")
+    if t1 <= t0:
+        raise InputError(source, "experiment.stop_time", f"must be after start_time = {t0:g}, got {t1:g}")
+    n = (t1 - t0) / h
+    if abs(n - round(n)) > 1e-6 * max(1.0, n):
+        raise InputError(source, "experiment.step", f"stop_time - start_time = {t1 - t0:g} s must be a whole "
+                         f"number of steps; {h:g} s gives {n:.4g}")
+    interval = float(spec.get("output_interval", h))
+    k = interval / h
+    if interval < h or abs(k - round(k)) > 1e-6 * k:
+        raise InputError(source, "experiment.output_interval",
+                         f"must be a whole multiple of the step {h:g} s, got {interval:g}")
+    return Experiment(t0, t1, h, spec.get("algorithm", "gauss-seidel")), interval
+
+
+def _resolve_fmu(source: str, base_dir: Path, name: str, spec: dict[str, Any],
+                 fmu_dir: str | Path | None) -> tuple[str, str]:
+    from fmu_build import DEFAULT_FMU_DIR, FMU_TYPES, build_fmu
+
+    fmu = spec["fmu"]
+    where = f"instances.{name}"
+    if fmu in FMU_TYPES:
+        try:
+            return str(build_fmu(fmu, fmu_dir or DEFAULT_FMU_DIR, spec.get("structure"))), fmu
+        except ValueError as exc:
+            raise InputError(source, f"{where}.structure", str(exc)) from None
+    if "structure" in spec:
+        raise InputError(source, f"{where}.structure", f"only built-in FMU types ({', '.join(FMU_TYPES)}) take "
+                         "a structure; an FMU file has its structure fixed")
+    path = (base_dir / fmu).resolve()
+    if not fmu.endswith(".fmu") or not path.is_file():
+        raise InputError(source, f"{where}.fmu", f"expected a built-in FMU type ({', '.join(FMU_TYPES)}) or an "
+                         f"existing .fmu file, got {fmu!r}")
+    try:
+        md = model_description(str(path))
+    except Exception as exc:  # noqa: BLE001 - any unreadable FMU is bad input
+        raise InputError(source, f"{where}.fmu", f"cannot read {path}: {exc}") from None
+    if md.coSimulation is None:
+        raise InputError(source, f"{where}.fmu", "the FMU does not support co-simulation")
+    return str(path), md.coSimulation.modelIdentifier
+
+
+def _parameters(source: str, inst: str, path: str, params: dict[str, Any]) -> dict[str, float | str]:
+    """Scalar start values from the scenario's parameter entries (vector values expand)."""
+    vars_, vecs = variables(path), vectors(path)
+    md_vars = {v.name: v for v in model_description(path).modelVariables}
+    out: dict[str, float | str] = {}
+    for key, value in params.items():
+        where = f"instances.{inst}.parameters.{key}"
+        if key in vecs and vecs[key] != [key]:
+            elements = vecs[key]
+            if isinstance(value, list):
+                if len(value) != len(elements):
+                    raise InputError(source, where, f"{key} has {len(elements)} elements, got {len(value)} values")
+                values = list(value)
+            else:
+                values = [value] * len(elements)  # a number sets every element
+        elif key in vars_:
+            elements, values = [key], [value]
+        else:
+            try:
+                elements = expand(parse_signal(f"{inst}.{key}"), vecs)
+            except ValueError as exc:
+                raise InputError(source, where, str(exc)) from None
+            values = value if isinstance(value, list) else [value] * len(elements)
+            if len(values) != len(elements):
+                raise InputError(source, where, f"{key} has {len(elements)} elements, got {len(values)} values")
+        for element, v in zip(elements, values):
+            var = vars_[element]
+            if var.causality not in ("parameter", "input"):
+                raise InputError(source, where, f"{element} has causality {var.causality!r}; only parameters "
+                                 "and inputs take values")
+            if var.type == "String":
+                if not isinstance(v, str):
+                    raise InputError(source, where, f"{element} is a String; expected a string, got {v!r}")
+                out[element] = v
+                continue
+            if isinstance(v, (str, bool)) or not isinstance(v, (int, float)):
+                raise InputError(source, where, f"{element} is {var.type}; expected a number, got {v!r}")
+            if not math.isfinite(v):
+                raise InputError(source, where, f"{element} must be finite")
+            low = md_vars[element].min
+            if low is not None and v < float(low):
+                raise InputError(source, where, f"{element} must be >= {float(low):g}, got {v:g}")
+            out[element] = float(v)
+    return out
+
+
+def _signal(source: str, where: str, text: str, paths: dict[str, str]) -> tuple[str, list[str]]:
+    try:
+        sig = parse_signal(text)
+        if sig.instance not in paths:
+            raise ValueError(f"unknown instance {sig.instance!r} (instances: {', '.join(paths)})")
+        return sig.instance, expand(sig, vectors(paths[sig.instance]))
+    except ValueError as exc:
+        raise InputError(source, where, str(exc)) from None
+
+
+def _connections(source: str, items: list[list[str]], paths: dict[str, str]) -> list[Connection]:
+    out: list[Connection] = []
+    fed: dict[tuple[str, str], str] = {}
+    for k, (src_text, dst_text) in enumerate(items):
+        where = f"connections.{k}"
+        src, src_vars = _signal(source, where, src_text, paths)
+        dst, dst_vars = _signal(source, where, dst_text, paths)
+        if len(src_vars) != len(dst_vars):
+            raise InputError(source, where, f"{src_text} has width {len(src_vars)} but {dst_text} has width "
+                             f"{len(dst_vars)}")
+        for a, b in zip(src_vars, dst_vars):
+            va, vb = variables(paths[src])[a], variables(paths[dst])[b]
+            if va.causality != "output":
+                raise InputError(source, where, f"{src}.{a} is not an output (causality {va.causality!r})")
+            if vb.causality != "input":
+                raise InputError(source, where, f"{dst}.{b} is not an input (causality {vb.causality!r})")
+            if va.type != "Real" or vb.type != "Real":
+                raise InputError(source, where, "only Real variables can be connected")
+            if (dst, b) in fed:
+                raise InputError(source, where, f"{dst}.{b} is already fed by {fed[(dst, b)]}")
+            fed[(dst, b)] = f"{src}.{a}"
+            out.append(Connection(src, a, dst, b))
+    return out
+
+
+def _record(source: str, items: list[str], paths: dict[str, str]) -> list[tuple[str, str]]:
+    out: list[tuple[str, str]] = []
+    for k, text in enumerate(items):
+        inst, names = _signal(source, f"record.{k}", text, paths)
+        for name in names:
+            if variables(paths[inst])[name].causality != "output":
+                raise InputError(source, f"record.{k}", f"{inst}.{name} is not an output")
+            if (inst, name) not in out:
+                out.append((inst, name))
+    return out
+
+
+def check_initialization(scenario: Scenario) -> None:
+    """Instantiate and initialize each FMU alone with its parameters; a refusal is an InputError."""
+    library = FmuLibrary()
+    exp = scenario.experiment
+    try:
+        for setup in scenario.instances:
+            inst = library.instance(setup.name, setup.path)
+            try:
+                inst.instantiate(exp.start_time, exp.stop_time)
+                inst.set_start_values(setup.start_values)
+                inst.enter_initialization()
+                inst.exit_initialization()
+            except SimulationError as exc:
+                match = _REFUSED.search(exc.cause)
+                if match:
+                    name = match["name"].split("[")[0]
+                    raise InputError(scenario.source, f"instances.{setup.name}.parameters.{name}",
+                                     f"refused by the FMU: {match['why'].strip()}") from None
+                raise InputError(scenario.source, f"instances.{setup.name}", exc.cause) from None
+            finally:
+                inst.close()
+    finally:
+        library.cleanup()
