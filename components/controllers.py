@@ -13,7 +13,7 @@ import numpy as np
 
 from components import phantom_omni as omni
 from components import swarm
-from components.tasks import AutonomousTasks, J_r, f_r, null_project, pinv_apply
+from components.tasks import AutonomousTasks, J_r, dJ_r, f_r, null_project, pinv_apply
 
 
 class SingularJacobianError(ArithmeticError):
@@ -32,6 +32,8 @@ class ControlOutput:
     X: np.ndarray          # local task-space position X_i
     dX: np.ndarray         # local task-space velocity dX_i
     dtheta: np.ndarray     # adaptive law (13): d/dt Theta_hat_i
+    d2: np.ndarray | None = None   # swarm: squared robot-robot distances (n x n)
+    do2: np.ndarray | None = None  # swarm: squared robot-obstacle distances (n_o x n)
 
 
 @dataclass
@@ -50,21 +52,23 @@ class MasterLaw:
 
     def evaluate(self, q: np.ndarray, dq: np.ndarray, X_r_d: np.ndarray, dX_r_d: np.ndarray,
                  theta_hat: np.ndarray) -> ControlOutput:
-        J = omni.J_l(q, self.l1, self.l2)
+        l1, l2 = self.l1, self.l2
         # |det J| relative to its largest value l1 l2 (l1 + l2): below tol the inverse is meaningless.
-        if abs(omni.det_J_l(q, self.l1, self.l2)) < self.singular_tol * self.l1 * self.l2 * (self.l1 + self.l2):
+        if abs(omni.det_J_l(q, l1, l2)) < self.singular_tol * l1 * l2 * (l1 + l2):
             raise SingularJacobianError(f"master arm Jacobian J_l is singular at q_l = {np.array2string(q, precision=4)}")
-        X = omni.f_l(q, self.l1, self.l2)
+        J = omni.J_l(q, l1, l2)
+        J_inv = np.linalg.inv(J)
+        X = omni.f_l(q, l1, l2)
         dX = J @ dq
         e = X_r_d / self.alpha - X
         de = dX_r_d / self.alpha - dX
-        v = np.linalg.solve(J, self.k_t * e)                        # v_l = J^-1 k_t e_l
-        a = np.linalg.solve(J, self.k_t * de - omni.dJ_l(q, dq, self.l1, self.l2) @ v)  # erratum 2
-        s = dq - v                                                  # (7)
+        v = J_inv @ (self.k_t * e)                                         # v_l = J^-1 k_t e_l
+        a = J_inv @ (self.k_t * de - omni.dJ_l(q, dq, l1, l2) @ v)        # d/dt v_l (erratum 2)
+        s = dq - v                                                         # (7)
         p = J @ s
         Y = omni.Y_l(q, dq, v, a)
-        u = Y @ theta_hat - self.k_s * s - self.k_p * (J.T @ p) + self.k_d * (J.T @ de)  # (11)
-        dtheta = -self.Gamma * (Y.T @ s)                            # (13)
+        u = Y @ theta_hat - self.k_s * s + J.T @ (self.k_d * de - self.k_p * p)  # (11)
+        dtheta = -self.Gamma * (Y.T @ s)                                   # (13)
         return ControlOutput(u, e, de, s, p, X, dX, dtheta)
 
 
@@ -72,9 +76,13 @@ class MasterLaw:
 class SwarmLaw:
     """Swarm-side law. e_r = alpha X_l(t - T_l) - X_r, eqs. (8), (11), (13).
 
-    a_r = d/dt v_r is a central directional difference along dq_r of
-    v_r(q) = J_r^+ k_t e_r + (I - J_r^+ J_r) Psi_s(q) (model_equations.md
-    section 4) plus the exact J_r^+ k_t de_r; its error is O(delta^2).
+    With Psi_s = -grad f_a, A = J_r J_r^T and z = A^-1 (k_t e_r - J_r Psi_s),
+
+        v_r = J_r^+ k_t e_r + (I - J_r^+ J_r) Psi_s = J_r^T z + Psi_s            (erratum 3)
+        a_r = d/dt v_r = dJ_r^T z + J_r^T A^-1 (k_t de_r - dJ_r Psi_s - J_r dPsi_s - dA z) + dPsi_s
+
+    with dA = dJ_r J_r^T + J_r dJ_r^T and dPsi_s = -(Hessian of f_a) dq_r: the exact
+    derivative of v_r along the motion (model_equations.md section 4), no finite differences.
     """
 
     alpha: float
@@ -86,29 +94,30 @@ class SwarmLaw:
     tasks: list[tuple[str, int]]
     r: int
     autonomous: AutonomousTasks
-    fd_delta: float = 1e-6
 
     def v_r(self, q: np.ndarray, e: np.ndarray) -> np.ndarray:
-        """v_r = J_r^+ k_t e_r + (I - J_r^+ J_r) Psi_s (erratum 3)."""
+        """v_r(q_r, e_r) = J_r^+ k_t e_r + (I - J_r^+ J_r) Psi_s, straight from (8)."""
         J = J_r(q, self.tasks, self.r)
         return pinv_apply(J, self.k_t * e) + null_project(J, -self.autonomous.gradient(q))
 
     def evaluate(self, q: np.ndarray, dq: np.ndarray, X_l_d: np.ndarray, dX_l_d: np.ndarray,
                  theta_hat: np.ndarray) -> ControlOutput:
-        J = J_r(q, self.tasks, self.r)
-        X = f_r(q, self.tasks, self.r)
+        r, k_t = self.r, self.k_t
+        J = J_r(q, self.tasks, r)
+        dJ = dJ_r(dq, self.tasks, r)
+        X = f_r(q, self.tasks, r)
         dX = J @ dq
         e = self.alpha * X_l_d - X
         de = self.alpha * dX_l_d - dX
-        v = pinv_apply(J, self.k_t * e) + null_project(J, -self.autonomous.gradient(q))
-        a = pinv_apply(J, self.k_t * de)
-        speed = np.max(np.abs(dq))
-        if speed > 0.0:
-            eps = self.fd_delta * (1.0 + np.max(np.abs(q))) / speed
-            a = a + (self.v_r(q + eps * dq, e) - self.v_r(q - eps * dq, e)) / (2.0 * eps)
-        s = dq - v                                                  # (8)
+        G, dG, d2, do2 = self.autonomous.evaluate(q.reshape(-1, r), dq.reshape(-1, r))
+        psi, dpsi = -G.ravel(), -dG.ravel()
+        A_inv = np.linalg.inv(J @ J.T)
+        z = A_inv @ (k_t * e - J @ psi)
+        Jt_z, dJt_z = J.T @ z, dJ.T @ z
+        v = Jt_z + psi
+        a = dJt_z + J.T @ (A_inv @ (k_t * de - dJ @ psi - J @ dpsi - dJ @ Jt_z - J @ dJt_z)) + dpsi
+        s = dq - v                                                         # (8)
         p = J @ s
-        u = (swarm.Y_r_times(v, a, theta_hat) - self.k_s * s
-             - self.k_p * (J.T @ p) + self.k_d * (J.T @ de))        # (11)
-        dtheta = -self.Gamma * swarm.Y_r_transpose_times(v, a, s)   # (13)
-        return ControlOutput(u, e, de, s, p, X, dX, dtheta)
+        u = swarm.Y_r_times(v, a, theta_hat) - self.k_s * s + J.T @ (self.k_d * de - self.k_p * p)  # (11)
+        dtheta = -self.Gamma * swarm.Y_r_transpose_times(v, a, s)          # (13)
+        return ControlOutput(u, e, de, s, p, X, dX, dtheta, d2, do2)

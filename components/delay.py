@@ -55,12 +55,10 @@ class DelayBuffer:
         w = (tau - times[i]) / (times[i + 1] - times[i])
         return (1.0 - w) * self.values[i] + w * self.values[i + 1]
 
-    def prune(self, tau_min: float) -> None:
-        """Forget samples that no query at or after tau_min can need."""
-        keep = 0
-        while keep + 1 < len(self.times) and self.times[keep + 1] <= tau_min:
-            keep += 1
+    def prune(self) -> None:
+        """Forget the samples before the newest one not after the last query (queries only move forward)."""
+        keep = self._read
         if keep > 1024:  # amortize the list copy
             del self.times[:keep]
             del self.values[:keep]
-            self._read = max(0, self._read - keep)
+            self._read = 0

@@ -12,6 +12,7 @@ Gamma_l = 0.01 I_8):
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -159,3 +160,35 @@ def Y_l(q: np.ndarray, dq: np.ndarray, xi: np.ndarray, dxi: np.ndarray) -> np.nd
 def forward_dynamics(q: np.ndarray, dq: np.ndarray, tau: np.ndarray, th: np.ndarray) -> np.ndarray:
     """Joint acceleration from eq. (1): ddq = M^-1 (tau - C dq - g), tau = u_l + J_l^T F_l."""
     return np.linalg.solve(M_l(q, th), tau - C_l(q, dq, th) @ dq - g_l(q, th))
+
+
+def state_derivative(x: np.ndarray, u: np.ndarray, F: np.ndarray, th: np.ndarray, l1: float, l2: float) -> np.ndarray:
+    """d/dt [q_l, dq_l] from eq. (1) with tau = u_l + J_l^T F_l, in scalar arithmetic.
+
+    The same dynamics as ``forward_dynamics`` (M_l is block diagonal: M12 = M13 = 0),
+    written out because the master arm FMU calls it four times per RK4 sub-step.
+    """
+    q1, q2, q3, d1, d2, d3 = x.tolist()
+    u1, u2, u3 = u.tolist()
+    f1, f2, f3 = F.tolist()
+    t0, t1, t2, t3, t4, t5, t6, t7 = th.tolist()
+    s1, c1 = math.sin(q1), math.cos(q1)
+    s2, c2 = math.sin(q2), math.cos(q2)
+    s3, c3 = math.sin(q3), math.cos(q3)
+    s32, c32 = math.sin(q3 - q2), math.cos(q3 - q2)
+    reach = l1 * c2 + l2 * s3
+    # tau = u + J^T F
+    tau1 = u1 - reach * (c1 * f1 + s1 * f3)
+    tau2 = u2 + l1 * (s1 * s2 * f1 + c2 * f2 - c1 * s2 * f3)
+    tau3 = u3 + l2 * (-s1 * c3 * f1 + s3 * f2 + c1 * c3 * f3)
+    a = t1 * s2 * c2 + t3 * s2 * s3
+    b = t2 * s3 * c3 + t3 * c2 * c3
+    k = t3 * c32
+    # rhs = tau - C dq - g
+    r1 = tau1 - (-2.0 * a * d1 * d2 + 2.0 * b * d1 * d3)
+    r2 = tau2 - (a * d1 * d1 + k * d3 * d3) - t6 * c2
+    r3 = tau3 - (-b * d1 * d1 - k * d2 * d2) - t7 * s3
+    m11 = t0 + t1 * c2 * c2 + t2 * s3 * s3 + 2.0 * t3 * c2 * s3
+    m23 = t3 * s32
+    det = t4 * t5 - m23 * m23
+    return np.array([d1, d2, d3, r1 / m11, (t5 * r2 - m23 * r3) / det, (t4 * r3 - m23 * r2) / det])

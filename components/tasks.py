@@ -62,6 +62,16 @@ def J_r(q: np.ndarray, tasks: list[tuple[str, int]], r: int) -> np.ndarray:
     return J
 
 
+def dJ_r(dq: np.ndarray, tasks: list[tuple[str, int]], r: int) -> np.ndarray:
+    """d/dt J_r along dq_r: zero for the centroid rows, 2 (dq - mean dq)/(rn) for the variance row."""
+    V = dq.reshape(-1, r)
+    dJ = np.zeros((len(tasks), dq.size))
+    for row, (kind, _) in enumerate(tasks):
+        if kind == "variance":
+            dJ[row] = (2.0 / dq.size) * (V - V.mean(axis=0)).ravel()
+    return dJ
+
+
 def pinv_apply(J: np.ndarray, x: np.ndarray) -> np.ndarray:
     """J^+ x with J^+ = J^T (J J^T)^-1 (eq. (8)); raises if J loses row rank."""
     return J.T @ np.linalg.solve(J @ J.T, x)
@@ -79,14 +89,20 @@ def avoidance_value(d2: np.ndarray, R: float, r_safe: float) -> np.ndarray:
     return ratio**2
 
 
-def avoidance_coefficient(d2: np.ndarray, R: float, r_safe: float) -> np.ndarray:
-    """Scalar factor k(d) of the exact gradient of (24): d/dq_i = k(d) (q_i - q_o).
+def avoidance_coefficients(d2: np.ndarray, R: np.ndarray | float, r_safe: np.ndarray | float
+                           ) -> tuple[np.ndarray, np.ndarray]:
+    """k(u) and dk/du, u = d^2, of the exact gradient of (24): d/dq_i = k(u) (q_i - q_o).
 
-    k = 4 (R^2 - r^2)(d^2 - R^2)/(d^2 - r^2)^3 for r < d < R, else 0 (never inf).
+    k = 4 (R^2 - r^2)(u - R^2)/(u - r^2)^3 and dk/du = 4 (R^2 - r^2)(3 R^2 - 2 u - r^2)/(u - r^2)^4
+    for r < d < R; both are 0 elsewhere (never inf: the paper sets the gradient to 0 for d <= r).
     """
-    inside = (d2 < R * R) & (d2 > r_safe * r_safe)
-    den = np.where(inside, d2 - r_safe * r_safe, 1.0)
-    return np.where(inside, 4.0 * (R * R - r_safe * r_safe) * (d2 - R * R) / den**3, 0.0)
+    R2, r2 = np.asarray(R) ** 2, np.asarray(r_safe) ** 2
+    inside = (d2 < R2) & (d2 > r2)
+    den = np.where(inside, d2 - r2, 1.0)
+    c = 4.0 * (R2 - r2)
+    k = np.where(inside, c * (d2 - R2) / den**3, 0.0)
+    dk = np.where(inside, c * (3.0 * R2 - 2.0 * d2 - r2) / den**4, 0.0)
+    return k, dk
 
 
 @dataclass
@@ -111,53 +127,71 @@ class AutonomousTasks:
     r_c: float
     w_c: float
 
-    def _pairs(self, P: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        diff = P[:, None, :] - P[None, :, :]
-        return diff, np.einsum("ijk,ijk->ij", diff, diff)
+    def __post_init__(self) -> None:
+        self.centres = np.asarray(self.centres, dtype=float).reshape(-1, self.r)
+        self.R_o, self.r_o, self.w_o = (np.asarray(a, dtype=float) for a in (self.R_o, self.r_o, self.w_o))
 
     def value(self, q: np.ndarray) -> float:
         """f_a(q_r)."""
         P = q.reshape(-1, self.r)
         n = P.shape[0]
-        _, d2 = self._pairs(P)
         iu = np.triu_indices(n, 1)
-        f = -self.w_spread * 2.0 / (n * (n - 1)) * np.sum(np.sqrt(d2[iu]))  # (23)
-        f += self.w_c * np.sum(avoidance_value(d2[iu], self.R_c, self.r_c))
+        d2 = np.sum((P[:, None, :] - P[None, :, :]) ** 2, axis=2)[iu]
+        f = -self.w_spread * 2.0 / (n * (n - 1)) * np.sum(np.sqrt(d2))  # (23)
+        f += self.w_c * np.sum(avoidance_value(d2, self.R_c, self.r_c))
         for o, R, rs, w in zip(self.centres, self.R_o, self.r_o, self.w_o):
-            do2 = np.sum((P - o) ** 2, axis=1)
-            f += w * np.sum(avoidance_value(do2, R, rs))  # (24)
+            f += w * np.sum(avoidance_value(np.sum((P - o) ** 2, axis=1), R, rs))  # (24)
         return float(f)
+
+    def evaluate(self, P: np.ndarray, V: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Gradient of f_a and its rate along the motion, at positions P and velocities V (n x r).
+
+        Returns (G, dG, d2, do2): G = df_a/dq (n x r), dG = d/dt G = (Hessian of f_a) dq,
+        the squared robot-robot distances d2 (n x n, diagonal 0) and robot-obstacle
+        distances do2 (n_o x n). Sums over pairs use sum_j w_ij (q_i - q_j) =
+        (sum_j w_ij) q_i - (w q)_i, which needs no n x n x r array.
+        """
+        n = P.shape[0]
+        diff = P[:, None, :] - P[None, :, :]
+        ddiff = V[:, None, :] - V[None, :, :]
+        d2 = np.einsum("ijk,ijk->ij", diff, diff)
+        dd = np.einsum("ijk,ijk->ij", diff, ddiff)  # (d/dt d2) / 2
+        d2_off = d2 + np.diag(np.full(n, np.inf))  # self-pairs out of every band, 1/d = 0
+        # (23): grad_i = -c sum_j (q_i - q_j)/d_ij; coincident robots contribute 0.
+        c = self.w_spread * 2.0 / (n * (n - 1))
+        if d2_off.min() > 0.0:
+            inv_d = 1.0 / np.sqrt(d2_off)
+        else:
+            inv_d = np.divide(1.0, np.sqrt(d2_off), out=np.zeros_like(d2), where=d2_off > 0.0)
+        w, w_rate = -c * inv_d, c * inv_d**3 * dd
+        if self.w_c != 0.0 and d2_off.min() < self.R_c**2:  # collision avoidance: (24) with d(i, j)
+            k, dk = avoidance_coefficients(d2_off, self.R_c, self.r_c)
+            w = w + self.w_c * k
+            w_rate = w_rate + self.w_c * 2.0 * dk * dd
+        G = w.sum(axis=1)[:, None] * P - w @ P
+        dG = w.sum(axis=1)[:, None] * V - w @ V + w_rate.sum(axis=1)[:, None] * P - w_rate @ P
+        rel = P[None, :, :] - self.centres[:, None, :]
+        do2 = np.einsum("onk,onk->on", rel, rel)
+        if len(self.centres) and np.any(do2 < self.R_o[:, None] ** 2):  # obstacle avoidance (24)
+            k, dk = avoidance_coefficients(do2, self.R_o[:, None], self.r_o[:, None])
+            k, dk = k * self.w_o[:, None], dk * self.w_o[:, None]
+            ddo = np.einsum("onk,nk->on", rel, V)
+            G += np.einsum("on,onk->nk", k, rel)
+            dG += np.einsum("on,onk->nk", 2.0 * dk * ddo, rel) + k.sum(axis=0)[:, None] * V
+        return G, dG, d2, do2
 
     def gradient(self, q: np.ndarray) -> np.ndarray:
         """df_a/dq_r (rn); Psi_s is its negative."""
         P = q.reshape(-1, self.r)
-        n = P.shape[0]
-        diff, d2 = self._pairs(P)
-        d = np.sqrt(d2)
-        inv_d = np.divide(1.0, d, out=np.zeros_like(d), where=d > 0.0)
-        # (23): d/dq_i of -2/(n(n-1)) sum_{i<j} d(i,j); coincident robots contribute 0.
-        G = -self.w_spread * 2.0 / (n * (n - 1)) * np.einsum("ij,ijk->ik", inv_d, diff)
-        if self.w_c != 0.0:
-            k = avoidance_coefficient(d2, self.R_c, self.r_c)
-            np.fill_diagonal(k, 0.0)
-            G += self.w_c * np.einsum("ij,ijk->ik", k, diff)
-        for o, R, rs, w in zip(self.centres, self.R_o, self.r_o, self.w_o):
-            rel = P - o
-            k = avoidance_coefficient(np.einsum("ij,ij->i", rel, rel), R, rs)
-            G += w * k[:, None] * rel
-        return G.ravel()
+        return self.evaluate(P, np.zeros_like(P))[0].ravel()
 
-    def obstacle_distances(self, q: np.ndarray) -> np.ndarray:
-        """Smallest robot distance to each obstacle's centre (n_o)."""
-        P = q.reshape(-1, self.r)
-        if len(self.centres) == 0:
-            return np.zeros(0)
-        rel = P[None, :, :] - np.asarray(self.centres)[:, None, :]
-        return np.sqrt(np.min(np.sum(rel**2, axis=2), axis=1))
+    def gradient_rate(self, q: np.ndarray, dq: np.ndarray) -> np.ndarray:
+        """d/dt df_a/dq_r along dq_r (rn)."""
+        return self.evaluate(q.reshape(-1, self.r), dq.reshape(-1, self.r))[1].ravel()
 
-    def min_robot_distance(self, q: np.ndarray) -> float:
-        """Smallest distance between two robots."""
-        P = q.reshape(-1, self.r)
-        _, d2 = self._pairs(P)
-        iu = np.triu_indices(P.shape[0], 1)
-        return float(np.sqrt(np.min(d2[iu])))
+
+def distances(d2: np.ndarray, do2: np.ndarray) -> tuple[np.ndarray, float]:
+    """Smallest robot distance to each obstacle centre, and between two robots, from squared distances."""
+    n = d2.shape[0]
+    iu = np.triu_indices(n, 1)
+    return np.sqrt(do2.min(axis=1)) if do2.size else np.zeros(0), float(np.sqrt(d2[iu].min()))

@@ -9,7 +9,7 @@ from __future__ import annotations
 import re
 import shutil
 from dataclasses import dataclass
-from functools import lru_cache
+from functools import cache
 from pathlib import Path
 
 import numpy as np
@@ -32,7 +32,7 @@ _ELEMENT = re.compile(r"^(?P<base>.+)\[(?P<index>\d+)\]$")
 STATUS = {0: "ok", 1: "warning", 2: "discard", 3: "error", 4: "fatal", 5: "pending"}
 
 
-@lru_cache(maxsize=None)
+@cache
 def model_description(path: str) -> ModelDescription:
     """The parsed modelDescription of an FMU file (cached per path)."""
     return read_model_description(path)

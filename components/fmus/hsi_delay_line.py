@@ -44,4 +44,4 @@ class DelayLine(Fmi2Slave):
     def advance(self, t: float, h: float) -> None:
         self.buffer.push(t, self.u)
         self.y[:] = self.buffer.value(t + h - self.T)
-        self.buffer.prune(t + h - self.T)
+        self.buffer.prune()

@@ -84,9 +84,7 @@ class MasterArm(Fmi2Slave):
         u, F = self.u_l.copy(), self.F_l.copy()
 
         def rhs(_t: float, x: np.ndarray) -> np.ndarray:
-            q, dq = x[:3], x[3:]
-            tau = u + omni.J_l(q, l1, l2).T @ F  # right-hand side of (1)
-            return np.concatenate([dq, omni.forward_dynamics(q, dq, tau, th)])
+            return omni.state_derivative(x, u, F, th, l1, l2)  # (1) with tau = u_l + J_l^T F_l
 
         x = rk4_integrate(rhs, t, self.x, h, self.h_max)
         if not np.all(np.isfinite(x)):

@@ -6,7 +6,7 @@ import numpy as np
 from components.controllers import SwarmLaw
 from components.fmus.slave_base import HsiSlave as Fmi2Slave  # the pythonfmu loader finds "class X(Fmi2Slave):"
 from components.fmus.slave_base import ParameterError, Var, positive, require, robot_labels
-from components.tasks import AutonomousTasks, parse_tasks
+from components.tasks import AutonomousTasks, distances, parse_tasks
 
 M_TASKS = 3  # m: the master arm has 3 DOF
 _INPUTS = ("q_r", "dq_r", "X_l_delayed", "dX_l_delayed")
@@ -18,8 +18,8 @@ class SwarmController(Fmi2Slave):
     e_r = alpha X_l(t - T_l) - X_r with X_r = f_r(q_r) from the task list
     (centroids (20), variance (22)); s_r = dq_r - J_r^+ k_t e_r - (I - J_r^+ J_r) Psi_s (8)
     with J_r^+ = J_r^T (J_r J_r^T)^-1 and Psi_s = -grad f_a, f_a the weighted sum
-    of the spread (23), obstacle (24) and inter-robot collision tasks. a_r is a
-    central directional difference of v_r along dq_r (see components.controllers).
+    of the spread (23), obstacle (24) and inter-robot collision tasks. a_r is the
+    exact derivative of v_r along the motion (see components.controllers.SwarmLaw).
     Direct feedthrough from all inputs; doStep integrates (13) exactly for held
     inputs. Initial output: the law on the inputs of Initialization Mode with
     Theta_hat_r_0. The obstacle weights w_o = R_o^2 - r_o^2 reproduce the
@@ -76,15 +76,13 @@ class SwarmController(Fmi2Slave):
             Var("R_c", "parameter", "Inter-robot avoidance distance R", "m", start=5.0),
             Var("r_c", "parameter", "Inter-robot collision radius r", "m", start=3.0),
             Var("w_c", "parameter", "Weight of the inter-robot collision task", start=16.0, min=0.0),
-            Var("fd_delta", "parameter", "Relative displacement of the directional difference for a_r",
-                start=1e-6),
         ]
 
     def configure(self) -> None:
         n, r = self.structure["robots"], self.structure["dims"]
         require(n >= 2, "robots", f"the swarm needs n >= 2 robots, got {n}")
         require(n * r > M_TASKS, "robots", f"rn = {n * r} must exceed m = {M_TASKS} (redundancy, Sec. II-B)")
-        for name in ("alpha", "k_t", "k_s", "k_p", "k_d", "Gamma_r", "R_c", "r_c", "fd_delta"):
+        for name in ("alpha", "k_t", "k_s", "k_p", "k_d", "Gamma_r", "R_c", "r_c"):
             positive(name, getattr(self, name))
         require(self.r_c < self.R_c, "r_c", f"must be < R_c = {self.R_c:g}, got {self.r_c:g}")
         positive("r_o", self.r_o)
@@ -99,7 +97,7 @@ class SwarmController(Fmi2Slave):
         autonomous = AutonomousTasks(r, self.w_spread, self.obstacle_centre.reshape(-1, r), self.R_o.copy(),
                                      self.r_o.copy(), self.w_o.copy(), self.R_c, self.r_c, self.w_c)
         self.law = SwarmLaw(self.alpha, self.k_t, self.k_s, self.k_p, self.k_d, self.Gamma_r.copy(),
-                            tasks, r, autonomous, self.fd_delta)
+                            tasks, r, autonomous)
         self.Theta_hat_r[:] = self.Theta_hat_r_0
 
     def compute_outputs(self) -> None:
@@ -113,9 +111,8 @@ class SwarmController(Fmi2Slave):
         self.s_r[:] = out.s
         self.p_r[:] = out.p
         self.dtheta = out.dtheta
-        autonomous = self.law.autonomous
-        self.d_obstacle_min[:] = autonomous.obstacle_distances(self.q_r)
-        self.d_robot_min = autonomous.min_robot_distance(self.q_r)
+        d_obstacle, self.d_robot_min = distances(out.d2, out.do2)
+        self.d_obstacle_min[:] = d_obstacle
 
     def advance(self, t: float, h: float) -> None:
         self.Theta_hat_r += h * self.dtheta  # (13), exact for inputs held over the step

@@ -1,0 +1,86 @@
+"""Cost of one doStep and one batched getReal/setReal of each FMU's interface, through FMPy.
+
+    python benchmarks/bench_fmus.py [--repeat N] [--step H]
+
+Each FMU is driven alone through hsi_cosim.fmu.FmuInstance (the master's own
+calls): inputs are set to fixed plausible values, then setReal(all inputs),
+getReal(all outputs) and doStep are timed separately, averaged over N repeats.
+"""
+from __future__ import annotations
+
+import argparse
+import tempfile
+import time
+
+import numpy as np
+
+from fmu_build import build_fmu
+from hsi_cosim.fmu import FmuLibrary, variables
+
+SWARM_Q = [40.0, 14.0, 48.0, 14.0, 56.0, 14.0, 64.0, 14.0, 40.0, 24.0, 48.0, 24.0, 56.0, 24.0, 64.0, 24.0]
+INPUTS = {  # plausible input values per FMU type
+    "HumanOperator": {"X_l": [1.0, 2.0, 3.0], "dX_l": [0.1, 0.0, -0.1]},
+    "MasterArm": {"u_l": [0.1, -0.2, 0.3], "F_l": [1.0, 0.0, 0.5]},
+    "MasterController": {"q_l": [-0.2, 0.1, 0.2], "dq_l": [0.01, 0.02, -0.01],
+                         "X_r_delayed": [52.0, 19.0, 52.5], "dX_r_delayed": [0.1, 0.0, 0.2]},
+    "DelayLine": {"u": [1.0, 2.0, 3.0, 4.0, 5.0, 6.0]},
+    "SwarmController": {"q_r": SWARM_Q, "dq_r": [0.1] * 16, "X_l_delayed": [5.0, 2.0, 4.0],
+                        "dX_l_delayed": [0.0, 0.1, 0.0]},
+    "SwarmPlant": {"u_r": [0.5] * 16, "u_e": [0.0] * 16},
+}
+
+
+def bench(fmu_type: str, fmu_dir: str, repeat: int, h: float) -> dict[str, float]:
+    path = str(build_fmu(fmu_type, fmu_dir))
+    lib = FmuLibrary()
+    inst = lib.instance(fmu_type, path)
+    names = variables(path)
+    ins = [f"{b}[{i + 1}]" for b, vals in INPUTS[fmu_type].items() for i in range(len(vals))]
+    values = np.array([v for vals in INPUTS[fmu_type].values() for v in vals])
+    outs = [n for n, v in names.items() if v.causality == "output"]
+    inst.bind(ins, outs)
+    inst.instantiate(0.0, None)
+    inst.enter_initialization()
+    inst.set_inputs(values)
+    inst.get_outputs()
+    inst.exit_initialization()
+    t_set = t_get = t_step = 0.0
+    t = 0.0
+    for _ in range(repeat):
+        a = time.perf_counter()
+        inst.set_inputs(values)
+        b = time.perf_counter()
+        inst.get_outputs()
+        c = time.perf_counter()
+        inst.do_step(t, h)
+        d = time.perf_counter()
+        t += h
+        t_set += b - a
+        t_get += c - b
+        t_step += d - c
+    inst.close()
+    lib.cleanup()
+    scale = 1e6 / repeat
+    return {"inputs": len(ins), "outputs": len(outs), "setReal_us": t_set * scale, "getReal_us": t_get * scale,
+            "doStep_us": t_step * scale}
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--repeat", type=int, default=2000)
+    p.add_argument("--step", type=float, default=0.001)
+    args = p.parse_args()
+    with tempfile.TemporaryDirectory() as d:
+        print(f"per call, microseconds, communication step {args.step:g} s, {args.repeat} repeats")
+        print(f"{'FMU':<18}{'in':>4}{'out':>5}{'setReal':>10}{'getReal':>10}{'doStep':>10}")
+        total = 0.0
+        for fmu_type in INPUTS:
+            r = bench(fmu_type, d, args.repeat, args.step)
+            total += r["setReal_us"] + r["getReal_us"] + r["doStep_us"]
+            print(f"{fmu_type:<18}{r['inputs']:>4}{r['outputs']:>5}{r['setReal_us']:>10.1f}{r['getReal_us']:>10.1f}"
+                  f"{r['doStep_us']:>10.1f}")
+        print(f"sum of one set+get+step over the six types: {total:.1f} us")
+
+
+if __name__ == "__main__":
+    main()
