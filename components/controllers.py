@@ -55,7 +55,8 @@ class MasterLaw:
         l1, l2 = self.l1, self.l2
         # |det J| relative to its largest value l1 l2 (l1 + l2): below tol the inverse is meaningless.
         if abs(omni.det_J_l(q, l1, l2)) < self.singular_tol * l1 * l2 * (l1 + l2):
-            raise SingularJacobianError(f"master arm Jacobian J_l is singular at q_l = {np.array2string(q, precision=4)}")
+            where = np.array2string(q, precision=4)
+            raise SingularJacobianError(f"master arm Jacobian J_l is singular at q_l = {where}")
         J = omni.J_l(q, l1, l2)
         J_inv = np.linalg.inv(J)
         X = omni.f_l(q, l1, l2)

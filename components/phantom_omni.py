@@ -104,7 +104,7 @@ def det_J_l(q: np.ndarray, l1: float, l2: float) -> float:
 
 def M_l(q: np.ndarray, th: np.ndarray) -> np.ndarray:
     """Inertia matrix M_l(q_l), eq. (1)."""
-    s2, c2 = np.sin(q[1]), np.cos(q[1])
+    c2 = np.cos(q[1])
     s3 = np.sin(q[2])
     m23 = th[3] * np.sin(q[2] - q[1])
     m11 = th[0] + th[1] * c2**2 + th[2] * s3**2 + 2.0 * th[3] * c2 * s3

@@ -43,7 +43,8 @@ def _print_summary(s: dict, files: list[Path]) -> None:
         for o in s["min_obstacle_distance"]:
             rows.append((f"min dist to obstacle {o['centre']}", f"{o['min_distance']:.3f} "
                          f"(r_o = {o['r_o']:g}, R_o = {o['R_o']:g})"))
-        rows.append(("min inter-robot distance", f"{s['min_inter_robot_distance']:.3f} (r = {s['collision_radius']:g})"))
+        rows.append(("min inter-robot distance",
+                     f"{s['min_inter_robot_distance']:.3f} (r = {s['collision_radius']:g})"))
         for name, ok in s["paper_checks"].items():
             rows.append((f"check {name}", "pass" if ok else "FAIL"))
     width = max(len(k) for k, _ in rows)

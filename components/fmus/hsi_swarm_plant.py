@@ -24,6 +24,7 @@ class SwarmPlant(Fmi2Slave):
     def interface(cls, structure: dict[str, int]) -> list[Var]:
         n, r = structure["robots"], structure["dims"]
         rn, lab = n * r, robot_labels(n, r)
+        robots = tuple(f"robot {i + 1}" for i in range(n))
         grid = np.array([[40.0 + 8.0 * (i % 4), 14.0 + 10.0 * (i // 4)] + [0.0] * (r - 2) for i in range(n)])
         return [
             Var("robots", "local", "Number of robots n (structural)", type="Integer", start=n),
@@ -34,9 +35,8 @@ class SwarmPlant(Fmi2Slave):
             Var("dq_r", "output", "Robot velocities dq_r", "m/s", rn, labels=lab),
             Var("Theta_r", "calculatedParameter", "True dynamic parameters Theta_r = [m..., c...] of Y_r",
                 size=2 * rn),
-            Var("m", "parameter", "Mass of each robot", "kg", n, start=2.0, labels=tuple(f"robot {i + 1}" for i in range(n))),
-            Var("c", "parameter", "Damping of each robot", "kg/s", n, start=1.0, min=0.0,
-                labels=tuple(f"robot {i + 1}" for i in range(n))),
+            Var("m", "parameter", "Mass of each robot", "kg", n, start=2.0, labels=robots),
+            Var("c", "parameter", "Damping of each robot", "kg/s", n, start=1.0, min=0.0, labels=robots),
             Var("q_r_0", "parameter", "Initial positions q_r(0)", "m", rn, start=grid.ravel(), labels=lab),
             Var("dq_r_0", "parameter", "Initial velocities dq_r(0)", "m/s", rn, start=0.0, labels=lab),
         ]
