@@ -10,9 +10,10 @@ from fmu_build.build import (
     STRUCTURE_KEYS,
     build_all,
     build_fmu,
+    build_script,
     fmu_filename,
     resolve_structure,
 )
 
-__all__ = ["DEFAULT_FMU_DIR", "FMU_TYPES", "STRUCTURE_KEYS", "build_all", "build_fmu", "fmu_filename",
+__all__ = ["DEFAULT_FMU_DIR", "FMU_TYPES", "STRUCTURE_KEYS", "build_all", "build_fmu", "build_script", "fmu_filename",
            "resolve_structure"]

@@ -82,26 +82,42 @@ def _is_current(path: Path, info: dict, module: str) -> bool:
 def build_fmu(fmu_type: str, out_dir: Path | str = DEFAULT_FMU_DIR, structure: dict[str, int] | None = None,
               force: bool = False) -> Path:
     """Build one FMU (or reuse an up-to-date one) and return its path."""
+    full = resolve_structure(fmu_type, structure)
+    out_dir = Path(out_dir)
+    target = out_dir / fmu_filename(fmu_type, full)
+    return _build(FMU_SOURCE_DIR / f"{FMU_MODULES[fmu_type]}.py", target, _build_info(fmu_type, full), force)
+
+
+def build_script(script: Path | str, out_dir: Path | str, force: bool = False) -> Path:
+    """Build an FMU from a script of one's own whose class derives from components.fmus.slave_base.HsiSlave.
+
+    The script's module name must be unique among the FMUs loaded in one process.
+    """
+    script = Path(script).resolve()
+    info = {"type": script.stem, "structure": {}, "source_hash": source_hash() + _file_hash(script)}
+    return _build(script, Path(out_dir) / f"{script.stem}.fmu", info, force)
+
+
+def _file_hash(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def _build(script: Path, target: Path, info: dict, force: bool) -> Path:
     from pythonfmu import FmuBuilder
 
-    full = resolve_structure(fmu_type, structure)
-    module = FMU_MODULES[fmu_type]
-    out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    target = out_dir / fmu_filename(fmu_type, full)
-    info = _build_info(fmu_type, full)
+    module = script.stem
+    target.parent.mkdir(parents=True, exist_ok=True)
     if not force and _is_current(target, info, module):
         return target
     with tempfile.TemporaryDirectory(prefix="hsi_fmu_") as tmp:
         structure_file = Path(tmp) / f"{module}.structure.json"
         structure_file.write_text(json.dumps(info, indent=1))
-        partial = out_dir / f".partial_{target.name}"
+        partial = target.parent / f".partial_{target.name}"
         # pythonfmu imports the script by module name from its folder; keep sys.path as it was.
         saved_path = list(sys.path)
         try:
             with contextlib.redirect_stdout(io.StringIO()):
-                FmuBuilder.build_FMU(FMU_SOURCE_DIR / f"{module}.py", dest=partial,
-                                     project_files=[COMPONENTS_DIR, structure_file],
+                FmuBuilder.build_FMU(script, dest=partial, project_files=[COMPONENTS_DIR, structure_file],
                                      needsExecutionTool="false", canGetAndSetFMUstate="true",
                                      canSerializeFMUstate="true")
         finally:

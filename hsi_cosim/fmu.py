@@ -111,6 +111,7 @@ class FmuInstance:
         self.slave = FMU2Slave(guid=md.guid, unzipDirectory=unzip_dir,
                                modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
         self._instantiated = False
+        self.fatal = False  # after fmi2Fatal the FMI 2.0 standard allows only fmi2FreeInstance
         self._in: tuple = ()
         self._out: tuple = ()
 
@@ -123,6 +124,7 @@ class FmuInstance:
         """A SimulationError for this instance with the FMU's last log messages."""
         cause = what
         if isinstance(exc, FMICallException):
+            self.fatal |= exc.status == 4
             cause += f" returned {STATUS.get(exc.status, exc.status)}"
         elif exc is not None:
             cause += f": {exc}"
@@ -166,10 +168,11 @@ class FmuInstance:
     def close(self) -> None:
         """Terminate and free, whatever state the instance is in."""
         if self._instantiated:
-            try:
-                self.slave.terminate()
-            except Exception:  # noqa: BLE001 - a failed instance may refuse terminate; free it anyway
-                pass
+            if not self.fatal:
+                try:
+                    self.slave.terminate()
+                except Exception:  # noqa: BLE001 - a failed instance may refuse terminate; free it anyway
+                    pass
             try:
                 self.slave.freeInstance()
             except Exception:  # noqa: BLE001

@@ -20,7 +20,9 @@ logStatusError) and doStep returns fmi2Discard; an exception inside getReal
 from __future__ import annotations
 
 import copy
+import ctypes
 import datetime
+import functools
 import json
 import pickle
 import uuid
@@ -30,8 +32,15 @@ from typing import Any, ClassVar
 from xml.etree.ElementTree import Element, SubElement
 
 import numpy as np
+import pythonfmu
 from pythonfmu import Fmi2Slave as _PythonFmuSlave
 from pythonfmu.enums import Fmi2Status
+
+# pythonfmu 0.7.0 releases its references to the slave class, the instance and the log
+# queue once when a Python call raises (PySlaveInstance::handle_py_exception) and again in
+# fmi2FreeInstance, without clearing them: the second release corrupts memory. One extra
+# reference taken before an exception leaves the FMU balances it.
+_DOUBLE_RELEASE_ON_ERROR = pythonfmu.__version__ == "0.7.0"
 
 # SI base-unit exponents of every unit the FMUs use (FMI 2 UnitDefinitions).
 UNITS: dict[str, dict[str, int]] = {
@@ -115,6 +124,22 @@ def _fmt(x: float) -> str:
     return f"{x:.16g}"
 
 
+def fmi_call(method):  # noqa: ANN001, ANN201 - decorator
+    """Let an exception leave an FMI call safely (see _DOUBLE_RELEASE_ON_ERROR); its text reaches the host."""
+
+    @functools.wraps(method)
+    def wrapper(self, *args):  # noqa: ANN001, ANN202
+        try:
+            return method(self, *args)
+        except Exception:
+            if _DOUBLE_RELEASE_ON_ERROR:
+                for obj in (type(self), self, self.log_queue):
+                    ctypes.pythonapi.Py_IncRef(ctypes.py_object(obj))
+            raise
+
+    return wrapper
+
+
 class HsiSlave(_PythonFmuSlave):
     """Base class of the hsi-cosim FMUs. Subclasses define:
 
@@ -156,7 +181,7 @@ class HsiSlave(_PythonFmuSlave):
 
     @classmethod
     def structure_file(cls) -> str:
-        return f"{cls.__module__}.structure.json"
+        return f"{cls.__module__.rsplit('.', 1)[-1]}.structure.json"
 
     def _read_structure(self, resources: str | None) -> dict[str, int]:
         structure = dict(self.STRUCTURE)
@@ -278,6 +303,7 @@ class HsiSlave(_PythonFmuSlave):
         self.time = float(start_time)
         self._stale = True
 
+    @fmi_call
     def exit_initialization_mode(self) -> None:
         self._ensure_configured()
         self.start()
@@ -336,6 +362,7 @@ class HsiSlave(_PythonFmuSlave):
             self._plans[key] = plan
         return plan
 
+    @fmi_call
     def get_real(self, vrs: list[int]) -> list[float]:
         if any(v.causality == "output" for v in self._vars):
             self._refresh()
@@ -348,6 +375,7 @@ class HsiSlave(_PythonFmuSlave):
                 out.extend(value[ks].tolist())
         return out
 
+    @fmi_call
     def set_real(self, vrs: list[int], values: list[float]) -> None:
         pos = 0
         for name, ks, count in self._plan(vrs, "Real"):
@@ -363,16 +391,20 @@ class HsiSlave(_PythonFmuSlave):
         if name in self._parameters:
             self._configured = False
 
+    @fmi_call
     def get_integer(self, vrs: list[int]) -> list[int]:
         return [int(getattr(self, name)) for name, _, _ in self._plan(vrs, "Integer")]
 
+    @fmi_call
     def set_integer(self, vrs: list[int], values: list[int]) -> None:
         names = [name for name, _, _ in self._plan(vrs, "Integer")]
         raise KeyError(f"{self.instance_name}: {', '.join(names)}: structural constants, fixed when the FMU is built")
 
+    @fmi_call
     def get_string(self, vrs: list[int]) -> list[str]:
         return [str(getattr(self, name)) for name, _, _ in self._plan(vrs, "String")]
 
+    @fmi_call
     def set_string(self, vrs: list[int], values: list[str]) -> None:
         for (name, _, _), value in zip(self._plan(vrs, "String"), values):
             setattr(self, name, str(value))
@@ -383,9 +415,11 @@ class HsiSlave(_PythonFmuSlave):
         {"vars", "log_queue", "resources", "visible", "guid", "instance_name", "structure",
          "_vars", "_refs", "_vr_base", "_inputs", "_parameters", "_plans", "logger"})
 
+    @fmi_call
     def _get_fmu_state(self) -> dict[str, Any]:
         return copy.deepcopy({k: v for k, v in self.__dict__.items() if k not in self._NOT_STATE})
 
+    @fmi_call
     def _set_fmu_state(self, state: dict[str, Any]) -> None:
         self.__dict__.update(copy.deepcopy(state))
 

@@ -1,0 +1,237 @@
+"""The FMUs through FMPy: validation, ModelStructure, numbers against the model library, state, errors."""
+from pathlib import Path
+
+import numpy as np
+import pytest
+from fmpy import read_model_description
+from fmpy.fmi1 import FMICallException
+from fmpy.validation import validate_fmu
+
+from components import phantom_omni as omni
+from components import swarm
+from components.controllers import MasterLaw, SwarmLaw
+from components.delay import DelayBuffer
+from components.fmus.hsi_swarm_controller import SwarmController
+from components.tasks import AutonomousTasks, parse_tasks
+from fmu_build import FMU_TYPES, build_fmu
+
+Q_R = np.array([40, 14, 48, 14, 56, 14, 64, 14, 40, 24, 48, 24, 56, 24, 64, 24], float)
+PHYSICAL_BASES = {"X_l", "dX_l", "F_l", "q_l", "dq_l", "u_l", "q_r", "dq_r", "u_r", "u_e", "T", "K", "B", "m", "c"}
+
+
+def all_fmus(fmu_dir):
+    return sorted(fmu_dir.glob("*.fmu"))
+
+
+def test_every_fmu_validates(fmu_dir, tmp_path):
+    paths = all_fmus(fmu_dir) + [build_fmu("SwarmController", tmp_path, {"robots": 16, "dims": 3, "obstacles": 1}),
+                                 build_fmu("SwarmPlant", tmp_path, {"robots": 16, "dims": 3})]
+    assert len(paths) >= len(FMU_TYPES) + 2
+    for path in paths:
+        assert validate_fmu(str(path)) == [], path.name
+
+
+def test_model_descriptions_say_what_the_blocks_are(fmu_dir):
+    for path in all_fmus(fmu_dir):
+        md = read_model_description(str(path))
+        assert md.coSimulation.canGetAndSetFMUstate and not md.coSimulation.needsExecutionTool
+        for v in md.modelVariables:
+            assert v.description, v.name
+            assert v.variability is not None, v.name
+            if v.name.split("[")[0] in PHYSICAL_BASES:
+                assert v.unit, v.name
+        deps = {u.variable.name: [d.name for d in u.dependencies] for u in md.outputs}
+        if md.modelName in ("MasterArm", "SwarmPlant", "DelayLine"):
+            assert all(d == [] for d in deps.values()), md.modelName  # no direct feedthrough
+        if md.modelName == "DelayLine":
+            init = {u.variable.name: [d.name for d in u.dependencies] for u in md.initialUnknowns}
+            assert "u[2]" in init["y[2]"]
+        if md.modelName == "SwarmController":
+            assert deps["X_r[1]"] == [f"q_r[{i}]" for i in range(1, 17)]
+            assert "X_l_delayed[1]" in deps["u_r[1]"] and "dq_r[1]" in deps["dX_r[3]"]
+        if md.modelName == "MasterController":
+            assert set(deps["u_l[1]"]) == {f"{b}[{i}]" for b in ("q_l", "dq_l", "X_r_delayed", "dX_r_delayed")
+                                             for i in (1, 2, 3)}
+            assert deps["Theta_hat_l[1]"] == []
+
+
+def test_docstrings_list_the_interface():
+    doc = SwarmController.__doc__
+    assert "input q_r[16] [m]" in doc and "no direct feedthrough" in doc and "feedthrough from q_r" in doc
+
+
+def test_human_operator_against_model(slave):
+    s = slave("HumanOperator").init(K=2.0, B=0.5, schedule="1: 8, 2, 4")
+    X, dX = np.array([1.0, 2.0, 3.0]), np.array([0.1, 0.2, 0.3])
+    s.set(X_l=X, dX_l=dX)
+    assert np.all(s.get("F_l") == 0.0)  # free motion before t = 1
+    for _ in range(10):
+        s.step(0.1)
+    s.set(X_l=X, dX_l=dX)
+    assert np.allclose(s.get("F_l"), 2.0 * (np.array([8, 2, 4]) - X) - 0.5 * dX)
+
+
+def test_master_arm_against_model(slave):
+    q0 = np.array([-0.2, 0.1, 0.2])
+    s = slave("MasterArm").init(q_l_0=q0)
+    u, F = np.array([0.5, -1.0, 2.0]), np.array([1.0, 0.5, -0.5])
+    s.set(u_l=u, F_l=F)
+    assert np.allclose(s.get("X_l"), omni.f_l(q0, 25, 25))
+    th = omni.theta_l(omni.OmniParameters())
+    x = np.concatenate([q0, np.zeros(3)])
+    from components.integrators import rk4_integrate
+
+    for _ in range(5):
+        s.step(0.01)
+        x = rk4_integrate(lambda t, x: omni.state_derivative(x, u, F, th, 25, 25), 0, x, 0.01, 1e-3)
+    assert np.allclose(s.get("q_l"), x[:3], rtol=1e-12) and np.allclose(s.get("dq_l"), x[3:], rtol=1e-12)
+    assert np.allclose(s.get("dX_l"), omni.J_l(x[:3], 25, 25) @ x[3:])
+    assert np.allclose(s.get("Theta_l"), th)
+
+
+def test_master_controller_against_model(slave):
+    s = slave("MasterController").init()
+    q, dq, Xr, dXr = np.array([-0.2, 0.1, 0.2]), np.array([0.1, 0.0, -0.1]), np.array([52, 19, 52.5]), np.zeros(3)
+    s.set(q_l=q, dq_l=dq, X_r_delayed=Xr, dX_r_delayed=dXr)
+    law = MasterLaw(10.0, 1.0, 1.0, 1.0, 1.0, np.full(8, 0.01), 25.0, 25.0)
+    out = law.evaluate(q, dq, Xr, dXr, np.zeros(8))
+    assert np.allclose(s.get("u_l"), out.u) and np.allclose(s.get("e_l"), out.e)
+    s.step(0.01)
+    assert np.allclose(s.get("Theta_hat_l"), 0.01 * out.dtheta)  # (13) over one step with held inputs
+
+
+def test_delay_line_against_model(slave):
+    s = slave("DelayLine").init(T=0.03)
+    buf = DelayBuffer(0.03, 6)
+    buf.reset(0.0, np.zeros(6))
+    for k in range(20):
+        u = np.arange(6) + k
+        s.set(u=u)
+        buf.push(k * 0.01, u)
+        s.step(0.01)
+        assert np.allclose(s.get("y"), buf.value((k + 1) * 0.01 - 0.03))
+    assert np.allclose(s.get("y"), np.arange(6) + 17)  # u(t - T) exactly: T = 3 steps
+
+
+def test_swarm_plant_against_model(slave):
+    s = slave("SwarmPlant").init(q_r_0=Q_R)
+    u = np.linspace(-1, 1, 16)
+    s.set(u_r=u, u_e=0.5)
+    s.step(0.1)
+    q, dq = swarm.ZohSwarm(np.full(8, 2.0), np.full(8, 1.0), 2).step(Q_R, np.zeros(16), u + 0.5, 0.1)
+    assert np.allclose(s.get("q_r"), q) and np.allclose(s.get("dq_r"), dq)
+
+
+def test_swarm_controller_against_model(slave):
+    s = slave("SwarmController").init()
+    dq, Xl, dXl = np.full(16, 0.1), np.array([5.0, 2.0, 4.0]), np.array([0.0, 0.1, 0.0])
+    s.set(q_r=Q_R, dq_r=dq, X_l_delayed=Xl, dX_l_delayed=dXl)
+    auto = AutonomousTasks(2, 1.0, np.array([[110, 40], [75, -2], [150, -5]], float), np.array([22.0, 8, 8]),
+                           np.array([16.0, 5, 5]), np.array([228.0, 39, 39]), 5.0, 3.0, 16.0)
+    law = SwarmLaw(10.0, 1.0, 1.0, 1.0, 1.0, np.full(32, 0.01), parse_tasks("mean_x mean_y variance", 2), 2, auto)
+    out = law.evaluate(Q_R, dq, Xl, dXl, np.zeros(32))
+    assert np.allclose(s.get("u_r"), out.u) and np.allclose(s.get("X_r"), [52.0, 19.0, 52.5])
+    assert s.get("d_robot_min")[0] == pytest.approx(8.0)
+    assert np.allclose(s.get("d_obstacle_min"), [np.hypot(110 - 64, 40 - 24), np.hypot(75 - 64, 16), np.hypot(150 - 64, 19)])
+
+
+INPUTS = {
+    "HumanOperator": {"X_l": [1, 2, 3], "dX_l": [0.1, 0, 0]},
+    "MasterArm": {"u_l": [0.5, -1, 2], "F_l": [1, 0.5, -0.5]},
+    "MasterController": {"q_l": [-0.2, 0.1, 0.2], "dq_l": [0.1, 0, -0.1], "X_r_delayed": [52, 19, 52.5]},
+    "DelayLine": {"u": [1, 2, 3, 4, 5, 6]},
+    "SwarmController": {"q_r": Q_R, "dq_r": 0.1, "X_l_delayed": [5, 2, 4]},
+    "SwarmPlant": {"u_r": 0.3},
+}
+
+
+@pytest.mark.parametrize("fmu_type", FMU_TYPES)
+def test_state_get_set_restores_everything(slave, fmu_type):
+    s = slave(fmu_type).init(**({"T": 0.02} if fmu_type == "DelayLine" else {}))
+    outputs = [v.name for v in s.md.modelVariables if v.causality == "output"]
+    vrs = [s.vr[n] for n in outputs]
+
+    def run(k):
+        values = []
+        for i in range(k):
+            s.set(**{b: np.asarray(v, float) * (1 + 0.1 * (s.t + i)) for b, v in INPUTS[fmu_type].items()})
+            s.step(0.01)
+            values.append(s.fmu.getReal(vrs))
+        return np.array(values)
+
+    run(3)
+    state, t = s.fmu.getFMUstate(), s.t
+    first = run(4)
+    s.fmu.setFMUstate(state)
+    s.t = t
+    assert np.array_equal(run(4), first)
+    serialized = s.fmu.serializeFMUstate(state)
+    s.fmu.setFMUstate(s.fmu.deSerializeFMUstate(serialized))
+    s.t = t
+    assert np.array_equal(run(4), first)
+    s.fmu.freeFMUstate(state)
+
+
+def test_two_delay_lines_and_all_fmus_in_one_process(slave, fmu_dir):
+    others = [slave(t, f"i_{t}").init(**INPUTS[t]) for t in FMU_TYPES if t != "DelayLine"]
+    a = slave("DelayLine", "delay_a").init(T=0.01)
+    b = slave("DelayLine", "delay_b").init(T=0.05)
+    for k in range(10):
+        for d, scale in ((a, 1.0), (b, -2.0)):
+            d.set(u=np.full(6, scale * k))
+            d.step(0.01)
+        for o in others:
+            o.step(0.01)
+    assert np.allclose(a.get("y"), 9.0) and np.allclose(b.get("y"), -2.0 * 5)
+
+
+@pytest.mark.parametrize("fmu_type,values,expected", [
+    ("DelayLine", {"T": -0.3}, "parameter T: must be >= 0"),
+    ("SwarmController", {"r_o[1]": 30.0}, "r_o[1]: must be < R_o[1]"),
+    ("SwarmController", {"tasks": "mean_x variance"}, "parameter tasks: must give m = 3"),
+    ("MasterArm", {"l1": float("nan")}, "parameter l1: must be finite"),
+    ("MasterController", {"k_p": 0.0}, "parameter k_p: must be > 0"),
+    ("HumanOperator", {"schedule": "5: 1, 2"}, "parameter schedule"),
+])
+def test_nonsense_parameters_are_refused_with_a_message(slave, fmu_type, values, expected):
+    s = slave(fmu_type)
+    for name, value in values.items():
+        if isinstance(value, str):
+            s.fmu.setString([s.vr[name]], [value])
+        else:
+            s.fmu.setReal([s.vr[name]], [value])
+    s.fmu.enterInitializationMode()
+    with pytest.raises(FMICallException):
+        s.fmu.exitInitializationMode()
+    assert any(expected in m for m in s.messages), s.messages
+
+
+def test_a_swarm_of_one_robot_is_refused(tmp_path, slave):
+    s = slave(build_fmu("SwarmController", tmp_path, {"robots": 1}))
+    s.fmu.enterInitializationMode()
+    with pytest.raises(FMICallException):
+        s.fmu.exitInitializationMode()
+    assert any("n >= 2" in m for m in s.messages)
+
+
+def test_an_exception_in_do_step_reaches_the_logger(slave):
+    s = slave("MasterArm").init()
+    s.set(u_l=1e308, F_l=1e308)
+    with pytest.raises(FMICallException) as err:
+        s.step(0.01)
+    assert err.value.status == 2  # fmi2Discard
+    assert any("inst: doStep at t=0: ValueError" in m for m in s.messages), s.messages
+
+
+def test_a_singular_pose_is_reported_not_nan(slave):
+    s = slave("MasterController").init()
+    s.set(q_l=[0.0, 0.0, -np.pi / 2])
+    with pytest.raises(FMICallException):
+        s.get("u_l")
+    assert any("singular" in m for m in s.messages)
+
+
+def test_unchanged_sources_are_not_rebuilt(fmu_dir):
+    path = build_fmu("DelayLine", fmu_dir)
+    before = Path(path).stat().st_mtime_ns
+    assert build_fmu("DelayLine", fmu_dir) == path and Path(path).stat().st_mtime_ns == before

@@ -1,0 +1,124 @@
+"""The master algorithm on small systems with known answers (test FMUs in tests/fmus)."""
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from hsi_cosim import scenario
+from hsi_cosim.errors import InputError
+from hsi_cosim.graph import AlgebraicLoopError, Connection, evaluation_order
+from hsi_cosim.master import CoSimulation, Experiment, InstanceSetup
+from hsi_cosim.observers import Recorder
+
+
+def feedback_system(test_fmus, a=2.0, algorithm="gauss-seidel", h=0.01, stop=1.0, x0=1.0, fail_at=1e300):
+    """x' = -a x as an integrator with a gain in its feedback loop."""
+    inst = [InstanceSetup("gain", str(test_fmus["hsi_test_gain"]), {"k": -a}),
+            InstanceSetup("integ", str(test_fmus["hsi_test_integrator"]), {"x0": x0, "fail_at": fail_at})]
+    conns = [Connection("integ", "y", "gain", "u"), Connection("gain", "y", "integ", "u")]
+    return CoSimulation(inst, conns, Experiment(0.0, stop, h, algorithm), observe=[("integ", "y"), ("gain", "y")])
+
+
+def run(sim, interval=None):
+    rec = Recorder([("integ", "y"), ("gain", "y")], interval or sim.experiment.step)
+    info = sim.run([rec])
+    t, v = rec.data()
+    return info, t, v
+
+
+def test_gauss_seidel_has_no_hidden_latency(test_fmus):
+    a, h = 2.0, 0.01
+    info, t, v = run(feedback_system(test_fmus, a, h=h))
+    k = np.arange(len(t))
+    assert info.error is None and info.steps == 100
+    assert np.allclose(v[:, 0], (1 - a * h) ** k, rtol=1e-12)  # explicit Euler: the gain sees x_k at t_k
+    assert np.allclose(v[:, 1], -a * v[:, 0])
+
+
+def test_jacobi_adds_one_step_per_feedthrough_hop(test_fmus):
+    a, h = 2.0, 0.01
+    info, t, v = run(feedback_system(test_fmus, a, "jacobi", h=h))
+    x = [1.0, 1.0 - a * h]
+    for _ in range(len(t) - 2):
+        x.append(x[-1] - a * h * x[-2])  # x_{k+1} = x_k - a h x_{k-1}
+    assert np.allclose(v[:, 0], x, rtol=1e-12)
+    assert np.allclose(v[1:, 1], -a * v[:-1, 0])  # the gain's output lags one step
+
+
+def test_order_follows_dependencies_not_declaration():
+    conns = [Connection("src", "y", "g3", "u"), Connection("g3", "y", "g2", "u"), Connection("g2", "y", "g1", "u")]
+    deps = {"g1": {"y": ["u"]}, "g2": {"y": ["u"]}, "g3": {"y": ["u"]}, "src": {"y": []}}
+    assert evaluation_order(["g1", "g2", "g3", "src"], conns, deps) == ["src", "g3", "g2", "g1"]
+
+
+def test_algebraic_loop_names_the_cycle():
+    conns = [Connection("g1", "y", "g2", "u"), Connection("g2", "y", "g1", "u")]
+    with pytest.raises(AlgebraicLoopError, match=r"g1.y -> g2.u -> g2.y -> g1.u -> g1.y"):
+        evaluation_order(["g1", "g2"], conns, {"g1": {"y": ["u"]}, "g2": {"y": ["u"]}})
+
+
+def test_failure_names_instance_and_time_and_keeps_results(test_fmus):
+    info, t, v = run(feedback_system(test_fmus, fail_at=0.5), interval=0.1)
+    assert info.partial
+    assert info.error.instance == "integ" and info.error.time == pytest.approx(0.5)
+    assert "deliberate failure at t = 0.5" in info.error.cause
+    assert t[-1] == pytest.approx(0.5) and len(t) == 6
+
+
+def test_non_finite_output_stops_the_run(test_fmus):
+    info, t, v = run(feedback_system(test_fmus, a=-50.0, x0=1e300, h=0.1, stop=10.0))
+    assert info.partial and "instance 'gain' failed at t = 0.9 s: non-finite output gain.y" in str(info.error)
+    assert np.all(np.isfinite(v))
+
+
+def write(tmp_path, content, name="s.json"):
+    path = tmp_path / name
+    path.write_text(json.dumps(content))
+    return path
+
+
+def small_scenario(test_fmus):
+    return {
+        "name": "feedback",
+        "instances": {"gain": {"fmu": str(test_fmus["hsi_test_gain"]), "parameters": {"k": -2.0}},
+                      "integ": {"fmu": str(test_fmus["hsi_test_integrator"])}},
+        "connections": [["integ.y", "gain.u"], ["gain.y", "integ.u"]],
+        "experiment": {"stop_time": 1.0, "step": 0.01, "output_interval": 0.1},
+        "record": ["integ.y"],
+    }
+
+
+def test_a_scenario_of_foreign_fmus_runs(test_fmus, tmp_path):
+    from hsi_cosim.run import simulate
+
+    sc = scenario.load(write(tmp_path, small_scenario(test_fmus)))
+    result = simulate(sc)
+    assert result.columns == ["integ.y"] and len(result.times) == 11
+    assert result.values[-1, 0] == pytest.approx(0.98**100)
+    assert "tracking_error_final" not in result.summary  # no human-swarm analysis for this system
+
+
+def test_an_algebraic_loop_in_a_scenario_is_bad_input(test_fmus, tmp_path):
+    bad = small_scenario(test_fmus)
+    bad["instances"]["gain2"] = {"fmu": str(test_fmus["hsi_test_gain"])}
+    bad["connections"] = [["gain.y", "gain2.u"], ["gain2.y", "gain.u"], ["integ.y", "gain.u"]]
+    with pytest.raises(InputError, match="connections.2: gain.u is already fed by gain2.y"):
+        scenario.load(write(tmp_path, bad))
+    bad["connections"] = bad["connections"][:2]
+    with pytest.raises(InputError, match="algebraic loop"):
+        scenario.load(write(tmp_path, bad))
+
+
+def test_results_csv_is_readable_by_fmpy(test_fmus, tmp_path):
+    from fmpy.util import read_csv
+
+    from hsi_cosim.cli import main
+
+    path = write(tmp_path, small_scenario(test_fmus))
+    assert main(["run", str(path), "--out", str(tmp_path / "out"), "--quiet"]) == 0
+    traj = read_csv(tmp_path / "out" / "results.csv")
+    assert traj.dtype.names == ("time", "integ.y") and len(traj) == 11
+    assert traj["integ.y"][-1] == pytest.approx(0.98**100, rel=1e-10)
+    summary = json.loads(Path(tmp_path / "out" / "summary.json").read_text())
+    assert summary["steps"] == 100 and not summary["partial"] and summary["real_time_factor"] > 0

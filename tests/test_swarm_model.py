@@ -1,0 +1,34 @@
+"""Swarm dynamics: regressor identity and the exact zero-order-hold integration."""
+import numpy as np
+
+from components import swarm
+from components.integrators import rk4_integrate
+
+
+def test_regressor_equals_dynamics():
+    rng = np.random.default_rng(2)
+    n, r = 5, 3
+    m, c = rng.uniform(1, 3, n), rng.uniform(0.5, 2, n)
+    th = swarm.theta_r(m, c, r)
+    xi, dxi = rng.normal(size=n * r), rng.normal(size=n * r)
+    expected = np.repeat(m, r) * dxi + np.repeat(c, r) * xi
+    assert np.allclose(swarm.Y_r(xi, dxi) @ th, expected)
+    assert np.allclose(swarm.Y_r_times(xi, dxi, th), expected)
+    s = rng.normal(size=n * r)
+    assert np.allclose(swarm.Y_r_transpose_times(xi, dxi, s), swarm.Y_r(xi, dxi).T @ s)
+
+
+def test_zero_order_hold_matches_fine_rk4():
+    rng = np.random.default_rng(3)
+    n, r, h = 4, 2, 0.05
+    m, c = np.array([2.0, 1.0, 3.0, 0.5]), np.array([1.0, 0.0, 2.0, 0.1])
+    q, dq, u = rng.normal(size=n * r), rng.normal(size=n * r), rng.normal(size=n * r)
+    mc, cc = np.repeat(m, r), np.repeat(c, r)
+
+    def rhs(t, x):
+        return np.concatenate([x[n * r:], swarm.acceleration(x[n * r:], u, mc, cc)])
+
+    ref = rk4_integrate(rhs, 0.0, np.concatenate([q, dq]), h, 1e-4)
+    q1, dq1 = swarm.ZohSwarm(m, c, r).step(q, dq, u, h)
+    assert np.allclose(q1, ref[: n * r], atol=1e-12)
+    assert np.allclose(dq1, ref[n * r:], atol=1e-12)
