@@ -112,7 +112,7 @@ def _build(script: Path, target: Path, info: dict, force: bool) -> Path:
     with tempfile.TemporaryDirectory(prefix="hsi_fmu_") as tmp:
         structure_file = Path(tmp) / f"{module}.structure.json"
         structure_file.write_text(json.dumps(info, indent=1))
-        partial = target.parent / f".partial_{target.name}"
+        partial = target.parent / f".partial_{os.getpid()}_{target.name}"  # concurrent builds do not collide
         # pythonfmu imports the script by module name from its folder; keep sys.path as it was.
         saved_path = list(sys.path)
         try:

@@ -173,10 +173,12 @@ class CoSimulation:
         library = FmuLibrary()
         wall0 = _time.perf_counter()
         t = exp.start_time
+        started: list[Observer] = []
         try:
             self.initialize(library)
             for obs in observers:
                 obs.on_start(self)
+                started.append(obs)
             insts = list(self.instances.values())
             h, t0, steps = exp.step, exp.start_time, exp.steps
             if exp.algorithm == "gauss-seidel":
@@ -213,6 +215,6 @@ class CoSimulation:
                 inst.close()
             library.cleanup()
             info.wall_time_s = _time.perf_counter() - wall0
-        for obs in observers:
+        for obs in started:
             obs.on_finish(self, info.error)
         return info

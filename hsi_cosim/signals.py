@@ -46,7 +46,8 @@ def expand(signal: Signal, vectors: dict[str, list[str]]) -> list[str]:
     if elements is None:
         if signal.variable in {e for names in vectors.values() for e in names}:
             return [signal.variable]
-        close = difflib.get_close_matches(signal.variable, list(vectors), n=3)
+        close = [v for v in vectors if v.startswith(signal.variable)][:3] or \
+            difflib.get_close_matches(signal.variable, list(vectors), n=3)
         hint = f"; did you mean {', '.join(close)}?" if close else ""
         raise ValueError(f"instance {signal.instance!r} has no variable {signal.variable!r}{hint}")
     if signal.first is None:

@@ -8,7 +8,7 @@ import pytest
 from fmpy import extract, read_model_description
 from fmpy.fmi2 import FMU2Slave
 
-from fmu_build import build_all, build_script
+from fmu_build import build_all, build_script, fmu_filename
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIOS = ROOT / "scenarios"
@@ -98,8 +98,8 @@ def slave(fmu_dir: Path):
 
     def make(path_or_name: str | Path, name: str = "inst") -> Slave:
         path = Path(path_or_name)
-        if not path.is_file():
-            path = next(fmu_dir.glob(f"{path_or_name}*.fmu"))
+        if not path.is_file():  # a type name: its default structure
+            path = fmu_dir / fmu_filename(str(path_or_name))
         s = Slave(path, name)
         made.append(s)
         return s

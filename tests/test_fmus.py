@@ -13,14 +13,14 @@ from components.controllers import MasterLaw, SwarmLaw
 from components.delay import DelayBuffer
 from components.fmus.hsi_swarm_controller import SwarmController
 from components.tasks import AutonomousTasks, parse_tasks
-from fmu_build import FMU_TYPES, build_fmu
+from fmu_build import FMU_TYPES, build_all, build_fmu
 
 Q_R = np.array([40, 14, 48, 14, 56, 14, 64, 14, 40, 24, 48, 24, 56, 24, 64, 24], float)
 PHYSICAL_BASES = {"X_l", "dX_l", "F_l", "q_l", "dq_l", "u_l", "q_r", "dq_r", "u_r", "u_e", "T", "K", "B", "m", "c"}
 
 
 def all_fmus(fmu_dir):
-    return sorted(fmu_dir.glob("*.fmu"))
+    return build_all(fmu_dir)  # the default structures (already built: returns the cached files)
 
 
 def test_every_fmu_validates(fmu_dir, tmp_path):
@@ -132,7 +132,8 @@ def test_swarm_controller_against_model(slave):
     out = law.evaluate(Q_R, dq, Xl, dXl, np.zeros(32))
     assert np.allclose(s.get("u_r"), out.u) and np.allclose(s.get("X_r"), [52.0, 19.0, 52.5])
     assert s.get("d_robot_min")[0] == pytest.approx(8.0)
-    assert np.allclose(s.get("d_obstacle_min"), [np.hypot(110 - 64, 40 - 24), np.hypot(75 - 64, 16), np.hypot(150 - 64, 19)])
+    nearest = [np.hypot(110 - 64, 40 - 24), np.hypot(75 - 64, 16), np.hypot(150 - 64, 19)]
+    assert np.allclose(s.get("d_obstacle_min"), nearest)
 
 
 INPUTS = {
