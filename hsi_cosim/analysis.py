@@ -103,7 +103,7 @@ def robot_positions(roles: HumanSwarmRoles, cols: list[str], values: np.ndarray)
 
 
 def summary_metrics(roles: HumanSwarmRoles, times: np.ndarray, cols: list[str], values: np.ndarray,
-                    extremes: Extremes, stop_time: float) -> dict:
+                    minima: np.ndarray, stop_time: float) -> dict:
     """The paper's figures of merit for summary.json."""
     err = tracking_error(roles, cols, values)
     out: dict = {"tracking_error_final": err[-1].tolist(), "tracking_error_final_time": float(times[-1])}
@@ -114,7 +114,7 @@ def summary_metrics(roles: HumanSwarmRoles, times: np.ndarray, cols: list[str], 
         if k >= 0 and abs(times[k] - t_end) < 1e-6 * max(1.0, t_end):
             at[f"{t_end:g}"] = err[k].tolist()
     out["tracking_error_at"] = at
-    mins = extremes.minimum
+    mins = minima
     n_o = len(roles.R_o)
     out["min_obstacle_distance"] = [
         {"centre": roles.centres[j].tolist(), "R_o": float(roles.R_o[j]), "r_o": float(roles.r_o[j]),

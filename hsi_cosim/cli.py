@@ -20,7 +20,7 @@ def _run(args: argparse.Namespace) -> int:
     sc = scenario.load(args.scenario, overrides, args.fmu_dir)
     scenario.check_initialization(sc)
     out = Path(args.out) if args.out else Path("results") / sc.name
-    result = simulate(sc, progress=not args.quiet)
+    result = simulate(sc, progress=not args.quiet, storage=args.storage)
     files = write_outputs(sc, result, out, plots=not args.no_plots)
     if not args.quiet:
         _print_summary(result.summary, files)
@@ -51,6 +51,54 @@ def _print_summary(s: dict, files: list[Path]) -> None:
     for k, v in rows:
         print(f"{k:<{width}}  {v}")
     print("wrote " + ", ".join(str(f) for f in files))
+
+
+def _reference(args: argparse.Namespace) -> int:
+    from hsi_cosim import scenario
+    from hsi_cosim.run import reference, write_outputs
+
+    sc = scenario.load(args.scenario, {"stop_time": args.stop_time}, args.fmu_dir)
+    out = Path(args.out) if args.out else Path("results") / f"{sc.name}_reference"
+    result = reference(sc, args.step)
+    files = write_outputs(sc, result, out, plots=not args.no_plots)
+    if not args.quiet:
+        _print_summary(result.summary, files)
+    if result.info.error:
+        print(f"hsi-cosim: reference failed: {result.info.error}; partial results in {out}", file=sys.stderr)
+        return 1
+    return 0
+
+
+def _convergence(args: argparse.Namespace) -> int:
+    from hsi_cosim import convergence, scenario
+
+    steps = [float(s) for s in args.steps.split(",")]
+    scenario.load(args.scenario, {"stop_time": args.stop_time}, args.fmu_dir)  # bad input fails here, first
+
+    def load(h: float):  # noqa: ANN202
+        return scenario.load(args.scenario, {"step": h, "stop_time": args.stop_time}, args.fmu_dir)
+
+    try:
+        rows, _ = convergence.study(load, steps, args.reference_step)
+    except ValueError as exc:
+        raise InputError(args.scenario, "experiment", str(exc)) from None
+    out = Path(args.out) if args.out else Path("results") / "convergence"
+    files = convergence.write(rows, out)
+    print(convergence.table(rows))
+    best = convergence.largest_accurate_step(rows)
+    print(f"largest step with max error below 0.5 % of every signal's range: {best if best else 'none'}")
+    print("wrote " + ", ".join(map(str, files)))
+    return 0
+
+
+def _sweep(args: argparse.Namespace) -> int:
+    from hsi_cosim.sweep import run_sweep
+
+    out = Path(args.out) if args.out else Path("results") / Path(args.sweep).stem
+    rows, meta = run_sweep(Path(args.sweep), out, args.scheduler, args.workers, args.fmu_dir, not args.quiet)
+    print(f"{meta['cases']} cases on {meta['workers']} workers in {meta['wall_time_s']:.1f} s: "
+          f"{meta['settled']} settled, {meta['failed']} failed; wrote {out}")
+    return 0
 
 
 def _validate(args: argparse.Namespace) -> int:
@@ -99,7 +147,30 @@ def parser() -> argparse.ArgumentParser:
     r.add_argument("--stop-time", type=float, help="stop time [s]")
     r.add_argument("--no-plots", action="store_true", help="skip the figures")
     r.add_argument("--quiet", action="store_true", help="no progress bar and no summary table")
+    r.add_argument("--storage", action="store_true", help="compute the storage function V(t) of eq. (14)")
     r.set_defaults(func=_run)
+    ref = sub.add_parser("reference", help="the same scenario as one monolithic delay ODE (no FMI), RK4")
+    ref.add_argument("scenario")
+    ref.add_argument("--out", help="output folder (default: results/<scenario name>_reference)")
+    ref.add_argument("--step", type=float, default=0.001, help="RK4 step [s] (default: %(default)s)")
+    ref.add_argument("--stop-time", type=float, help="stop time [s]")
+    ref.add_argument("--no-plots", action="store_true")
+    ref.add_argument("--quiet", action="store_true")
+    ref.set_defaults(func=_reference)
+    c = sub.add_parser("convergence", help="co-simulation error against the reference per communication step")
+    c.add_argument("scenario")
+    c.add_argument("--steps", default="0.02,0.01,0.005,0.002,0.001", help="communication steps [s]")
+    c.add_argument("--reference-step", type=float, default=0.001, help="RK4 step of the reference [s]")
+    c.add_argument("--stop-time", type=float, help="stop time [s]")
+    c.add_argument("--out", help="output folder (default: results/convergence)")
+    c.set_defaults(func=_convergence)
+    sw = sub.add_parser("sweep", help="a grid or list of runs on Dask")
+    sw.add_argument("sweep")
+    sw.add_argument("--scheduler", help="address of an existing Dask scheduler, e.g. tcp://host:8786")
+    sw.add_argument("--workers", type=int, help="local worker processes (default: the number of cores)")
+    sw.add_argument("--out", help="output folder (default: results/<sweep name>)")
+    sw.add_argument("--quiet", action="store_true")
+    sw.set_defaults(func=_sweep)
     v = sub.add_parser("validate", help="check a scenario and its FMUs without simulating")
     v.add_argument("scenario")
     v.set_defaults(func=_validate)

@@ -24,8 +24,9 @@ class RunResult:
     values: np.ndarray
 
 
-def simulate(sc: Scenario, progress: bool = False, extra_observers: list[Observer] = ()) -> RunResult:
-    """Run a scenario and compute its summary (no files)."""
+def simulate(sc: Scenario, progress: bool = False, extra_observers: list[Observer] = (),
+             storage: bool = False) -> RunResult:
+    """Run a scenario and compute its summary (no files); storage=True adds V and W of eq. (14)/(19)."""
     paths = {s.name: s.path for s in sc.instances}
     roles = analysis.HumanSwarmRoles.from_scenario(sc)
     record = list(sc.record)
@@ -35,12 +36,23 @@ def simulate(sc: Scenario, progress: bool = False, extra_observers: list[Observe
         extremes = analysis.Extremes(roles.minimum_signals(vectors(paths[roles.swarm_controller])))
     recorder = Recorder(record, sc.output_interval)
     observe = record + ([tuple(s.split(".", 1)) for s in extremes.signals] if extremes else [])
+    storage_obs = None
+    if storage:
+        from hsi_cosim.storage import StorageObserver
+
+        storage_obs = StorageObserver(sc)
+        observe += storage_obs.signals({n: vectors(p) for n, p in paths.items()})
+        extra_observers = [*extra_observers, storage_obs]
     sim = CoSimulation(sc.instances, sc.connections, sc.experiment, observe=observe)
     observers: list[Observer] = [recorder, *([extremes] if extremes else []), *extra_observers]
     if progress:
         observers.append(Progress())
     info = sim.run(observers)
     times, values = recorder.data()
+    columns = list(recorder.columns)
+    if storage_obs is not None and len(storage_obs.times) == len(times):
+        values = np.column_stack([values, storage_obs.V, storage_obs.W])
+        columns += ["storage.V", "storage.W"]
     exp = sc.experiment
     simulated = info.time - exp.start_time
     summary: dict[str, Any] = {
@@ -57,9 +69,14 @@ def simulate(sc: Scenario, progress: bool = False, extra_observers: list[Observe
         "error": str(info.error) if info.error else None,
     }
     if roles and len(times):
-        summary.update(analysis.summary_metrics(roles, times, recorder.columns, values, extremes, exp.stop_time))
+        summary.update(analysis.summary_metrics(roles, times, columns, values, extremes.minimum, exp.stop_time))
         summary["paper_checks"] = analysis.paper_checks(summary)
-    return RunResult(info, summary, times, recorder.columns, values)
+    if storage_obs is not None and storage_obs.V:
+        V0, rise = storage_obs.V[0], storage_obs.max_rise
+        summary["storage"] = {"V_initial": V0, "V_final": storage_obs.V[-1], "W_final": storage_obs.W[-1],
+                              "max_rise_V": rise["V"], "max_rise_W": rise["W"],
+                              "max_rise_V_relative": rise["V"] / V0, "max_rise_W_relative": rise["W"] / V0}
+    return RunResult(info, summary, times, columns, values)
 
 
 def write_outputs(sc: Scenario, result: RunResult, out: Path, plots: bool = True) -> list[Path]:
@@ -74,3 +91,28 @@ def write_outputs(sc: Scenario, result: RunResult, out: Path, plots: bool = True
 
         files += paper_figures(roles, result.times, result.columns, result.values, out)
     return files
+
+
+def reference(sc: Scenario, h: float) -> RunResult:
+    """The monolithic reference of a human-swarm scenario, with the same columns and summary as simulate()."""
+    from hsi_cosim.reference import available, simulate_reference
+
+    paths = {s.name: s.path for s in sc.instances}
+    roles = analysis.HumanSwarmRoles.from_scenario(sc)
+    vecs = {n: vectors(p) for n, p in paths.items()}
+    record = list(sc.record) + [s for s in roles.recorded(vecs) if s not in sc.record]
+    columns = available(sc, [f"{i}.{v}" for i, v in record])
+    minimum = roles.minimum_signals(vecs[roles.swarm_controller])
+    info, times, values, minima = simulate_reference(sc, h, columns, sc.output_interval, minimum)
+    exp = sc.experiment
+    summary: dict[str, Any] = {
+        "scenario": sc.name, "algorithm": "monolithic RK4", "reference_step_s": h, "start_time": exp.start_time,
+        "stop_time": exp.stop_time, "time_reached": info.time, "steps": info.steps,
+        "wall_time_s": info.wall_time_s, "real_time_factor": (info.time - exp.start_time) / info.wall_time_s,
+        "partial": info.partial, "error": str(info.error) if info.error else None,
+        "communication_step_s": None,
+    }
+    if len(times):
+        summary.update(analysis.summary_metrics(roles, times, columns, values, minima, exp.stop_time))
+        summary["paper_checks"] = analysis.paper_checks(summary)
+    return RunResult(info, summary, times, columns, values)

@@ -1,0 +1,117 @@
+"""Convergence of the co-simulation to the monolithic reference as the communication step shrinks.
+
+For each step h the scenario is co-simulated, and compared with one reference
+run at the recorded points (the output interval, which every step divides):
+RMS and maximum difference of each component of X_l and X_r over the run,
+relative to the component's range, and the observed order
+log(e_i / e_(i+1)) / log(h_i / h_(i+1)) between successive steps.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from hsi_cosim.run import RunResult, reference, simulate
+from hsi_cosim.scenario import Scenario
+
+
+@dataclass
+class Row:
+    step: float
+    signal: str
+    rms: float
+    max: float
+    range: float
+    order: float | None
+    wall_time_s: float
+
+    @property
+    def relative_max(self) -> float:
+        return self.max / self.range if self.range > 0 else math.inf
+
+
+def compared_columns(result: RunResult, roles: dict[str, str]) -> list[str]:
+    prefixes = (f"{roles['master_arm']}.X_l[", f"{roles['swarm_controller']}.X_r[")
+    return [c for c in result.columns if c.startswith(prefixes)]
+
+
+def differences(run: RunResult, ref: RunResult, columns: list[str]) -> np.ndarray:
+    """run - ref at the run's recorded times (which the reference also recorded)."""
+    keep = np.isin(np.round(ref.times, 9), np.round(run.times, 9))
+    a = run.values[:, [run.columns.index(c) for c in columns]]
+    b = ref.values[keep][:, [ref.columns.index(c) for c in columns]]
+    n = min(len(a), len(b))
+    return a[:n] - b[:n]
+
+
+def study(load: callable, steps: list[float], reference_step: float) -> tuple[list[Row], RunResult]:
+    """Co-simulate at each step (``load(step)`` returns the Scenario) and compare with one reference."""
+    steps = sorted(steps, reverse=True)
+    base: Scenario = load(steps[-1])
+    ref = reference(base, reference_step)
+    rows: list[Row] = []
+    previous: dict[str, tuple[float, float]] = {}
+    for h in steps:
+        run = simulate(load(h))
+        columns = compared_columns(run, base.analysis)
+        d = differences(run, ref, columns)
+        span = ref.values[:, [ref.columns.index(c) for c in columns]]
+        for j, c in enumerate(columns):
+            rms, mx = float(np.sqrt(np.mean(d[:, j] ** 2))), float(np.max(np.abs(d[:, j])))
+            order = None
+            if c in previous and rms > 0 and previous[c][1] > 0:
+                order = math.log(previous[c][1] / rms) / math.log(previous[c][0] / h)
+            previous[c] = (h, rms)
+            rows.append(Row(h, c, rms, mx, float(np.ptp(span[:, j])), order, run.summary["wall_time_s"]))
+    return rows, ref
+
+
+def largest_accurate_step(rows: list[Row], tolerance: float = 0.005) -> float | None:
+    """The largest step whose maximum error stays below tolerance x range for every signal."""
+    ok = [h for h in sorted({r.step for r in rows}, reverse=True)
+          if all(r.relative_max < tolerance for r in rows if r.step == h)]
+    return ok[0] if ok else None
+
+
+def table(rows: list[Row]) -> str:
+    lines = [f"{'step [s]':>9} {'signal':<22} {'RMS':>10} {'max':>10} {'max/range':>10} {'order':>6} {'wall [s]':>9}"]
+    for r in rows:
+        order = f"{r.order:6.2f}" if r.order is not None else "     -"
+        lines.append(f"{r.step:9.4g} {r.signal:<22} {r.rms:10.3e} {r.max:10.3e} {r.relative_max:10.2e} {order} "
+                     f"{r.wall_time_s:9.1f}")
+    return "\n".join(lines)
+
+
+def write(rows: list[Row], out: Path) -> list[Path]:
+    """convergence.csv and convergence.png (log-log RMS error against step, per signal)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    out.mkdir(parents=True, exist_ok=True)
+    csv = out / "convergence.csv"
+    with open(csv, "w") as f:
+        f.write("step_s,signal,rms,max,range,relative_max,order,wall_time_s\n")
+        for r in rows:
+            f.write(f"{r.step:.6g},{r.signal},{r.rms:.6e},{r.max:.6e},{r.range:.6e},{r.relative_max:.6e},"
+                    f"{'' if r.order is None else f'{r.order:.4f}'},{r.wall_time_s:.3f}\n")
+    fig, ax = plt.subplots(figsize=(7, 5))
+    for signal in dict.fromkeys(r.signal for r in rows):
+        pts = sorted((r.step, r.rms) for r in rows if r.signal == signal)
+        h, e = np.array(pts).T
+        slope = np.polyfit(np.log(h), np.log(e), 1)[0] if len(h) > 1 and np.all(e > 0) else float("nan")
+        ax.loglog(h, e, "o-", label=f"{signal} (order {slope:.2f})")
+    ax.set_xlabel("communication step [s]")
+    ax.set_ylabel("RMS difference to the monolithic reference")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=7)
+    ax.set_title("Co-simulation convergence")
+    fig.tight_layout()
+    png = out / "convergence.png"
+    fig.savefig(png, dpi=110)
+    plt.close(fig)
+    return [csv, png]

@@ -1,0 +1,141 @@
+"""The storage functional V(t) of eq. (14), and W(t) = V(t) - alpha int_0^t F_l^T p_l of eq. (19).
+
+    V = alpha/2 (s_l^T M_l s_l + Theta~_l^T Gamma_l^-1 Theta~_l + k_t k_d e_l^T e_l)
+      + 1/(2 alpha) (s_r^T M_r s_r + Theta~_r^T Gamma_r^-1 Theta~_r + k_t k_d e_r^T e_r)
+      + alpha k_d/2 int_{t-T_l}^t |dX_l|^2 + k_d/(2 alpha) int_{t-T_r}^t |dX_r|^2
+
+with Theta~ = Theta_hat - Theta (the true parameters, which the simulation
+knows). Theorem 3.1: with F_l = F_r = 0, V is non-increasing. Corollary 3.2:
+with a passive human, W (V plus the supplied energy, constants dropped) is
+non-increasing. The integrals use the trapezoidal rule on the communication
+points; before t0 |dX|^2 keeps its initial value (the constant history).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from components import phantom_omni as omni
+from components import swarm
+from hsi_cosim.errors import InputError, SimulationError
+from hsi_cosim.master import CoSimulation
+from hsi_cosim.scenario import Scenario
+
+SIGNALS = {  # role -> variables read every step
+    "master_arm": ("q_l", "dX_l"),
+    "master_controller": ("s_l", "e_l", "p_l", "Theta_hat_l"),
+    "swarm_controller": ("s_r", "e_r", "dX_r", "Theta_hat_r"),
+    "human": ("F_l",),
+}
+
+
+@dataclass
+class StorageParameters:
+    alpha: float
+    k_t: float
+    k_d: float
+    Gamma_l: np.ndarray
+    Gamma_r: np.ndarray
+    theta_l: np.ndarray
+    theta_r: np.ndarray
+    m_coord: np.ndarray
+    T_l: float
+    T_r: float
+
+    @classmethod
+    def from_scenario(cls, sc: Scenario) -> StorageParameters:
+        from hsi_cosim.reference import ReferenceSystem
+
+        ref = ReferenceSystem.from_scenario(sc)
+        ml, sl = ref.master, ref.swarm_law
+        if (ml.alpha, ml.k_t, ml.k_d) != (sl.alpha, sl.k_t, sl.k_d):
+            raise InputError(sc.source, "instances", "eq. (14) needs the same alpha, k_t and k_d on both sides")
+        m_coord = np.repeat(ref.m, ref.r)
+        return cls(ml.alpha, ml.k_t, ml.k_d, ml.Gamma, sl.Gamma, ref.th_l,
+                   swarm.theta_r(ref.m, ref.c, ref.r), m_coord, ref.T_l, ref.T_r)
+
+    def point_terms(self, q_l, s_l, e_l, th_l, s_r, e_r, th_r) -> float:  # noqa: ANN001
+        """The terms of (14) that depend on the present only."""
+        a, kk = self.alpha, self.k_t * self.k_d
+        tl, tr = th_l - self.theta_l, th_r - self.theta_r
+        master = s_l @ omni.M_l(q_l, self.theta_l) @ s_l + tl @ (tl / self.Gamma_l) + kk * e_l @ e_l
+        remote = s_r @ (self.m_coord * s_r) + tr @ (tr / self.Gamma_r) + kk * e_r @ e_r
+        return 0.5 * a * master + 0.5 / a * remote
+
+
+class WindowIntegral:
+    """int_{t-T}^t g from samples g(t_k) (trapezoidal), with g constant before the first sample."""
+
+    def __init__(self, T: float) -> None:
+        self.T, self.t, self.cum = T, [], []
+
+    def add(self, t: float, g: float) -> float:
+        if not self.t:
+            self.g0, self.t, self.cum = g, [t], [0.0]
+        else:
+            self.cum.append(self.cum[-1] + 0.5 * (t - self.t[-1]) * (g + self._g))
+            self.t.append(t)
+        self._g = g
+        return self.cum[-1] - self._cumulative(t - self.T)
+
+    def _cumulative(self, tau: float) -> float:
+        if tau <= self.t[0]:
+            return self.g0 * (tau - self.t[0])
+        return float(np.interp(tau, self.t, self.cum))
+
+
+class StorageObserver:
+    """Computes V and W at every communication step; keeps them at the output interval."""
+
+    def __init__(self, sc: Scenario) -> None:
+        self.p = StorageParameters.from_scenario(sc)
+        self.roles = sc.analysis
+        self.interval = sc.output_interval
+        self.times: list[float] = []
+        self.V: list[float] = []
+        self.W: list[float] = []
+
+    def signals(self, vectors: dict[str, dict[str, list[str]]]) -> list[tuple[str, str]]:
+        out = []
+        for role, names in SIGNALS.items():
+            inst = self.roles[role]
+            out += [(inst, e) for name in names for e in vectors[inst][name]]
+        return out
+
+    def on_start(self, sim: CoSimulation) -> None:
+        def idx(role: str, name: str) -> np.ndarray:
+            inst = self.roles[role]
+            return np.array([i for k, i in sim.index.items() if k.startswith(f"{inst}.{name}[")], dtype=np.intp)
+
+        self.idx = {name: idx(role, name) for role, names in SIGNALS.items() for name in names}
+        self.win_l, self.win_r = WindowIntegral(self.p.T_l), WindowIntegral(self.p.T_r)
+        self.supplied, self._last = 0.0, None
+        self.max_rise = {"V": 0.0, "W": 0.0}  # largest rise between two communication points
+        self._prev: tuple[float, float] | None = None
+        self._every = max(1, int(round(self.interval / sim.experiment.step)))
+        self._k = 0
+
+    def on_step(self, t: float, y: np.ndarray) -> None:
+        g = {name: y[i] for name, i in self.idx.items()}
+        p = self.p
+        V = p.point_terms(g["q_l"], g["s_l"], g["e_l"], g["Theta_hat_l"], g["s_r"], g["e_r"], g["Theta_hat_r"])
+        V += p.alpha * p.k_d / 2 * self.win_l.add(t, float(g["dX_l"] @ g["dX_l"]))
+        V += p.k_d / (2 * p.alpha) * self.win_r.add(t, float(g["dX_r"] @ g["dX_r"]))
+        power = float(g["F_l"] @ g["p_l"])
+        if self._last is not None:
+            self.supplied += 0.5 * (t - self._last[0]) * (power + self._last[1])
+        self._last = (t, power)
+        W = V - p.alpha * self.supplied
+        if self._prev is not None:
+            self.max_rise["V"] = max(self.max_rise["V"], V - self._prev[0])
+            self.max_rise["W"] = max(self.max_rise["W"], W - self._prev[1])
+        self._prev = (V, W)
+        if self._k % self._every == 0:
+            self.times.append(t)
+            self.V.append(V)
+            self.W.append(W)
+        self._k += 1
+
+    def on_finish(self, sim: CoSimulation, error: SimulationError | None) -> None:
+        pass

@@ -1,0 +1,100 @@
+"""Monolithic reference, convergence, the storage functional (14)/(19), and Dask sweeps."""
+import csv
+import json
+
+import numpy as np
+import pytest
+
+from conftest import SCENARIOS
+from hsi_cosim import convergence, scenario
+from hsi_cosim.cli import main
+from hsi_cosim.reference import History
+from hsi_cosim.run import reference, simulate
+
+TRUE_THETA = {"master_ctrl": {"Theta_hat_l_0": [0.7, 421.675, 93.85, 187.5, 422.275, 93.85, 0.0, 0.0]},
+              "swarm_ctrl": {"Theta_hat_r_0": [2.0] * 16 + [1.0] * 16}}
+
+
+def paper(fmu_dir, name="paper.json", changes=None, **experiment):
+    raw = json.loads((SCENARIOS / name).read_text())
+    raw["experiment"].update(experiment)
+    for inst, params in (changes or {}).items():
+        raw["instances"][inst]["parameters"].update(params)
+    return scenario.from_dict(raw, str(SCENARIOS / name), SCENARIOS, None, fmu_dir)
+
+
+def test_history_hermite_interpolation_is_exact_for_cubics():
+    f = lambda t: np.array([t**3 - 2 * t, 1.0, t * t])  # noqa: E731
+    df = lambda t: np.array([3 * t * t - 2, 0.0, 2 * t])  # noqa: E731
+    h = History(0.0, f(0.0), df(0.0))
+    for k in range(1, 5):
+        h.append(0.1 * k, f(0.1 * k), df(0.1 * k))
+    X, dX = h.at(0.237, 0.1)
+    assert np.allclose(X, f(0.237), atol=1e-12)
+    assert np.allclose(h.at(-1.0, 0.1)[0], f(0.0))  # constant history before t0
+
+
+@pytest.mark.parametrize("name", ["paper.json", "no_delay.json"])
+def test_reference_agrees_with_the_cosimulation(fmu_dir, name):
+    sc = paper(fmu_dir, name, stop_time=2.0, step=0.002, output_interval=0.01)
+    ref, run = reference(sc, 0.001), simulate(sc)
+    assert ref.info.error is None and ref.columns == [c for c in ref.columns if c in run.columns]
+    cols = [c for c in ref.columns if ".X_l[" in c or ".X_r[" in c]
+    d = convergence.differences(run, ref, cols)
+    assert d.shape == (201, 6)
+    assert np.max(np.abs(d)) < 0.02  # vs signals of size 1..50
+
+
+def test_error_shrinks_at_first_order(fmu_dir):
+    rows, _ = convergence.study(lambda h: paper(fmu_dir, stop_time=3.0, step=h, output_interval=0.02),
+                                [0.02, 0.01, 0.005], 0.0025)
+    by_signal: dict[str, list] = {}
+    for r in rows:
+        by_signal.setdefault(r.signal, []).append(r)
+    assert len(by_signal) == 6
+    for signal, rs in by_signal.items():
+        errors = [r.rms for r in sorted(rs, key=lambda r: -r.step)]
+        assert errors[0] > errors[1] > errors[2], signal
+        orders = [r.order for r in rs if r.order is not None]
+        assert all(0.8 < o < 1.3 for o in orders), (signal, orders)  # ZOH coupling: first order
+
+
+def test_storage_function_is_non_increasing_in_free_motion(fmu_dir):
+    """Theorem 3.1: F_l = F_r = 0 (free motion before 20 s) gives dV/dt <= 0."""
+    sc = paper(fmu_dir, changes=TRUE_THETA, stop_time=20.0, step=0.01)
+    r = simulate(sc, storage=True)
+    st = r.summary["storage"]
+    V = r.values[:, r.columns.index("storage.V")]
+    assert V[0] > 5 * V[-1] > 0  # V decays from the initial mismatch
+    assert st["max_rise_V"] <= 1e-9 * st["V_initial"]
+
+
+def test_storage_with_the_passive_human_follows_eq19(fmu_dir):
+    """Corollary 3.2: with the human spring-damper, W = V - alpha int F_l^T p_l is non-increasing."""
+    sc = paper(fmu_dir, changes=TRUE_THETA, stop_time=30.0, step=0.01)
+    r = simulate(sc, storage=True)
+    st = r.summary["storage"]
+    assert st["max_rise_V"] > 0.01  # the human supplies energy after 20 s ...
+    # ... and W accounts for it: what is left is the O(h^2) quadrature error of the supplied energy.
+    assert st["max_rise_W"] <= 0.01 * st["max_rise_V"]
+
+
+def test_sweep_on_a_local_cluster(tmp_path, fmu_dir):
+    sweep = tmp_path / "small.json"
+    sweep.write_text(json.dumps({
+        "name": "small", "base": str(SCENARIOS / "paper.json"), "set": {"experiment.stop_time": 1.0},
+        "grid": {"delay_l2r.T": [0.1, 0.3], "delay_r2l.T": [0.2, -1.0]}}))
+    out = tmp_path / "out"
+    code = main(["--fmu-dir", str(fmu_dir), "sweep", str(sweep), "--workers", "2", "--out", str(out), "--quiet"])
+    assert code == 2  # T = -1 is bad input, found before anything runs
+    sweep.write_text(sweep.read_text().replace("-1.0", "0.5"))
+    assert main(["--fmu-dir", str(fmu_dir), "sweep", str(sweep), "--workers", "2", "--out", str(out),
+                 "--quiet"]) == 0
+    rows = list(csv.DictReader(open(out / "sweep.csv")))
+    assert [(r["delay_l2r.T"], r["delay_r2l.T"]) for r in rows] == [("0.1", "0.2"), ("0.1", "0.5"),
+                                                                   ("0.3", "0.2"), ("0.3", "0.5")]
+    assert all(r["error"] == "" and float(r["time_reached"]) == 1.0 for r in rows)
+    assert len({r["final_tracking_error"] for r in rows}) == 4  # the delays change the runs
+    meta = json.loads((out / "sweep.json").read_text())
+    assert meta["workers"] == 2 and meta["cases"] == 4
+    assert (out / "sweep_heatmap.png").stat().st_size > 5000
