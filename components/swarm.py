@@ -13,6 +13,11 @@ import numpy as np
 from scipy.linalg import expm
 
 
+def default_grid(n: int, r: int) -> np.ndarray:
+    """The paper scenario's start: robots at rest on rows of 4, 8 apart in x from 40, 10 apart in y from 14 (rn)."""
+    return np.array([[40.0 + 8.0 * (i % 4), 14.0 + 10.0 * (i // 4)] + [0.0] * (r - 2) for i in range(n)]).ravel()
+
+
 def coordinate_values(per_robot: np.ndarray, r: int) -> np.ndarray:
     """Repeat one value per robot for each of its r coordinates (length rn)."""
     return np.repeat(np.asarray(per_robot, dtype=float), r)

@@ -101,6 +101,16 @@ def _sweep(args: argparse.Namespace) -> int:
     return 0
 
 
+def _export(args: argparse.Namespace) -> int:
+    from hsi_cosim import scenario, ssp
+
+    sc = scenario.load(args.scenario, {"algorithm": args.algorithm}, args.fmu_dir)
+    target = ssp.export(sc, Path(args.output), args.format)
+    print(f"wrote {target} ({args.format}: {len(sc.instances)} FMUs, {len(sc.connections)} connections, "
+          f"step {sc.experiment.step:g} s)")
+    return 0
+
+
 def _validate(args: argparse.Namespace) -> int:
     from hsi_cosim import scenario
 
@@ -130,7 +140,7 @@ def _build(args: argparse.Namespace) -> int:
 def _info(args: argparse.Namespace) -> int:
     from hsi_cosim.info import describe
 
-    print(describe(args.fmu, args.fmu_dir))
+    print(describe(args.fmu, args.fmu_dir, markdown=args.markdown))
     return 0
 
 
@@ -180,7 +190,14 @@ def parser() -> argparse.ArgumentParser:
     b.set_defaults(func=_build)
     i = sub.add_parser("info", help="variables of an FMU (a .fmu file or a built-in type)")
     i.add_argument("fmu")
+    i.add_argument("--markdown", action="store_true", help="a Markdown table")
     i.set_defaults(func=_info)
+    e = sub.add_parser("export-ssp", help="export a scenario as an SSP archive or an OSP folder")
+    e.add_argument("scenario")
+    e.add_argument("-o", "--output", required=True, help="the .ssp file (or, for osp, the folder) to write")
+    e.add_argument("--format", choices=["ssp", "osp"], default="ssp")
+    e.add_argument("--algorithm", choices=["gauss-seidel", "jacobi"], help="override the scenario's algorithm")
+    e.set_defaults(func=_export)
     return p
 
 

@@ -77,8 +77,13 @@ def _schema_error(source: str, error: jsonschema.ValidationError) -> InputError:
 
 
 def load(path: str | Path, overrides: dict[str, Any] | None = None, fmu_dir: str | Path | None = None) -> Scenario:
-    """Read, validate and resolve a scenario file; raises InputError."""
+    """Read, validate and resolve a scenario file (JSON, or an SSP archive or folder); raises InputError."""
     source = str(path)
+    if str(path).endswith(".ssp") or (Path(path).is_dir() and (Path(path) / "SystemStructure.ssd").is_file()):
+        from hsi_cosim import ssp
+
+        raw, base = ssp.load(path)
+        return from_dict(raw, source, base, overrides, fmu_dir)
     try:
         raw = json.loads(Path(path).read_text())
     except FileNotFoundError:

@@ -6,6 +6,7 @@ import numpy as np
 from components.controllers import SwarmLaw
 from components.fmus.slave_base import HsiSlave as Fmi2Slave  # the pythonfmu loader finds "class X(Fmi2Slave):"
 from components.fmus.slave_base import ParameterError, Var, positive, require, robot_labels
+from components.swarm import default_grid
 from components.tasks import AutonomousTasks, distances, parse_tasks
 
 M_TASKS = 3  # m: the master arm has 3 DOF
@@ -43,7 +44,7 @@ class SwarmController(Fmi2Slave):
             Var("robots", "local", "Number of robots n (structural)", type="Integer", start=n),
             Var("dims", "local", "Coordinates per robot r (structural)", type="Integer", start=r),
             Var("obstacles", "local", "Number of obstacles (structural)", type="Integer", start=n_o),
-            Var("q_r", "input", "Robot positions q_r", "m", rn, labels=lab),
+            Var("q_r", "input", "Robot positions q_r", "m", rn, labels=lab, start=default_grid(n, r)),
             Var("dq_r", "input", "Robot velocities dq_r", "m/s", rn, labels=lab),
             Var("X_l_delayed", "input", "Master end-effector received, X_l(t - T_l)", "m", M_TASKS),
             Var("dX_l_delayed", "input", "Master end-effector velocity received, dX_l(t - T_l)", "m/s", M_TASKS),

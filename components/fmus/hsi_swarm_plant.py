@@ -25,7 +25,6 @@ class SwarmPlant(Fmi2Slave):
         n, r = structure["robots"], structure["dims"]
         rn, lab = n * r, robot_labels(n, r)
         robots = tuple(f"robot {i + 1}" for i in range(n))
-        grid = np.array([[40.0 + 8.0 * (i % 4), 14.0 + 10.0 * (i // 4)] + [0.0] * (r - 2) for i in range(n)])
         return [
             Var("robots", "local", "Number of robots n (structural)", type="Integer", start=n),
             Var("dims", "local", "Coordinates per robot r (structural)", type="Integer", start=r),
@@ -37,7 +36,7 @@ class SwarmPlant(Fmi2Slave):
                 size=2 * rn),
             Var("m", "parameter", "Mass of each robot", "kg", n, start=2.0, labels=robots),
             Var("c", "parameter", "Damping of each robot", "kg/s", n, start=1.0, min=0.0, labels=robots),
-            Var("q_r_0", "parameter", "Initial positions q_r(0)", "m", rn, start=grid.ravel(), labels=lab),
+            Var("q_r_0", "parameter", "Initial positions q_r(0)", "m", rn, start=swarm.default_grid(n, r), labels=lab),
             Var("dq_r_0", "parameter", "Initial velocities dq_r(0)", "m/s", rn, start=0.0, labels=lab),
         ]
 

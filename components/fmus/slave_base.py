@@ -15,7 +15,10 @@ adaptive estimates are included; it serializes with pickle.
 Errors: a parameter that makes no sense raises :class:`ParameterError` when the
 FMU initializes; an exception inside doStep is logged with its text (category
 logStatusError) and doStep returns fmi2Discard; an exception inside getReal
-(e.g. a singular Jacobian) propagates, and pythonfmu reports its text as fmi2Fatal.
+(e.g. a singular Jacobian) propagates, and pythonfmu reports its text as
+fmi2Fatal -- except in Initialization Mode, where a host may read outputs before
+it has set consistent inputs: there the failure is logged as a warning and the
+outputs are left as they are.
 """
 from __future__ import annotations
 
@@ -170,6 +173,7 @@ class HsiSlave(_PythonFmuSlave):
         self._inputs = {v.name for v in self._vars if v.causality == "input"}
         self._parameters = {v.name for v in self._vars if v.causality == "parameter"}
         self.time = 0.0
+        self._initializing = False
         self._configured = False
         self._stale = True
         self._plans: dict[tuple[int, ...], list[tuple[str, Any, int]]] = {}
@@ -304,7 +308,11 @@ class HsiSlave(_PythonFmuSlave):
         self._stale = True
 
     @fmi_call
+    def enter_initialization_mode(self) -> None:
+        self._initializing = True
+
     def exit_initialization_mode(self) -> None:
+        self._initializing = False
         self._ensure_configured()
         self.start()
         self._stale = True
@@ -338,8 +346,19 @@ class HsiSlave(_PythonFmuSlave):
 
     def _refresh(self) -> None:
         if self._stale:
-            self._ensure_configured()
-            self.compute_outputs()
+            if self._initializing:
+                # A host may read outputs in Initialization Mode before it has set consistent inputs
+                # (libcosim does): report, keep the outputs as they are, and recompute once inputs change.
+                try:
+                    self._ensure_configured()
+                    self.compute_outputs()
+                except Exception as exc:  # noqa: BLE001 - not an error yet; doStep will raise if it persists
+                    self.log(f"{self.instance_name}: outputs not computable from the present inputs in "
+                             f"Initialization Mode ({type(exc).__name__}: {exc}); left unchanged", Fmi2Status.warning)
+                    return
+            else:
+                self._ensure_configured()
+                self.compute_outputs()
             self._stale = False
 
     def _plan(self, vrs: list[int], kind: str) -> list[tuple[str, Any, int]]:

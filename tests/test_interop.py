@@ -1,0 +1,116 @@
+"""The system in other FMI tools: SSP/OSP export, libcosim, FMPy's simulate_ssp, and SSP as a scenario."""
+import json
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+from fmpy.ssp.ssd import read_ssd
+
+from conftest import SCENARIOS
+from hsi_cosim import scenario, ssp
+from hsi_cosim.cli import main
+from hsi_cosim.errors import InputError
+from hsi_cosim.run import simulate
+
+STOP, STEP = 2.0, 0.005
+SIGNALS = [("master_arm", f"X_l[{i}]") for i in (1, 2, 3)] + [("swarm_ctrl", f"X_r[{i}]") for i in (1, 2, 3)]
+
+
+def jacobi_paper(fmu_dir):
+    sc = scenario.load(SCENARIOS / "paper.json", {"algorithm": "jacobi", "stop_time": STOP}, fmu_dir)
+    sc.output_interval = STEP
+    return sc
+
+
+@pytest.fixture(scope="module")
+def ours(fmu_dir):
+    r = simulate(jacobi_paper(fmu_dir))
+    return r.values[:, [r.columns.index(f"{i}.{v}") for i, v in SIGNALS]]
+
+
+def run_libcosim(execution, steps):
+    from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
+    from libcosimpy.CosimObserver import CosimObserver
+
+    log_output_level(CosimLogLevel.WARNING)
+    observer = CosimObserver.create_last_value()
+    execution.add_observer(observer)
+    index = {info.name.decode(): info.index for info in execution.slave_infos()}
+    refs = {}
+    for inst in {i for i, _ in SIGNALS}:
+        refs[inst] = {v.name.decode(): v.reference for v in execution.slave_variables(index[inst])}
+    rows = []
+    for _ in range(steps):
+        execution.step()
+        rows.append([observer.last_real_values(index[i], [refs[i][v]])[0] for i, v in SIGNALS])
+    return np.array(rows)
+
+
+def test_ssp_export_is_valid_ssp_1_0(fmu_dir, tmp_path):
+    path = ssp.export(jacobi_paper(fmu_dir), tmp_path / "paper.ssp")
+    ssd = read_ssd(str(path))  # validates against the SSP 1.0 schema shipped with FMPy
+    assert {e.name for e in ssd.system.elements} == {"human", "master_arm", "master_ctrl", "delay_l2r",
+                                                      "delay_r2l", "swarm_ctrl", "swarm"}
+    names = zipfile.ZipFile(path).namelist()
+    assert "SystemStructure.ssd" in names and sum(n.startswith("resources/") for n in names) == 6  # the delay lines share one
+    text = zipfile.ZipFile(path).read("SystemStructure.ssd").decode()
+    assert "<ssd:System " in text and "ssv:ParameterSet" in text and 'baseStepSize="0.005"' in text
+
+
+@pytest.mark.parametrize("fmt", ["ssp", "osp"])
+def test_libcosim_runs_the_export_and_agrees_with_our_jacobi_run(fmu_dir, tmp_path, ours, fmt):
+    from libcosimpy.CosimExecution import CosimExecution
+
+    sc = jacobi_paper(fmu_dir)
+    if fmt == "ssp":
+        archive = ssp.export(sc, tmp_path / "paper.ssp")
+        folder = tmp_path / "unpacked"
+        zipfile.ZipFile(archive).extractall(folder)
+        execution = CosimExecution.from_ssp_file(str(folder), int(round(STEP * 1e9)))
+    else:
+        folder = ssp.export(sc, tmp_path / "paper_osp", "osp")
+        execution = CosimExecution.from_osp_config_file(str(folder / "OspSystemStructure.xml"))
+    theirs = run_libcosim(execution, int(round(STOP / STEP)))
+    # Both are Jacobi: libcosim's row k is after step k + 1, ours[k + 1].
+    assert np.max(np.abs(theirs - ours[1:])) < 1e-9
+
+
+def test_osp_refuses_what_it_cannot_express(fmu_dir, tmp_path):
+    sc = scenario.load(SCENARIOS / "paper.json", None, fmu_dir)
+    with pytest.raises(InputError, match="experiment.algorithm: OSP's fixedStep algorithm is Jacobi"):
+        ssp.export(sc, tmp_path / "osp", "osp")
+
+
+def test_an_ssp_archive_is_a_scenario(fmu_dir, tmp_path, capsys):
+    archive = tmp_path / "paper.ssp"
+    assert main(["--fmu-dir", str(fmu_dir), "export-ssp", str(SCENARIOS / "paper.json"), "-o", str(archive)]) == 0
+    sc = scenario.load(archive, {"stop_time": 1.0})
+    assert sc.experiment.algorithm == "gauss-seidel" and sc.output_interval == 0.05 and sc.analysis
+    a = simulate(sc)
+    b = simulate(scenario.load(SCENARIOS / "paper.json", {"stop_time": 1.0}, fmu_dir))
+    assert a.columns == b.columns and np.array_equal(a.values, b.values)
+    out = tmp_path / "out"
+    assert main(["run", str(archive), "--stop-time", "1", "--out", str(out), "--quiet", "--no-plots"]) == 0
+    assert json.loads((out / "summary.json").read_text())["steps"] == 200
+
+
+def test_fmpy_simulate_ssp_runs_the_master_side(fmu_dir, tmp_path):
+    """FMPy's minimal master: connectors start at 0 and only the FMUs' defaults are used as parameters."""
+    from fmpy.ssp.simulation import simulate_ssp
+
+    raw = json.loads((SCENARIOS / "paper.json").read_text())
+    keep = {"human", "master_arm", "master_ctrl"}
+    raw["instances"] = {k: v for k, v in raw["instances"].items() if k in keep}
+    raw["connections"] = [c for c in raw["connections"] if {c[0].split(".")[0], c[1].split(".")[0]} <= keep]
+    raw["record"], raw["name"] = ["master_arm.X_l"], "master_side"
+    raw.pop("analysis")
+    raw["experiment"].update(stop_time=30.0, algorithm="jacobi", output_interval=STEP)
+    sc = scenario.from_dict(raw, "master_side", SCENARIOS, None, fmu_dir)
+    archive = ssp.export(sc, tmp_path / "master_side.ssp")
+    res = simulate_ssp(str(archive), stop_time=30.0, step_size=STEP)
+    theirs = np.column_stack([res[f"master_arm.X_l[{i}]"] for i in (1, 2, 3)])
+    mine = simulate(sc).values
+    d = np.abs(mine[1:len(theirs) + 1] - theirs[: len(mine) - 1])
+    assert d.max() < 0.05 and d[-1].max() < 1e-5  # a start-up difference that dies out
+    assert Path(archive).exists()
