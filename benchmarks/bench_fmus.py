@@ -15,7 +15,7 @@ import time
 import numpy as np
 
 from fmu_build import build_fmu
-from hsi_cosim.fmu import FmuLibrary, variables
+from hsi_cosim.fmu import open_instance, variables
 
 SWARM_Q = [40.0, 14.0, 48.0, 14.0, 56.0, 14.0, 64.0, 14.0, 40.0, 24.0, 48.0, 24.0, 56.0, 24.0, 64.0, 24.0]
 INPUTS = {  # plausible input values per FMU type
@@ -32,8 +32,7 @@ INPUTS = {  # plausible input values per FMU type
 
 def bench(fmu_type: str, fmu_dir: str, repeat: int, h: float) -> dict[str, float]:
     path = str(build_fmu(fmu_type, fmu_dir))
-    lib = FmuLibrary()
-    inst = lib.instance(fmu_type, path)
+    inst = open_instance(fmu_type, path)
     names = variables(path)
     ins = [f"{b}[{i + 1}]" for b, vals in INPUTS[fmu_type].items() for i in range(len(vals))]
     values = np.array([v for vals in INPUTS[fmu_type].values() for v in vals])
@@ -59,7 +58,6 @@ def bench(fmu_type: str, fmu_dir: str, repeat: int, h: float) -> dict[str, float
         t_get += c - b
         t_step += d - c
     inst.close()
-    lib.cleanup()
     scale = 1e6 / repeat
     return {"inputs": len(ins), "outputs": len(outs), "setReal_us": t_set * scale, "getReal_us": t_get * scale,
             "doStep_us": t_step * scale}

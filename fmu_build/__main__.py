@@ -1,10 +1,10 @@
-"""python -m fmu_build --out DIR [--robots N --dims R --obstacles K --width W] [--force]"""
+"""python -m fmu_build --out DIR [--robots N --dims R --obstacles K --width W] [--script FILE ...] [--force]"""
 from __future__ import annotations
 
 import argparse
 import sys
 
-from fmu_build.build import DEFAULT_FMU_DIR, build_all
+from fmu_build.build import DEFAULT_FMU_DIR, build_all, build_script
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -15,9 +15,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--obstacles", type=int, default=3, help="number of obstacles")
     parser.add_argument("--width", type=int, default=6, help="channels of the delay line")
     parser.add_argument("--force", action="store_true", help="rebuild even when up to date")
+    parser.add_argument("--script", action="append", default=[],
+                        help="also build an FMU of one's own from this script (a class deriving from HsiSlave)")
     args = parser.parse_args(argv)
     try:
         paths = build_all(args.out, args.robots, args.dims, args.obstacles, args.width, force=args.force)
+        paths += [build_script(script, args.out, force=args.force) for script in args.script]
     except ValueError as exc:
         print(f"fmu_build: {exc}", file=sys.stderr)
         return 2

@@ -73,10 +73,12 @@ def _convergence(args: argparse.Namespace) -> int:
     from hsi_cosim import convergence, scenario
 
     steps = [float(s) for s in args.steps.split(",")]
-    scenario.load(args.scenario, {"stop_time": args.stop_time}, args.fmu_dir)  # bad input fails here, first
+    base = scenario.load(args.scenario, {"stop_time": args.stop_time}, args.fmu_dir)  # bad input fails here, first
+    interval = convergence.common_interval([*steps, args.reference_step], base.output_interval)
 
     def load(h: float):  # noqa: ANN202
-        return scenario.load(args.scenario, {"step": h, "stop_time": args.stop_time}, args.fmu_dir)
+        overrides = {"step": h, "stop_time": args.stop_time, "output_interval": interval}
+        return scenario.load(args.scenario, overrides, args.fmu_dir)
 
     try:
         rows, _ = convergence.study(load, steps, args.reference_step)

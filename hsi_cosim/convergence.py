@@ -33,6 +33,18 @@ class Row:
         return self.max / self.range if self.range > 0 else math.inf
 
 
+def common_interval(steps: list[float], interval: float) -> float:
+    """The smallest multiple of ``interval`` that every step divides (steps as decimal fractions)."""
+    from fractions import Fraction
+
+    frac = [Fraction(str(h)).limit_denominator(10**9) for h in steps]
+    multiple = Fraction(str(interval)).limit_denominator(10**9)
+    for f in frac:
+        k = multiple / f
+        multiple *= k.denominator  # multiple / f must be a whole number
+    return float(multiple)
+
+
 def compared_columns(result: RunResult, roles: dict[str, str]) -> list[str]:
     prefixes = (f"{roles['master_arm']}.X_l[", f"{roles['swarm_controller']}.X_r[")
     return [c for c in result.columns if c.startswith(prefixes)]

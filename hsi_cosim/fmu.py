@@ -6,6 +6,7 @@ instance so that a failure can be reported with the FMU's own words.
 """
 from __future__ import annotations
 
+import atexit
 import re
 import shutil
 from dataclasses import dataclass
@@ -32,9 +33,13 @@ _ELEMENT = re.compile(r"^(?P<base>.+)\[(?P<index>\d+)\]$")
 STATUS = {0: "ok", 1: "warning", 2: "discard", 3: "error", 4: "fatal", 5: "pending"}
 
 
-@cache
 def model_description(path: str) -> ModelDescription:
-    """The parsed modelDescription of an FMU file (cached per path)."""
+    """The parsed modelDescription of an FMU file (cached per path and file version)."""
+    return _model_description(str(path), Path(path).stat().st_mtime_ns)
+
+
+@cache
+def _model_description(path: str, mtime_ns: int) -> ModelDescription:
     return read_model_description(path)
 
 
@@ -174,7 +179,10 @@ class FmuInstance:
                 except Exception:  # noqa: BLE001 - a failed instance may refuse terminate; free it anyway
                     pass
             try:
-                self.slave.freeInstance()
+                # fmi2FreeInstance without FMPy's dlclose: a pythonfmu library is kept loaded for the life of
+                # the process (its code may still be referenced from the shared interpreter), and the next
+                # instance of the same extracted FMU reuses it.
+                self.slave.fmi2FreeInstance(self.slave.component)
             except Exception:  # noqa: BLE001
                 pass
             self._instantiated = False
@@ -230,19 +238,25 @@ class FmuInstance:
         return self.call("fmi2GetReal", self.slave.getReal, [self.vars[n].valueReference for n in names])
 
 
-class FmuLibrary:
-    """Extracts each FMU file once; instances of one FMU share the extracted folder."""
+_EXTRACTED: dict[tuple[str, int], str] = {}
 
-    def __init__(self) -> None:
-        self._dirs: dict[str, str] = {}
 
-    def instance(self, name: str, path: str) -> FmuInstance:
-        path = str(Path(path).resolve())
-        if path not in self._dirs:
-            self._dirs[path] = extract(path)
-        return FmuInstance(name, path, self._dirs[path])
+def _remove_extracted() -> None:
+    for d in _EXTRACTED.values():
+        shutil.rmtree(d, ignore_errors=True)
 
-    def cleanup(self) -> None:
-        for d in self._dirs.values():
-            shutil.rmtree(d, ignore_errors=True)
-        self._dirs.clear()
+
+atexit.register(_remove_extracted)
+
+
+def open_instance(name: str, path: str) -> FmuInstance:
+    """An instance of an FMU file, extracted once per process (and per file version).
+
+    Instances of one FMU share the extracted folder and its loaded library; the
+    folders are removed when the process ends (see FmuInstance.close).
+    """
+    path = str(Path(path).resolve())
+    key = (path, Path(path).stat().st_mtime_ns)  # a rebuilt FMU is extracted afresh
+    if key not in _EXTRACTED:
+        _EXTRACTED[key] = extract(path)
+    return FmuInstance(name, path, _EXTRACTED[key])

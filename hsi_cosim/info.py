@@ -33,7 +33,9 @@ def describe(fmu: str, fmu_dir: str | None = None, markdown: bool = False) -> st
             ins = sorted({_base(d) for e in elements for d in deps.get(e, [])})
             ft = ", ".join(ins) if ins else "none"
         start = "" if v.start is None or v.causality not in ("parameter", "input", "local") else str(v.start)
-        desc = (v.description or "").split(" (")[0]
+        desc = v.description or ""
+        if size:  # element descriptions end in " (label)"
+            desc = desc[: desc.rfind(" (")] if " (" in desc else desc
         rows.append((base, v.causality, v.type, size, v.unit or "", ft, start, desc))
     head = ("name", "causality", "type", "size", "unit", "feedthrough from", "start", "description")
     title = f"{md.modelName} ({Path(path).name}): {md.description or ''}"

@@ -30,7 +30,7 @@ from typing import Protocol
 import numpy as np
 
 from hsi_cosim.errors import SimulationError
-from hsi_cosim.fmu import FmuInstance, FmuLibrary, output_dependencies
+from hsi_cosim.fmu import FmuInstance, open_instance, output_dependencies
 from hsi_cosim.graph import Connection, evaluation_order
 
 ALGORITHMS = ("gauss-seidel", "jacobi")
@@ -152,10 +152,10 @@ class CoSimulation:
             inst = bad[0].split(".", 1)[0]
             raise SimulationError(inst, t, f"non-finite output {', '.join(bad[:4])}")
 
-    def initialize(self, library: FmuLibrary) -> None:
+    def initialize(self) -> None:
         exp = self.experiment
         for n, setup in self.setups.items():
-            self.instances[n] = inst = library.instance(n, setup.path)
+            self.instances[n] = inst = open_instance(n, setup.path)
             inputs = [c.dst_var for c in self.connections if c.dst == n]
             inst.bind(inputs, self.outputs[n])
             inst.instantiate(exp.start_time, exp.stop_time)
@@ -170,12 +170,11 @@ class CoSimulation:
     def run(self, observers: list[Observer] = ()) -> RunInfo:
         """Initialize, step to the stop time, terminate. Failures end up in RunInfo.error."""
         exp, info = self.experiment, self.run_info
-        library = FmuLibrary()
         wall0 = _time.perf_counter()
         t = exp.start_time
         started: list[Observer] = []
         try:
-            self.initialize(library)
+            self.initialize()
             for obs in observers:
                 obs.on_start(self)
                 started.append(obs)
@@ -213,7 +212,6 @@ class CoSimulation:
         finally:
             for inst in self.instances.values():
                 inst.close()
-            library.cleanup()
             info.wall_time_s = _time.perf_counter() - wall0
         for obs in started:
             obs.on_finish(self, info.error)

@@ -28,7 +28,7 @@ from typing import Any
 import jsonschema
 
 from hsi_cosim.errors import InputError, SimulationError
-from hsi_cosim.fmu import FmuLibrary, model_description, variables, vectors
+from hsi_cosim.fmu import model_description, open_instance, variables, vectors
 from hsi_cosim.graph import AlgebraicLoopError, Connection, evaluation_order
 from hsi_cosim.master import Experiment, InstanceSetup
 from hsi_cosim.signals import expand, parse_signal
@@ -99,6 +99,12 @@ def from_dict(raw: dict[str, Any], source: str, base_dir: Path, overrides: dict[
     raw = copy.deepcopy(raw)
     if overrides:
         raw.setdefault("experiment", {}).update({k: v for k, v in overrides.items() if v is not None})
+        if overrides.get("step") and "output_interval" not in overrides:
+            exp = raw["experiment"]
+            if isinstance(exp.get("output_interval"), (int, float)) and isinstance(exp["step"], (int, float)):
+                # keep the output interval a whole number of (new) steps
+                k = max(1, round(exp["output_interval"] / exp["step"]))
+                exp["output_interval"] = k * exp["step"]
     errors = sorted(jsonschema.Draft202012Validator(_SCHEMA).iter_errors(raw), key=lambda e: list(e.absolute_path))
     if errors:
         raise _schema_error(source, errors[0])
@@ -270,24 +276,20 @@ def _record(source: str, items: list[str], paths: dict[str, str]) -> list[tuple[
 
 def check_initialization(scenario: Scenario) -> None:
     """Instantiate and initialize each FMU alone with its parameters; a refusal is an InputError."""
-    library = FmuLibrary()
     exp = scenario.experiment
-    try:
-        for setup in scenario.instances:
-            inst = library.instance(setup.name, setup.path)
-            try:
-                inst.instantiate(exp.start_time, exp.stop_time)
-                inst.set_start_values(setup.start_values)
-                inst.enter_initialization()
-                inst.exit_initialization()
-            except SimulationError as exc:
-                match = _REFUSED.search(exc.cause)
-                if match:
-                    name = match["name"].split("[")[0]
-                    raise InputError(scenario.source, f"instances.{setup.name}.parameters.{name}",
-                                     f"refused by the FMU: {match['why'].strip()}") from None
-                raise InputError(scenario.source, f"instances.{setup.name}", exc.cause) from None
-            finally:
-                inst.close()
-    finally:
-        library.cleanup()
+    for setup in scenario.instances:
+        inst = open_instance(setup.name, setup.path)
+        try:
+            inst.instantiate(exp.start_time, exp.stop_time)
+            inst.set_start_values(setup.start_values)
+            inst.enter_initialization()
+            inst.exit_initialization()
+        except SimulationError as exc:
+            match = _REFUSED.search(exc.cause)
+            if match:
+                name = match["name"].split("[")[0]
+                raise InputError(scenario.source, f"instances.{setup.name}.parameters.{name}",
+                                 f"refused by the FMU: {match['why'].strip()}") from None
+            raise InputError(scenario.source, f"instances.{setup.name}", exc.cause) from None
+        finally:
+            inst.close()

@@ -236,3 +236,33 @@ def test_unchanged_sources_are_not_rebuilt(fmu_dir):
     path = build_fmu("DelayLine", fmu_dir)
     before = Path(path).stat().st_mtime_ns
     assert build_fmu("DelayLine", fmu_dir) == path and Path(path).stat().st_mtime_ns == before
+
+
+def test_a_refused_parameter_leaves_the_shared_interpreter_intact(fmu_dir):
+    """pythonfmu 0.7.0 releases the slave class twice after an exception; the FMUs balance it."""
+    import gc
+    import sys
+
+    from hsi_cosim.errors import SimulationError
+    from hsi_cosim.fmu import open_instance
+
+    path = str(build_fmu("DelayLine", fmu_dir))
+
+    def refused_cycle() -> None:
+        inst = open_instance("d", path)
+        inst.bind([], [])
+        inst.instantiate(0.0, None)
+        inst.set_start_values({"T": -1.0})
+        inst.enter_initialization()
+        with pytest.raises(SimulationError, match="must be >= 0"):
+            inst.exit_initialization()
+        inst.close()
+
+    refused_cycle()  # imports the FMU's module into this process
+    cls = sys.modules["hsi_delay_line"].DelayLine
+    gc.collect()
+    before = sys.getrefcount(cls)
+    for _ in range(3):
+        refused_cycle()
+    gc.collect()
+    assert sys.getrefcount(cls) >= before

@@ -53,7 +53,8 @@ def test_ssp_export_is_valid_ssp_1_0(fmu_dir, tmp_path):
     assert {e.name for e in ssd.system.elements} == {"human", "master_arm", "master_ctrl", "delay_l2r",
                                                       "delay_r2l", "swarm_ctrl", "swarm"}
     names = zipfile.ZipFile(path).namelist()
-    assert "SystemStructure.ssd" in names and sum(n.startswith("resources/") for n in names) == 6  # the delay lines share one
+    assert "SystemStructure.ssd" in names
+    assert sum(n.startswith("resources/") for n in names) == 6  # the two delay lines share one FMU
     text = zipfile.ZipFile(path).read("SystemStructure.ssd").decode()
     assert "<ssd:System " in text and "ssv:ParameterSet" in text and 'baseStepSize="0.005"' in text
 
@@ -114,3 +115,26 @@ def test_fmpy_simulate_ssp_runs_the_master_side(fmu_dir, tmp_path):
     d = np.abs(mine[1:len(theirs) + 1] - theirs[: len(mine) - 1])
     assert d.max() < 0.05 and d[-1].max() < 1e-5  # a start-up difference that dies out
     assert Path(archive).exists()
+
+
+def test_swapping_the_human_for_a_recorded_force_reproduces_the_run(fmu_dir, tmp_path):
+    """A block of one's own (examples/hsi_force_playback.py) replaces the HumanOperator FMU."""
+    from fmu_build import build_script
+    from hsi_cosim.run import write_outputs
+
+    root = SCENARIOS.parent
+    playback = build_script(root / "examples" / "hsi_force_playback.py", fmu_dir)
+    paper = json.loads((SCENARIOS / "paper.json").read_text())
+    paper["experiment"].update(stop_time=30.0, step=0.01, output_interval=0.01)
+    original_sc = scenario.from_dict(paper, "paper", SCENARIOS, None, fmu_dir)
+    original = simulate(original_sc)
+    write_outputs(original_sc, original, tmp_path / "paper", plots=False)
+    raw = json.loads((root / "examples" / "recorded_human.json").read_text())
+    raw["instances"]["human"] = {"fmu": str(playback), "parameters": {"table": str(tmp_path / "paper" / "results.csv")}}
+    raw["experiment"].update(stop_time=30.0, step=0.01, output_interval=0.01)
+    replay = simulate(scenario.from_dict(raw, "recorded_human", root / "examples", None, fmu_dir))
+    cols = [f"master_arm.X_l[{i}]" for i in (1, 2, 3)] + [f"swarm_ctrl.X_r[{i}]" for i in (1, 2, 3)]
+    a = replay.values[:, [replay.columns.index(c) for c in cols]]
+    b = original.values[:, [original.columns.index(c) for c in cols]]
+    # Recorded at every step, the open-loop replay reproduces the closed-loop run (CSV keeps 12 digits).
+    assert np.max(np.abs(a - b)) < 1e-6

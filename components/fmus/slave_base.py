@@ -311,6 +311,7 @@ class HsiSlave(_PythonFmuSlave):
     def enter_initialization_mode(self) -> None:
         self._initializing = True
 
+    @fmi_call
     def exit_initialization_mode(self) -> None:
         self._initializing = False
         self._ensure_configured()
