@@ -14,25 +14,31 @@ from hsi_cosim.errors import InputError
 
 def _run(args: argparse.Namespace) -> int:
     from hsi_cosim import scenario
-    from hsi_cosim.run import simulate, write_outputs
+    from hsi_cosim.run import simulate
 
     overrides = {"algorithm": args.algorithm, "step": args.step, "stop_time": args.stop_time}
     sc = scenario.load(args.scenario, overrides, args.fmu_dir)
     scenario.check_initialization(sc)
     out = Path(args.out) if args.out else Path("results") / sc.name
-    result = simulate(sc, progress=not args.quiet, storage=args.storage)
+    return _finish(sc, simulate(sc, progress=not args.quiet, storage=args.storage), out, args, "simulation")
+
+
+def _finish(sc, result, out: Path, args: argparse.Namespace, what: str) -> int:  # noqa: ANN001
+    """Write a run's files, print its summary, and give the exit status."""
+    from hsi_cosim.run import write_outputs
+
     files = write_outputs(sc, result, out, plots=not args.no_plots)
     if not args.quiet:
         _print_summary(result.summary, files)
     if result.info.error:
-        print(f"hsi-cosim: simulation failed: {result.info.error}; partial results in {out}", file=sys.stderr)
+        print(f"hsi-cosim: {what} failed: {result.info.error}; partial results in {out}", file=sys.stderr)
         return 1
     return 0
 
 
 def _print_summary(s: dict, files: list[Path]) -> None:
     rows = [("scenario", s["scenario"]), ("algorithm", s["algorithm"]),
-            ("step [s]", f"{s['communication_step_s']:g}"), ("steps", s["steps"]),
+            ("step [s]", f"{s['communication_step_s'] or s.get('reference_step_s'):g}"), ("steps", s["steps"]),
             ("wall time [s]", f"{s['wall_time_s']:.2f}"),
             ("real-time factor", f"{s['real_time_factor']:.2f}" if s["real_time_factor"] else "-"),
             ("partial", s["partial"])]
@@ -55,18 +61,11 @@ def _print_summary(s: dict, files: list[Path]) -> None:
 
 def _reference(args: argparse.Namespace) -> int:
     from hsi_cosim import scenario
-    from hsi_cosim.run import reference, write_outputs
+    from hsi_cosim.run import reference
 
     sc = scenario.load(args.scenario, {"stop_time": args.stop_time}, args.fmu_dir)
     out = Path(args.out) if args.out else Path("results") / f"{sc.name}_reference"
-    result = reference(sc, args.step)
-    files = write_outputs(sc, result, out, plots=not args.no_plots)
-    if not args.quiet:
-        _print_summary(result.summary, files)
-    if result.info.error:
-        print(f"hsi-cosim: reference failed: {result.info.error}; partial results in {out}", file=sys.stderr)
-        return 1
-    return 0
+    return _finish(sc, reference(sc, args.step), out, args, "reference")
 
 
 def _convergence(args: argparse.Namespace) -> int:

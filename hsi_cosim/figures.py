@@ -102,9 +102,23 @@ def obstacle_distances(roles: HumanSwarmRoles, t: np.ndarray, cols: list[str], v
     return _save(fig, path)
 
 
+def storage(t: np.ndarray, cols: list[str], v: np.ndarray, path: Path) -> Path:
+    """The storage functional V(t) of eq. (14) and W(t) of eq. (19)."""
+    fig, ax = plt.subplots(figsize=(8, 4))
+    ax.plot(t, v[:, cols.index("storage.V")], label="V (14)")
+    ax.plot(t, v[:, cols.index("storage.W")], "--", label=r"W = V - $\alpha \int F_l^T p_l$ (19)")
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel("storage")
+    ax.grid(alpha=0.3)
+    ax.legend()
+    ax.set_title("Storage functional: non-increasing without human force (Theorem 3.1)")
+    return _save(fig, path)
+
+
 def paper_figures(roles: HumanSwarmRoles, t: np.ndarray, cols: list[str], v: np.ndarray, out: Path) -> list[Path]:
-    """Write Figs. 3-6 into out."""
-    return [
+    """Write Figs. 3-6 (and fig_storage.png when V was recorded) into out."""
+    extra = [storage(t, cols, v, out / "fig_storage.png")] if "storage.V" in cols else []
+    return extra + [
         task_functions(roles, t, cols, v, out / "fig3_task_functions.png"),
         tracking_errors(roles, t, cols, v, out / "fig4_tracking_errors.png"),
         snapshots(roles, t, cols, v, out / "fig5_snapshots.png"),

@@ -266,3 +266,21 @@ def test_a_refused_parameter_leaves_the_shared_interpreter_intact(fmu_dir):
         refused_cycle()
     gc.collect()
     assert sys.getrefcount(cls) >= before
+
+
+def test_a_three_dimensional_swarm(tmp_path, slave):
+    """r = 3: the plant against the model library, and the controller on the same robots."""
+    n, r = 5, 3
+    plant = slave(build_fmu("SwarmPlant", tmp_path, {"robots": n, "dims": r}))
+    q0 = np.arange(n * r, dtype=float) * 3.0
+    plant.init(q_r_0=q0, m=[1.0, 2.0, 3.0, 4.0, 5.0])
+    u = np.linspace(-1, 1, n * r)
+    plant.set(u_r=u)
+    plant.step(0.05)
+    q, dq = swarm.ZohSwarm(np.arange(1.0, 6.0), np.ones(n), r).step(q0, np.zeros(n * r), u, 0.05)
+    assert np.allclose(plant.get("q_r"), q) and np.allclose(plant.get("dq_r"), dq)
+    ctrl = slave(build_fmu("SwarmController", tmp_path, {"robots": n, "dims": r, "obstacles": 1}))
+    ctrl.init(tasks="mean_x mean_z variance")
+    ctrl.set(q_r=q0, dq_r=0.1, X_l_delayed=[2.0, 1.0, 5.0])
+    assert np.allclose(ctrl.get("X_r")[:2], [q0[0::3].mean(), q0[2::3].mean()])
+    assert np.all(np.isfinite(ctrl.get("u_r")))

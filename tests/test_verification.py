@@ -98,3 +98,16 @@ def test_sweep_on_a_local_cluster(tmp_path, fmu_dir):
     meta = json.loads((out / "sweep.json").read_text())
     assert meta["workers"] == 2 and meta["cases"] == 4
     assert (out / "sweep_heatmap.png").stat().st_size > 5000
+
+
+def test_reference_and_storage_from_the_command_line(fmu_dir, tmp_path):
+    out = tmp_path / "ref"
+    assert main(["--fmu-dir", str(fmu_dir), "reference", str(SCENARIOS / "paper.json"), "--stop-time", "0.5",
+                 "--out", str(out), "--quiet"]) == 0
+    s = json.loads((out / "summary.json").read_text())
+    assert s["algorithm"] == "monolithic RK4" and s["steps"] == 500 and (out / "fig3_task_functions.png").exists()
+    run = tmp_path / "run"
+    assert main(["--fmu-dir", str(fmu_dir), "run", str(SCENARIOS / "paper.json"), "--stop-time", "1", "--storage",
+                 "--out", str(run), "--quiet"]) == 0
+    assert (run / "fig_storage.png").stat().st_size > 5000
+    assert "storage.V" in (run / "results.csv").read_text().splitlines()[0]
