@@ -166,6 +166,26 @@ class CoSimulation:
         for inst in self.instances.values():
             inst.exit_initialization()
 
+    def _exchange(self, algorithm: str) -> tuple:
+        """(before, after): the variable transfers around the doStep of every instance."""
+        passes, late = self._plans(self.order)
+        if algorithm == "gauss-seidel":
+            return (lambda: None), (lambda: self._sweep(passes, late))
+        inputs = [self._input_plan(inst, [c for c in self.connections if c.dst == inst.name])
+                  for inst, _, _ in passes]
+        inputs = [p for p in inputs if p]
+        y = self.y
+
+        def before() -> None:  # every input from the outputs read at this point
+            for inst, src, buf in inputs:
+                inst.set_inputs(y[src], buf)
+
+        def after() -> None:  # every output, computed from the inputs of the previous point
+            for inst, _, out in passes:
+                y[out] = inst.get_outputs()
+
+        return before, after
+
     # ---- the time loop ------------------------------------------------------------------
     def run(self, observers: list[Observer] = ()) -> RunInfo:
         """Initialize, step to the stop time, terminate. Failures end up in RunInfo.error."""
@@ -180,29 +200,17 @@ class CoSimulation:
                 started.append(obs)
             insts = list(self.instances.values())
             h, t0, steps = exp.step, exp.start_time, exp.steps
-            if exp.algorithm == "gauss-seidel":
-                passes, late = self._plans(self.order)
-                self._sweep(passes, late)
-            else:
-                passes, late = self._plans(self.order)
-                jacobi_inputs = [p for _, p, _ in passes if p] + late
-                for inst, _, out in passes:
-                    self.y[out] = inst.get_outputs()
+            before, after = self._exchange(exp.algorithm)
+            after()  # the outputs at t0
             self._check_finite(t)
             for obs in observers:
                 obs.on_step(t, self.y)
             for k in range(steps):
-                if exp.algorithm == "jacobi":
-                    for inst, src, buf in jacobi_inputs:
-                        inst.set_inputs(self.y[src], buf)
+                before()
                 for inst in insts:
                     inst.do_step(t, h)
                 t = t0 + (k + 1) * h
-                if exp.algorithm == "gauss-seidel":
-                    self._sweep(passes, late)
-                else:
-                    for inst, _, out in passes:
-                        self.y[out] = inst.get_outputs()
+                after()
                 self._check_finite(t)
                 info.steps, info.time = k + 1, t
                 for obs in observers:
