@@ -27,13 +27,13 @@ class RunResult:
 def simulate(sc: Scenario, progress: bool = False, extra_observers: list[Observer] = (),
              storage: bool = False) -> RunResult:
     """Run a scenario and compute its summary (no files); storage=True adds V and W of eq. (14)/(19)."""
-    paths = {s.name: s.path for s in sc.instances}
+    vecs = {s.name: vectors(s.path) for s in sc.instances}
     roles = analysis.HumanSwarmRoles.from_scenario(sc)
     record = list(sc.record)
     extremes = None
     if roles:
-        record += [s for s in roles.recorded({n: vectors(p) for n, p in paths.items()}) if s not in record]
-        extremes = analysis.Extremes(roles.minimum_signals(vectors(paths[roles.swarm_controller])))
+        record += [s for s in roles.recorded(vecs) if s not in record]
+        extremes = analysis.Extremes(roles.minimum_signals(vecs[roles.swarm_controller]))
     recorder = Recorder(record, sc.output_interval)
     observe = record + ([tuple(s.split(".", 1)) for s in extremes.signals] if extremes else [])
     storage_obs = None
@@ -41,7 +41,7 @@ def simulate(sc: Scenario, progress: bool = False, extra_observers: list[Observe
         from hsi_cosim.storage import StorageObserver
 
         storage_obs = StorageObserver(sc)
-        observe += storage_obs.signals({n: vectors(p) for n, p in paths.items()})
+        observe += storage_obs.signals(vecs)
         extra_observers = [*extra_observers, storage_obs]
     sim = CoSimulation(sc.instances, sc.connections, sc.experiment, observe=observe)
     observers: list[Observer] = [recorder, *([extremes] if extremes else []), *extra_observers]
@@ -97,9 +97,8 @@ def reference(sc: Scenario, h: float) -> RunResult:
     """The monolithic reference of a human-swarm scenario, with the same columns and summary as simulate()."""
     from hsi_cosim.reference import available, simulate_reference
 
-    paths = {s.name: s.path for s in sc.instances}
     roles = analysis.HumanSwarmRoles.from_scenario(sc)
-    vecs = {n: vectors(p) for n, p in paths.items()}
+    vecs = {s.name: vectors(s.path) for s in sc.instances}
     record = list(sc.record) + [s for s in roles.recorded(vecs) if s not in sc.record]
     columns = available(sc, [f"{i}.{v}" for i, v in record])
     minimum = roles.minimum_signals(vecs[roles.swarm_controller])
