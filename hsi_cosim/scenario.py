@@ -28,7 +28,7 @@ from typing import Any
 import jsonschema
 
 from hsi_cosim.errors import InputError, SimulationError
-from hsi_cosim.fmu import model_description, open_instance, variables, vectors
+from hsi_cosim.fmu import model_description, open_instance, output_dependencies, variables, vectors
 from hsi_cosim.graph import AlgebraicLoopError, Connection, evaluation_order
 from hsi_cosim.master import Experiment, InstanceSetup
 from hsi_cosim.signals import expand, parse_signal
@@ -121,19 +121,13 @@ def from_dict(raw: dict[str, Any], source: str, base_dir: Path, overrides: dict[
     for role, inst in analysis.items():
         if inst not in paths:
             raise InputError(source, f"analysis.{role}", f"unknown instance {inst!r}")
-    deps = {n: _deps(p) for n, p in paths.items()}
+    deps = {n: output_dependencies(p) for n, p in paths.items()}
     try:
         evaluation_order(list(paths), connections, deps)
     except AlgebraicLoopError as exc:
         raise InputError(source, "connections", str(exc)) from None
     return Scenario(source, raw["name"], raw.get("description", ""), raw, experiment, interval, instances,
                     connections, record, analysis, types)
-
-
-def _deps(path: str) -> dict[str, list[str]]:
-    from hsi_cosim.fmu import output_dependencies
-
-    return output_dependencies(path)
 
 
 def _experiment(source: str, spec: dict[str, Any]) -> tuple[Experiment, float]:

@@ -161,7 +161,7 @@ def run_sweep(path: Path, out: Path, scheduler: str | None = None, workers: int 
     workers = workers or os.cpu_count() or 1
     t0 = time.perf_counter()
     cluster = None if scheduler else LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                                                   dashboard_address=None)
+                                                   dashboard_address=":0")  # any free port
     with Client(scheduler or cluster) as client:
         blob_future = client.scatter(blobs, broadcast=True)
         futures = {client.submit(run_case, raw, blob_future, settle, pure=False): k for k, raw in enumerate(prepared)}
