@@ -13,7 +13,7 @@ import numpy as np
 
 from components import phantom_omni as omni
 from components import swarm
-from components.tasks import AutonomousTasks, J_r, dJ_r, f_r, null_project, pinv_apply
+from components.tasks import AutonomousTasks, J_r, null_project, pinv_apply, teleoperation
 
 
 class SingularJacobianError(ArithmeticError):
@@ -104,9 +104,7 @@ class SwarmLaw:
     def evaluate(self, q: np.ndarray, dq: np.ndarray, X_l_d: np.ndarray, dX_l_d: np.ndarray,
                  theta_hat: np.ndarray) -> ControlOutput:
         r, k_t = self.r, self.k_t
-        J = J_r(q, self.tasks, r)
-        dJ = dJ_r(dq, self.tasks, r)
-        X = f_r(q, self.tasks, r)
+        X, J, dJ = teleoperation(q, dq, self.tasks, r)
         dX = J @ dq
         e = self.alpha * X_l_d - X
         de = self.alpha * dX_l_d - dX

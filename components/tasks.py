@@ -40,36 +40,42 @@ def parse_tasks(spec: str, r: int) -> list[tuple[str, int]]:
     return tasks
 
 
+def teleoperation(q: np.ndarray, dq: np.ndarray, tasks: list[tuple[str, int]], r: int
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """X_r = f_r(q_r) (20), (22), its Jacobian J_r (6), (21) and d/dt J_r along dq_r, in one pass.
+
+    The centroid rows of J_r are constant (1/n on coordinate j); the variance row is
+    2 (q - mean)/(rn), so its rate is 2 (dq - mean dq)/(rn).
+    """
+    m, rn = len(tasks), q.size
+    n = rn // r
+    D = (q.reshape(n, r) - q.reshape(n, r).sum(axis=0) / n).ravel()
+    dD = (dq.reshape(n, r) - dq.reshape(n, r).sum(axis=0) / n).ravel()
+    X, J, dJ = np.empty(m), np.zeros((m, rn)), np.zeros((m, rn))
+    for row, (kind, j) in enumerate(tasks):
+        if kind == "mean":
+            X[row] = q[j::r].sum() / n
+            J[row, j::r] = 1.0 / n
+        else:
+            X[row] = D @ D / rn
+            J[row] = (2.0 / rn) * D
+            dJ[row] = (2.0 / rn) * dD
+    return X, J, dJ
+
+
 def f_r(q: np.ndarray, tasks: list[tuple[str, int]], r: int) -> np.ndarray:
     """Teleoperation task values X_r = f_r(q_r), eqs. (20) and (22)."""
-    P = q.reshape(-1, r)
-    mean = P.mean(axis=0)
-    var = np.sum((P - mean) ** 2) / q.size
-    return np.array([mean[j] if kind == "mean" else var for kind, j in tasks])
+    return teleoperation(q, np.zeros_like(q), tasks, r)[0]
 
 
 def J_r(q: np.ndarray, tasks: list[tuple[str, int]], r: int) -> np.ndarray:
     """Task Jacobian J_r = df_r/dq_r (m x rn), eqs. (6), (21) and the gradient of (22)."""
-    P = q.reshape(-1, r)
-    n = P.shape[0]
-    J = np.zeros((len(tasks), q.size))
-    dvar = (2.0 / q.size) * (P - P.mean(axis=0)).ravel()
-    for row, (kind, j) in enumerate(tasks):
-        if kind == "mean":
-            J[row, j::r] = 1.0 / n
-        else:
-            J[row] = dvar
-    return J
+    return teleoperation(q, np.zeros_like(q), tasks, r)[1]
 
 
 def dJ_r(dq: np.ndarray, tasks: list[tuple[str, int]], r: int) -> np.ndarray:
     """d/dt J_r along dq_r: zero for the centroid rows, 2 (dq - mean dq)/(rn) for the variance row."""
-    V = dq.reshape(-1, r)
-    dJ = np.zeros((len(tasks), dq.size))
-    for row, (kind, _) in enumerate(tasks):
-        if kind == "variance":
-            dJ[row] = (2.0 / dq.size) * (V - V.mean(axis=0)).ravel()
-    return dJ
+    return teleoperation(dq, dq, tasks, r)[2]
 
 
 def pinv_apply(J: np.ndarray, x: np.ndarray) -> np.ndarray:
@@ -156,7 +162,7 @@ class AutonomousTasks:
         ddiff = V[:, None, :] - V[None, :, :]
         d2 = np.einsum("ijk,ijk->ij", diff, diff)
         dd = np.einsum("ijk,ijk->ij", diff, ddiff)  # (d/dt d2) / 2
-        d2_off = d2 + np.diag(np.full(n, np.inf))  # self-pairs out of every band, 1/d = 0
+        d2_off = d2 + self._inf_diagonal(n)  # self-pairs out of every band, 1/d = 0
         # (23): grad_i = -c sum_j (q_i - q_j)/d_ij; coincident robots contribute 0.
         c = self.w_spread * 2.0 / (n * (n - 1))
         if d2_off.min() > 0.0:
@@ -180,6 +186,12 @@ class AutonomousTasks:
             dG += np.einsum("on,onk->nk", 2.0 * dk * ddo, rel) + k.sum(axis=0)[:, None] * V
         return G, dG, d2, do2
 
+    def _inf_diagonal(self, n: int) -> np.ndarray:
+        cached = getattr(self, "_diag", None)
+        if cached is None or cached.shape[0] != n:
+            self._diag = cached = np.diag(np.full(n, np.inf))
+        return cached
+
     def gradient(self, q: np.ndarray) -> np.ndarray:
         """df_a/dq_r (rn); Psi_s is its negative."""
         P = q.reshape(-1, self.r)
@@ -192,6 +204,5 @@ class AutonomousTasks:
 
 def distances(d2: np.ndarray, do2: np.ndarray) -> tuple[np.ndarray, float]:
     """Smallest robot distance to each obstacle centre, and between two robots, from squared distances."""
-    n = d2.shape[0]
-    iu = np.triu_indices(n, 1)
-    return np.sqrt(do2.min(axis=1)) if do2.size else np.zeros(0), float(np.sqrt(d2[iu].min()))
+    nearest = np.sqrt(do2.min(axis=1)) if do2.size else np.zeros(0)
+    return nearest, float(np.sqrt((d2 + np.diag(np.full(d2.shape[0], np.inf))).min()))
