@@ -6,6 +6,8 @@ written), 1 for a simulation that failed (its partial results are written).
 from __future__ import annotations
 
 import argparse
+import atexit
+import os
 import sys
 from pathlib import Path
 
@@ -214,5 +216,20 @@ def main(argv: list[str] | None = None) -> int:
         return 130
 
 
+def entry() -> None:
+    """Console script: main(), then leave without tearing the interpreter down.
+
+    The pythonfmu libraries stay loaded for the life of the process (see
+    hsi_cosim.fmu.FmuInstance.close); tearing the interpreter down with them
+    loaded can abort in their destructors after all work is done (seen for FMUs
+    loaded from an SSP archive). Every file is written and closed by now.
+    """
+    code = main()
+    sys.stdout.flush()
+    sys.stderr.flush()
+    atexit._run_exitfuncs()  # our own clean-up (extracted FMUs) still runs
+    os._exit(code)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    entry()

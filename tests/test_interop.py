@@ -138,3 +138,16 @@ def test_swapping_the_human_for_a_recorded_force_reproduces_the_run(fmu_dir, tmp
     b = original.values[:, [original.columns.index(c) for c in cols]]
     # Recorded at every step, the open-loop replay reproduces the closed-loop run (CSV keeps 12 digits).
     assert np.max(np.abs(a - b)) < 1e-6
+
+
+def test_the_console_script_runs_an_ssp_archive_and_exits_cleanly(fmu_dir, tmp_path):
+    import subprocess
+    import sys
+
+    archive = ssp.export(scenario.load(SCENARIOS / "paper.json", None, fmu_dir), tmp_path / "paper.ssp")
+    script = Path(sys.executable).parent / "hsi-cosim"
+    for _ in range(3):  # interpreter teardown with pythonfmu loaded used to abort now and then
+        done = subprocess.run([str(script), "run", str(archive), "--stop-time", "0.1", "--quiet", "--no-plots",
+                               "--out", str(tmp_path / "out")], capture_output=True, text=True, timeout=120)
+        assert done.returncode == 0, done.stderr
+    assert json.loads((tmp_path / "out" / "summary.json").read_text())["steps"] == 20
