@@ -234,8 +234,6 @@ class FmuInstance:
             raise self.failure(f"fmi2DoStep({t:.6g}, {h:.6g})", exc) from None
         self.time = t + h
 
-    def get_reals(self, names: list[str]) -> list[float]:
-        return self.call("fmi2GetReal", self.slave.getReal, [self.vars[n].valueReference for n in names])
 
 
 _EXTRACTED: dict[tuple[str, int], str] = {}

@@ -17,14 +17,6 @@ def write_csv(path: Path, times: np.ndarray, columns: list[str], values: np.ndar
     os.replace(tmp, path)
 
 
-def read_csv(path: Path) -> tuple[np.ndarray, list[str], np.ndarray]:
-    """(times, columns, values) of a results.csv."""
-    with open(path) as f:
-        columns = [c.strip('"') for c in f.readline().strip().split(",")]
-    data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
-    return data[:, 0], columns[1:], data[:, 1:]
-
-
 def write_json(path: Path, content: dict[str, Any]) -> None:
     tmp = path.with_suffix(".json.tmp")
     tmp.write_text(json.dumps(content, indent=2, allow_nan=False, default=float) + "\n")
