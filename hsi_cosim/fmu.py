@@ -235,7 +235,6 @@ class FmuInstance:
         self.time = t + h
 
 
-
 _EXTRACTED: dict[tuple[str, int], str] = {}
 
 
