@@ -32,7 +32,7 @@ class ControlOutput:
     X: np.ndarray          # local task-space position X_i
     dX: np.ndarray         # local task-space velocity dX_i
     dtheta: np.ndarray     # adaptive law (13): d/dt Theta_hat_i
-    d2: np.ndarray | None = None   # swarm: squared robot-robot distances (n x n)
+    d2: np.ndarray | None = None   # swarm: squared robot-robot distances (n x n, self-pairs inf)
     do2: np.ndarray | None = None  # swarm: squared robot-obstacle distances (n_o x n)
 
 

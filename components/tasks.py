@@ -153,7 +153,7 @@ class AutonomousTasks:
         """Gradient of f_a and its rate along the motion, at positions P and velocities V (n x r).
 
         Returns (G, dG, d2, do2): G = df_a/dq (n x r), dG = d/dt G = (Hessian of f_a) dq,
-        the squared robot-robot distances d2 (n x n, diagonal 0) and robot-obstacle
+        the squared robot-robot distances d2 (n x n, self-pairs inf) and robot-obstacle
         distances do2 (n_o x n). Sums over pairs use sum_j w_ij (q_i - q_j) =
         (sum_j w_ij) q_i - (w q)_i, which needs no n x n x r array.
         """
@@ -163,14 +163,15 @@ class AutonomousTasks:
         d2 = np.einsum("ijk,ijk->ij", diff, diff)
         dd = np.einsum("ijk,ijk->ij", diff, ddiff)  # (d/dt d2) / 2
         d2_off = d2 + self._inf_diagonal(n)  # self-pairs out of every band, 1/d = 0
+        closest = d2_off.min()
         # (23): grad_i = -c sum_j (q_i - q_j)/d_ij; coincident robots contribute 0.
         c = self.w_spread * 2.0 / (n * (n - 1))
-        if d2_off.min() > 0.0:
+        if closest > 0.0:
             inv_d = 1.0 / np.sqrt(d2_off)
         else:
             inv_d = np.divide(1.0, np.sqrt(d2_off), out=np.zeros_like(d2), where=d2_off > 0.0)
         w, w_rate = -c * inv_d, c * inv_d**3 * dd
-        if self.w_c != 0.0 and d2_off.min() < self.R_c**2:  # collision avoidance: (24) with d(i, j)
+        if self.w_c != 0.0 and closest < self.R_c**2:  # collision avoidance: (24) with d(i, j)
             k, dk = avoidance_coefficients(d2_off, self.R_c, self.r_c)
             w = w + self.w_c * k
             w_rate = w_rate + self.w_c * 2.0 * dk * dd
@@ -184,7 +185,7 @@ class AutonomousTasks:
             ddo = np.einsum("onk,nk->on", rel, V)
             G += np.einsum("on,onk->nk", k, rel)
             dG += np.einsum("on,onk->nk", 2.0 * dk * ddo, rel) + k.sum(axis=0)[:, None] * V
-        return G, dG, d2, do2
+        return G, dG, d2_off, do2
 
     def _inf_diagonal(self, n: int) -> np.ndarray:
         cached = getattr(self, "_diag", None)
@@ -203,6 +204,7 @@ class AutonomousTasks:
 
 
 def distances(d2: np.ndarray, do2: np.ndarray) -> tuple[np.ndarray, float]:
-    """Smallest robot distance to each obstacle centre, and between two robots, from squared distances."""
+    """Smallest robot distance to each obstacle centre, and between two robots, from the squared
+    distances of AutonomousTasks.evaluate (self-pairs inf)."""
     nearest = np.sqrt(do2.min(axis=1)) if do2.size else np.zeros(0)
-    return nearest, float(np.sqrt((d2 + np.diag(np.full(d2.shape[0], np.inf))).min()))
+    return nearest, float(np.sqrt(d2.min()))

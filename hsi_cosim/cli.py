@@ -147,6 +147,14 @@ def _info(args: argparse.Namespace) -> int:
     return 0
 
 
+def _output_options(p: argparse.ArgumentParser, default_out: str) -> None:
+    """The options that run and reference share."""
+    p.add_argument("--out", help=f"output folder (default: {default_out})")
+    p.add_argument("--stop-time", type=float, help="stop time [s]")
+    p.add_argument("--no-plots", action="store_true", help="skip the figures")
+    p.add_argument("--quiet", action="store_true", help="no progress bar and no summary table")
+
+
 def parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="hsi-cosim", description="FMI co-simulation of bilateral human-swarm "
                                 "interaction with constant time delay (Liu).")
@@ -154,21 +162,15 @@ def parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", required=True)
     r = sub.add_parser("run", help="run a scenario and write results, summary and figures")
     r.add_argument("scenario")
-    r.add_argument("--out", help="output folder (default: results/<scenario name>)")
+    _output_options(r, "results/<scenario name>")
     r.add_argument("--algorithm", choices=["gauss-seidel", "jacobi"])
     r.add_argument("--step", type=float, help="communication step [s]")
-    r.add_argument("--stop-time", type=float, help="stop time [s]")
-    r.add_argument("--no-plots", action="store_true", help="skip the figures")
-    r.add_argument("--quiet", action="store_true", help="no progress bar and no summary table")
     r.add_argument("--storage", action="store_true", help="compute the storage function V(t) of eq. (14)")
     r.set_defaults(func=_run)
     ref = sub.add_parser("reference", help="the same scenario as one monolithic delay ODE (no FMI), RK4")
     ref.add_argument("scenario")
-    ref.add_argument("--out", help="output folder (default: results/<scenario name>_reference)")
+    _output_options(ref, "results/<scenario name>_reference")
     ref.add_argument("--step", type=float, default=0.001, help="RK4 step [s] (default: %(default)s)")
-    ref.add_argument("--stop-time", type=float, help="stop time [s]")
-    ref.add_argument("--no-plots", action="store_true")
-    ref.add_argument("--quiet", action="store_true")
     ref.set_defaults(func=_reference)
     c = sub.add_parser("convergence", help="co-simulation error against the reference per communication step")
     c.add_argument("scenario")

@@ -172,6 +172,7 @@ class HsiSlave(_PythonFmuSlave):
         self._vr_base = self._value_references()
         self._inputs = {v.name for v in self._vars if v.causality == "input"}
         self._parameters = {v.name for v in self._vars if v.causality == "parameter"}
+        self._has_outputs = any(v.causality == "output" for v in self._vars)
         self.time = 0.0
         self._initializing = False
         self._configured = False
@@ -384,7 +385,7 @@ class HsiSlave(_PythonFmuSlave):
 
     @fmi_call
     def get_real(self, vrs: list[int]) -> list[float]:
-        if any(v.causality == "output" for v in self._vars):
+        if self._has_outputs:
             self._refresh()
         out: list[float] = []
         for name, ks, _ in self._plan(vrs, "Real"):
@@ -433,7 +434,7 @@ class HsiSlave(_PythonFmuSlave):
     # ---- FMU state -------------------------------------------------------------------
     _NOT_STATE: ClassVar[frozenset[str]] = frozenset(
         {"vars", "log_queue", "resources", "visible", "guid", "instance_name", "structure",
-         "_vars", "_refs", "_vr_base", "_inputs", "_parameters", "_plans", "logger"})
+         "_vars", "_refs", "_vr_base", "_inputs", "_parameters", "_has_outputs", "_plans", "logger"})
 
     @fmi_call
     def _get_fmu_state(self) -> dict[str, Any]:
