@@ -2,7 +2,7 @@
 
     python benchmarks/bench_fmus.py [--repeat N] [--step H]
 
-Each FMU is driven alone through hsi_cosim.fmu.FmuInstance (the master's own
+Each FMU is driven alone through hsi_cosim.engine.fmu.FmuInstance (the master's own
 calls): inputs are set to fixed plausible values, then setReal(all inputs),
 getReal(all outputs) and doStep are timed separately, averaged over N repeats.
 """
@@ -15,7 +15,7 @@ import time
 import numpy as np
 
 from fmu_build import build_fmu
-from hsi_cosim.fmu import open_instance, variables
+from hsi_cosim.engine.fmu import interface, open_instance
 
 SWARM_Q = [40.0, 14.0, 48.0, 14.0, 56.0, 14.0, 64.0, 14.0, 40.0, 24.0, 48.0, 24.0, 56.0, 24.0, 64.0, 24.0]
 INPUTS = {  # plausible input values per FMU type
@@ -33,7 +33,7 @@ INPUTS = {  # plausible input values per FMU type
 def bench(fmu_type: str, fmu_dir: str, repeat: int, h: float) -> dict[str, float]:
     path = str(build_fmu(fmu_type, fmu_dir))
     inst = open_instance(fmu_type, path)
-    names = variables(path)
+    names = interface(path).variables
     ins = [f"{b}[{i + 1}]" for b, vals in INPUTS[fmu_type].items() for i in range(len(vals))]
     values = np.array([v for vals in INPUTS[fmu_type].values() for v in vals])
     outs = [n for n, v in names.items() if v.causality == "output"]

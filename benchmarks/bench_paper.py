@@ -17,8 +17,8 @@ from collections import defaultdict
 from pathlib import Path
 
 from hsi_cosim import scenario
-from hsi_cosim.fmu import FmuInstance
-from hsi_cosim.run import simulate
+from hsi_cosim.engine.fmu import FmuInstance
+from hsi_cosim.studies.run import simulate
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -42,7 +42,7 @@ def timed_run(step: float, stop: float) -> tuple[dict, dict[str, float]]:
     for name in originals:
         setattr(FmuInstance, name, wrap(name))
     try:
-        sc = scenario.load(ROOT / "scenarios" / "paper.json", {"step": step, "stop_time": stop})
+        sc = scenario.load(ROOT / "scenarios" / "paper.json", {"experiment.step": step, "experiment.stop_time": stop})
         summary = simulate(sc).summary
     finally:
         for name, original in originals.items():

@@ -1,14 +1,17 @@
 """hsi-cosim: FMI co-simulation of bilateral human-swarm interaction (Liu).
 
-Modules: ``fmu`` (one FMU instance through FMPy's low-level API), ``signals``
-(variable names and vector shorthand), ``graph`` (evaluation order from
-connections and ModelStructure), ``master`` (the fixed-step master algorithm),
-``observers`` (recording, progress), ``scenario`` (scenario files and their
-validation), ``run`` (a run with its observers), ``results`` (results.csv,
-summary.json), ``analysis`` and ``figures`` (the paper's metrics and figures),
-``reference`` (the monolithic delay ODE), ``convergence``, ``storage`` (eq. 14),
-``sweep`` (Dask), ``ssp`` (SSP/OSP export and import), ``info`` (interface
-tables), ``cli`` (the hsi-cosim command).
+Layers, each importing only those before it (tests/test_layers.py keeps it so):
+
+- ``errors``: the two error types (bad input, failed run);
+- ``engine``: FMU instances, the master algorithm, observers, result files;
+- ``scenario``: scenario files, overrides, SSP import and SSP/OSP export;
+- ``paper``: the paper's system read from a scenario, its metrics, figures,
+  storage functional and monolithic reference;
+- ``studies``: a run with its files, convergence studies, sweeps;
+- ``info`` (FMU interface tables) and ``cli`` (the hsi-cosim command) on top.
+
+The model library (``components``) and the FMU builder (``fmu_build``) sit
+beside this package; ``components`` imports neither.
 """
 
 __version__ = "0.1.0"

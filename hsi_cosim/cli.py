@@ -16,9 +16,10 @@ from hsi_cosim.errors import InputError
 
 def _run(args: argparse.Namespace) -> int:
     from hsi_cosim import scenario
-    from hsi_cosim.run import simulate
+    from hsi_cosim.studies.run import simulate
 
-    overrides = {"algorithm": args.algorithm, "step": args.step, "stop_time": args.stop_time}
+    overrides = {"experiment.algorithm": args.algorithm, "experiment.step": args.step,
+                 "experiment.stop_time": args.stop_time}
     sc = scenario.load(args.scenario, overrides, args.fmu_dir)
     scenario.check_initialization(sc)
     out = Path(args.out) if args.out else Path("results") / sc.name
@@ -27,7 +28,7 @@ def _run(args: argparse.Namespace) -> int:
 
 def _finish(sc, result, out: Path, args: argparse.Namespace, what: str) -> int:  # noqa: ANN001
     """Write a run's files, print its summary, and give the exit status."""
-    from hsi_cosim.run import write_outputs
+    from hsi_cosim.studies.run import write_outputs
 
     files = write_outputs(sc, result, out, plots=not args.no_plots)
     if not args.quiet:
@@ -63,22 +64,24 @@ def _print_summary(s: dict, files: list[Path]) -> None:
 
 def _reference(args: argparse.Namespace) -> int:
     from hsi_cosim import scenario
-    from hsi_cosim.run import reference
+    from hsi_cosim.studies.run import reference
 
-    sc = scenario.load(args.scenario, {"stop_time": args.stop_time}, args.fmu_dir)
+    sc = scenario.load(args.scenario, {"experiment.stop_time": args.stop_time}, args.fmu_dir)
     out = Path(args.out) if args.out else Path("results") / f"{sc.name}_reference"
     return _finish(sc, reference(sc, args.step), out, args, "reference")
 
 
 def _convergence(args: argparse.Namespace) -> int:
-    from hsi_cosim import convergence, scenario
+    from hsi_cosim import scenario
+    from hsi_cosim.studies import convergence
 
     steps = [float(s) for s in args.steps.split(",")]
-    base = scenario.load(args.scenario, {"stop_time": args.stop_time}, args.fmu_dir)  # bad input fails here, first
+    stop = {"experiment.stop_time": args.stop_time}
+    base = scenario.load(args.scenario, stop, args.fmu_dir)  # bad input fails here, first
     interval = convergence.common_interval([*steps, args.reference_step], base.output_interval)
 
-    def load(h: float):  # noqa: ANN202
-        overrides = {"step": h, "stop_time": args.stop_time, "output_interval": interval}
+    def load(h: float) -> scenario.Scenario:
+        overrides = {**stop, "experiment.step": h, "experiment.output_interval": interval}
         return scenario.load(args.scenario, overrides, args.fmu_dir)
 
     try:
@@ -95,7 +98,7 @@ def _convergence(args: argparse.Namespace) -> int:
 
 
 def _sweep(args: argparse.Namespace) -> int:
-    from hsi_cosim.sweep import run_sweep
+    from hsi_cosim.studies.sweep import run_sweep
 
     out = Path(args.out) if args.out else Path("results") / Path(args.sweep).stem
     rows, meta = run_sweep(Path(args.sweep), out, args.scheduler, args.workers, args.fmu_dir, not args.quiet)
@@ -105,10 +108,11 @@ def _sweep(args: argparse.Namespace) -> int:
 
 
 def _export(args: argparse.Namespace) -> int:
-    from hsi_cosim import scenario, ssp
+    from hsi_cosim import scenario
+    from hsi_cosim.scenario import ssp_write
 
-    sc = scenario.load(args.scenario, {"algorithm": args.algorithm}, args.fmu_dir)
-    target = ssp.export(sc, Path(args.output), args.format)
+    sc = scenario.load(args.scenario, {"experiment.algorithm": args.algorithm}, args.fmu_dir)
+    target = ssp_write.export(sc, Path(args.output), args.format)
     print(f"wrote {target} ({args.format}: {len(sc.instances)} FMUs, {len(sc.connections)} connections, "
           f"step {sc.experiment.step:g} s)")
     return 0
@@ -222,7 +226,7 @@ def entry() -> None:
     """Console script: main(), then leave without tearing the interpreter down.
 
     The pythonfmu libraries stay loaded for the life of the process (see
-    hsi_cosim.fmu.FmuInstance.close); tearing the interpreter down with them
+    hsi_cosim.engine.fmu.FmuInstance.close); tearing the interpreter down with them
     loaded can abort in their destructors after all work is done (seen for FMUs
     loaded from an SSP archive). Every file is written and closed by now.
     """

@@ -3,8 +3,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from hsi_cosim.engine.fmu import interface
+from hsi_cosim.engine.signals import split_element
 from hsi_cosim.errors import InputError
-from hsi_cosim.fmu import model_description, output_dependencies, vectors
 
 
 def resolve(fmu: str, fmu_dir: str | None = None) -> str:
@@ -21,16 +22,17 @@ def resolve(fmu: str, fmu_dir: str | None = None) -> str:
 def describe(fmu: str, fmu_dir: str | None = None, markdown: bool = False) -> str:
     """A table of an FMU's variables (vectors folded): causality, size, unit, feedthrough, description."""
     path = resolve(fmu, fmu_dir)
-    md = model_description(path)
+    fmu_interface = interface(path)
+    md = fmu_interface.model_description
     by_name = {v.name: v for v in md.modelVariables}
-    deps = output_dependencies(path)
+    deps = fmu_interface.dependencies
     rows = []
-    for base, elements in vectors(path).items():
+    for base, elements in fmu_interface.vectors.items():
         v = by_name[elements[0]]
         size = "" if elements == [base] else str(len(elements))
         ft = ""
         if v.causality == "output":
-            ins = sorted({_base(d) for e in elements for d in deps.get(e, [])})
+            ins = sorted({split_element(d)[0] for e in elements for d in deps.get(e, [])})
             ft = ", ".join(ins) if ins else "none"
         start = "" if v.start is None or v.causality not in ("parameter", "input", "local") else str(v.start)
         desc = v.description or ""
@@ -46,7 +48,3 @@ def describe(fmu: str, fmu_dir: str | None = None, markdown: bool = False) -> st
     widths = [max(len(str(r[i])) for r in [head, *rows]) for i in range(len(head) - 1)]
     fmt = "  ".join(f"{{:<{w}}}" for w in widths) + "  {}"
     return "\n".join([title, fmt.format(*head)] + [fmt.format(*r) for r in rows])
-
-
-def _base(name: str) -> str:
-    return name.split("[")[0]

@@ -89,7 +89,7 @@ class Slave:
     def close(self, terminate: bool = True) -> None:
         if terminate:
             self.fmu.terminate()
-        self.fmu.fmi2FreeInstance(self.fmu.component)  # keep the library loaded, as hsi_cosim.fmu does
+        self.fmu.fmi2FreeInstance(self.fmu.component)  # keep the library loaded, as hsi_cosim.engine.fmu does
 
 
 @pytest.fixture

@@ -243,8 +243,8 @@ def test_a_refused_parameter_leaves_the_shared_interpreter_intact(fmu_dir):
     import gc
     import sys
 
+    from hsi_cosim.engine.fmu import open_instance
     from hsi_cosim.errors import SimulationError
-    from hsi_cosim.fmu import open_instance
 
     path = str(build_fmu("DelayLine", fmu_dir))
 

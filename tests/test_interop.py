@@ -8,17 +8,19 @@ import pytest
 from fmpy.ssp.ssd import read_ssd
 
 from conftest import SCENARIOS
-from hsi_cosim import scenario, ssp
+from hsi_cosim import scenario
 from hsi_cosim.cli import main
 from hsi_cosim.errors import InputError
-from hsi_cosim.run import simulate
+from hsi_cosim.scenario import ssp_write
+from hsi_cosim.studies.run import simulate
 
 STOP, STEP = 2.0, 0.005
 SIGNALS = [("master_arm", f"X_l[{i}]") for i in (1, 2, 3)] + [("swarm_ctrl", f"X_r[{i}]") for i in (1, 2, 3)]
 
 
 def jacobi_paper(fmu_dir):
-    sc = scenario.load(SCENARIOS / "paper.json", {"algorithm": "jacobi", "stop_time": STOP}, fmu_dir)
+    overrides = {"experiment.algorithm": "jacobi", "experiment.stop_time": STOP}
+    sc = scenario.load(SCENARIOS / "paper.json", overrides, fmu_dir)
     sc.output_interval = STEP
     return sc
 
@@ -48,7 +50,7 @@ def run_libcosim(execution, steps):
 
 
 def test_ssp_export_is_valid_ssp_1_0(fmu_dir, tmp_path):
-    path = ssp.export(jacobi_paper(fmu_dir), tmp_path / "paper.ssp")
+    path = ssp_write.export(jacobi_paper(fmu_dir), tmp_path / "paper.ssp")
     ssd = read_ssd(str(path))  # validates against the SSP 1.0 schema shipped with FMPy
     assert {e.name for e in ssd.system.elements} == {"human", "master_arm", "master_ctrl", "delay_l2r",
                                                       "delay_r2l", "swarm_ctrl", "swarm"}
@@ -65,12 +67,12 @@ def test_libcosim_runs_the_export_and_agrees_with_our_jacobi_run(fmu_dir, tmp_pa
 
     sc = jacobi_paper(fmu_dir)
     if fmt == "ssp":
-        archive = ssp.export(sc, tmp_path / "paper.ssp")
+        archive = ssp_write.export(sc, tmp_path / "paper.ssp")
         folder = tmp_path / "unpacked"
         zipfile.ZipFile(archive).extractall(folder)
         execution = CosimExecution.from_ssp_file(str(folder), int(round(STEP * 1e9)))
     else:
-        folder = ssp.export(sc, tmp_path / "paper_osp", "osp")
+        folder = ssp_write.export(sc, tmp_path / "paper_osp", "osp")
         execution = CosimExecution.from_osp_config_file(str(folder / "OspSystemStructure.xml"))
     theirs = run_libcosim(execution, int(round(STOP / STEP)))
     # Both are Jacobi: libcosim's row k is after step k + 1, ours[k + 1].
@@ -80,16 +82,16 @@ def test_libcosim_runs_the_export_and_agrees_with_our_jacobi_run(fmu_dir, tmp_pa
 def test_osp_refuses_what_it_cannot_express(fmu_dir, tmp_path):
     sc = scenario.load(SCENARIOS / "paper.json", None, fmu_dir)
     with pytest.raises(InputError, match="experiment.algorithm: OSP's fixedStep algorithm is Jacobi"):
-        ssp.export(sc, tmp_path / "osp", "osp")
+        ssp_write.export(sc, tmp_path / "osp", "osp")
 
 
 def test_an_ssp_archive_is_a_scenario(fmu_dir, tmp_path, capsys):
     archive = tmp_path / "paper.ssp"
     assert main(["--fmu-dir", str(fmu_dir), "export-ssp", str(SCENARIOS / "paper.json"), "-o", str(archive)]) == 0
-    sc = scenario.load(archive, {"stop_time": 1.0})
+    sc = scenario.load(archive, {"experiment.stop_time": 1.0})
     assert sc.experiment.algorithm == "gauss-seidel" and sc.output_interval == 0.05 and sc.analysis
     a = simulate(sc)
-    b = simulate(scenario.load(SCENARIOS / "paper.json", {"stop_time": 1.0}, fmu_dir))
+    b = simulate(scenario.load(SCENARIOS / "paper.json", {"experiment.stop_time": 1.0}, fmu_dir))
     assert a.columns == b.columns and np.array_equal(a.values, b.values)
     out = tmp_path / "out"
     assert main(["run", str(archive), "--stop-time", "1", "--out", str(out), "--quiet", "--no-plots"]) == 0
@@ -108,7 +110,7 @@ def test_fmpy_simulate_ssp_runs_the_master_side(fmu_dir, tmp_path):
     raw.pop("analysis")
     raw["experiment"].update(stop_time=30.0, algorithm="jacobi", output_interval=STEP)
     sc = scenario.from_dict(raw, "master_side", SCENARIOS, None, fmu_dir)
-    archive = ssp.export(sc, tmp_path / "master_side.ssp")
+    archive = ssp_write.export(sc, tmp_path / "master_side.ssp")
     res = simulate_ssp(str(archive), stop_time=30.0, step_size=STEP)
     theirs = np.column_stack([res[f"master_arm.X_l[{i}]"] for i in (1, 2, 3)])
     mine = simulate(sc).values
@@ -120,7 +122,7 @@ def test_fmpy_simulate_ssp_runs_the_master_side(fmu_dir, tmp_path):
 def test_swapping_the_human_for_a_recorded_force_reproduces_the_run(fmu_dir, tmp_path):
     """A block of one's own (examples/hsi_force_playback.py) replaces the HumanOperator FMU."""
     from fmu_build import build_script
-    from hsi_cosim.run import write_outputs
+    from hsi_cosim.studies.run import write_outputs
 
     root = SCENARIOS.parent
     playback = build_script(root / "examples" / "hsi_force_playback.py", fmu_dir)
@@ -144,7 +146,7 @@ def test_the_console_script_runs_an_ssp_archive_and_exits_cleanly(fmu_dir, tmp_p
     import subprocess
     import sys
 
-    archive = ssp.export(scenario.load(SCENARIOS / "paper.json", None, fmu_dir), tmp_path / "paper.ssp")
+    archive = ssp_write.export(scenario.load(SCENARIOS / "paper.json", None, fmu_dir), tmp_path / "paper.ssp")
     script = Path(sys.executable).parent / "hsi-cosim"
     for _ in range(3):  # interpreter teardown with pythonfmu loaded used to abort now and then
         done = subprocess.run([str(script), "run", str(archive), "--stop-time", "0.1", "--quiet", "--no-plots",

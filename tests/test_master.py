@@ -6,22 +6,28 @@ import numpy as np
 import pytest
 
 from hsi_cosim import scenario
+from hsi_cosim.engine.graph import AlgebraicLoopError, Connection, evaluation_order
+from hsi_cosim.engine.master import CoSimulation, Experiment, InstanceSetup
+from hsi_cosim.engine.observers import Recorder
+from hsi_cosim.engine.signals import Signal
 from hsi_cosim.errors import InputError
-from hsi_cosim.graph import AlgebraicLoopError, Connection, evaluation_order
-from hsi_cosim.master import CoSimulation, Experiment, InstanceSetup
-from hsi_cosim.observers import Recorder
+
+
+def conn(src: str, dst: str) -> Connection:
+    return Connection(Signal.parse(src), Signal.parse(dst))
 
 
 def feedback_system(test_fmus, a=2.0, algorithm="gauss-seidel", h=0.01, stop=1.0, x0=1.0, fail_at=1e300):
     """x' = -a x as an integrator with a gain in its feedback loop."""
     inst = [InstanceSetup("gain", str(test_fmus["hsi_test_gain"]), {"k": -a}),
             InstanceSetup("integ", str(test_fmus["hsi_test_integrator"]), {"x0": x0, "fail_at": fail_at})]
-    conns = [Connection("integ", "y", "gain", "u"), Connection("gain", "y", "integ", "u")]
-    return CoSimulation(inst, conns, Experiment(0.0, stop, h, algorithm), observe=[("integ", "y"), ("gain", "y")])
+    conns = [conn("integ.y", "gain.u"), conn("gain.y", "integ.u")]
+    observe = [Signal("integ", "y"), Signal("gain", "y")]
+    return CoSimulation(inst, conns, Experiment(0.0, stop, h, algorithm), observe=observe)
 
 
 def run(sim, interval=None):
-    rec = Recorder([("integ", "y"), ("gain", "y")], interval or sim.experiment.step)
+    rec = Recorder([Signal("integ", "y"), Signal("gain", "y")], interval or sim.experiment.step)
     info = sim.run([rec])
     t, v = rec.data()
     return info, t, v
@@ -47,13 +53,13 @@ def test_jacobi_adds_one_step_per_feedthrough_hop(test_fmus):
 
 
 def test_order_follows_dependencies_not_declaration():
-    conns = [Connection("src", "y", "g3", "u"), Connection("g3", "y", "g2", "u"), Connection("g2", "y", "g1", "u")]
+    conns = [conn("src.y", "g3.u"), conn("g3.y", "g2.u"), conn("g2.y", "g1.u")]
     deps = {"g1": {"y": ["u"]}, "g2": {"y": ["u"]}, "g3": {"y": ["u"]}, "src": {"y": []}}
     assert evaluation_order(["g1", "g2", "g3", "src"], conns, deps) == ["src", "g3", "g2", "g1"]
 
 
 def test_algebraic_loop_names_the_cycle():
-    conns = [Connection("g1", "y", "g2", "u"), Connection("g2", "y", "g1", "u")]
+    conns = [conn("g1.y", "g2.u"), conn("g2.y", "g1.u")]
     with pytest.raises(AlgebraicLoopError, match=r"g1.y -> g2.u -> g2.y -> g1.u -> g1.y"):
         evaluation_order(["g1", "g2"], conns, {"g1": {"y": ["u"]}, "g2": {"y": ["u"]}})
 
@@ -90,7 +96,7 @@ def small_scenario(test_fmus):
 
 
 def test_a_scenario_of_foreign_fmus_runs(test_fmus, tmp_path):
-    from hsi_cosim.run import simulate
+    from hsi_cosim.studies.run import simulate
 
     sc = scenario.load(write(tmp_path, small_scenario(test_fmus)))
     result = simulate(sc)

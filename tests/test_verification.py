@@ -6,10 +6,12 @@ import numpy as np
 import pytest
 
 from conftest import SCENARIOS
-from hsi_cosim import convergence, scenario
+from hsi_cosim import scenario
 from hsi_cosim.cli import main
-from hsi_cosim.reference import History
-from hsi_cosim.run import reference, simulate
+from hsi_cosim.engine.signals import Signal
+from hsi_cosim.paper.reference import History
+from hsi_cosim.studies import convergence
+from hsi_cosim.studies.run import reference, simulate
 
 TRUE_THETA = {"master_ctrl": {"Theta_hat_l_0": [0.7, 421.675, 93.85, 187.5, 422.275, 93.85, 0.0, 0.0]},
               "swarm_ctrl": {"Theta_hat_r_0": [2.0] * 16 + [1.0] * 16}}
@@ -38,8 +40,8 @@ def test_history_hermite_interpolation_is_exact_for_cubics():
 def test_reference_agrees_with_the_cosimulation(fmu_dir, name):
     sc = paper(fmu_dir, name, stop_time=2.0, step=0.002, output_interval=0.01)
     ref, run = reference(sc, 0.001), simulate(sc)
-    assert ref.info.error is None and ref.columns == [c for c in ref.columns if c in run.columns]
-    cols = [c for c in ref.columns if ".X_l[" in c or ".X_r[" in c]
+    assert ref.info.error is None and ref.signals == [s for s in ref.signals if s in run.signals]
+    cols = [s for s in ref.signals if s.base in ("X_l", "X_r")]
     d = convergence.differences(run, ref, cols)
     assert d.shape == (201, 6)
     assert np.max(np.abs(d)) < 0.02  # vs signals of size 1..50
@@ -64,7 +66,7 @@ def test_storage_function_is_non_increasing_in_free_motion(fmu_dir):
     sc = paper(fmu_dir, changes=TRUE_THETA, stop_time=20.0, step=0.01)
     r = simulate(sc, storage=True)
     st = r.summary["storage"]
-    V = r.values[:, r.columns.index("storage.V")]
+    V = r.values[:, r.signals.index(Signal("storage", "V"))]
     assert V[0] > 5 * V[-1] > 0  # V decays from the initial mismatch
     assert st["max_rise_V"] <= 1e-9 * st["V_initial"]
 

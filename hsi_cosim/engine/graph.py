@@ -11,15 +11,23 @@ from __future__ import annotations
 from collections.abc import Iterable
 from dataclasses import dataclass
 
+from hsi_cosim.engine.signals import Signal
+
 
 @dataclass(frozen=True)
 class Connection:
-    """Output src_var of instance src feeds input dst_var of instance dst (scalar names)."""
+    """The output ``source`` feeds the input ``target`` (scalar signals)."""
 
-    src: str
-    src_var: str
-    dst: str
-    dst_var: str
+    source: Signal
+    target: Signal
+
+    @property
+    def src(self) -> str:
+        return self.source.instance
+
+    @property
+    def dst(self) -> str:
+        return self.target.instance
 
 
 class AlgebraicLoopError(ValueError):
@@ -27,19 +35,19 @@ class AlgebraicLoopError(ValueError):
 
 
 def find_variable_cycle(connections: Iterable[Connection],
-                        dependencies: dict[str, dict[str, list[str]]]) -> list[str] | None:
-    """A cycle "inst.var" ... in the variable graph, or None."""
-    succ: dict[str, list[str]] = {}
+                        dependencies: dict[str, dict[str, list[str]]]) -> list[Signal] | None:
+    """A cycle of signals in the variable graph, or None."""
+    succ: dict[Signal, list[Signal]] = {}
     for c in connections:
-        succ.setdefault(f"{c.src}.{c.src_var}", []).append(f"{c.dst}.{c.dst_var}")
+        succ.setdefault(c.source, []).append(c.target)
     for inst, deps in dependencies.items():
         for out, ins in deps.items():
             for x in ins:
-                succ.setdefault(f"{inst}.{x}", []).append(f"{inst}.{out}")
-    state: dict[str, int] = {}
-    stack: list[str] = []
+                succ.setdefault(Signal(inst, x), []).append(Signal(inst, out))
+    state: dict[Signal, int] = {}
+    stack: list[Signal] = []
 
-    def visit(node: str) -> list[str] | None:
+    def visit(node: Signal) -> list[Signal] | None:
         state[node] = 1
         stack.append(node)
         for nxt in succ.get(node, []):
@@ -71,11 +79,11 @@ def evaluation_order(instances: list[str], connections: list[Connection],
     """Order the instances for one Gauss-Seidel pass; raises AlgebraicLoopError."""
     cycle = find_variable_cycle(connections, dependencies)
     if cycle:
-        raise AlgebraicLoopError("algebraic loop (a cycle of direct feedthrough): " + " -> ".join(cycle))
+        raise AlgebraicLoopError("algebraic loop (a cycle of direct feedthrough): " + " -> ".join(map(str, cycle)))
     ft = {inst: feedthrough_inputs(dependencies.get(inst, {})) for inst in instances}
     preds: dict[str, set[str]] = {inst: set() for inst in instances}
     for c in connections:
-        if c.dst_var in ft[c.dst] and c.src != c.dst:
+        if c.target.variable in ft[c.dst] and c.src != c.dst:
             preds[c.dst].add(c.src)
     order: list[str] = []
     remaining = list(instances)

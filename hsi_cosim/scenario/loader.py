@@ -1,6 +1,8 @@
 """Scenario files: loading, validation and resolution into a runnable system.
 
-A scenario is JSON (schema: ``scenario_schema.json``). Everything is checked
+A scenario is JSON (schema: ``schema.json``), or an SSP archive (``ssp_read``).
+Overrides (command-line options, sweep cases) are applied to the document
+before it is checked, by ``overrides.apply``. Everything is checked
 before anything runs, and every problem is reported as one line naming the
 file, the path inside it and what was expected (:class:`InputError`):
 
@@ -27,13 +29,16 @@ from typing import Any
 
 import jsonschema
 
+from hsi_cosim.engine.fmu import interface, open_instance
+from hsi_cosim.engine.graph import AlgebraicLoopError, Connection, evaluation_order
+from hsi_cosim.engine.master import Experiment, InstanceSetup
+from hsi_cosim.engine.signals import Signal, select
 from hsi_cosim.errors import InputError, SimulationError
-from hsi_cosim.fmu import model_description, open_instance, output_dependencies, variables, vectors
-from hsi_cosim.graph import AlgebraicLoopError, Connection, evaluation_order
-from hsi_cosim.master import Experiment, InstanceSetup
-from hsi_cosim.signals import expand, parse_signal
+from hsi_cosim.scenario.overrides import apply as apply_overrides
+from hsi_cosim.scenario.ssp_read import is_ssp
+from hsi_cosim.scenario.ssp_read import load as load_ssp
 
-_SCHEMA = json.loads((Path(__file__).parent / "scenario_schema.json").read_text())
+_SCHEMA = json.loads((Path(__file__).parent / "schema.json").read_text())
 _REFUSED = re.compile(r"parameter (?P<name>[\w\[\]]+): (?P<why>[^'\"\\]+)")
 
 
@@ -49,22 +54,30 @@ class Scenario:
     output_interval: float
     instances: list[InstanceSetup]
     connections: list[Connection]
-    record: list[tuple[str, str]]
+    record: list[Signal]
     analysis: dict[str, str] = field(default_factory=dict)
     fmu_types: dict[str, str] = field(default_factory=dict)
 
+    def setup(self, instance: str) -> InstanceSetup:
+        return next(s for s in self.instances if s.name == instance)
+
     def parameter(self, instance: str, name: str) -> Any:
         """A parameter's value as the run uses it: the scenario's, else the FMU's start value."""
-        setup = next(s for s in self.instances if s.name == instance)
-        info = vectors(setup.path).get(name, [name])
+        setup = self.setup(instance)
+        fmu = setup.interface
+        elements = fmu.vectors.get(name, [name])
         values = []
-        for element in info:
+        for element in elements:
             if element in setup.start_values:
                 values.append(setup.start_values[element])
             else:
-                var = variables(setup.path)[element]
+                var = fmu.variables[element]
                 values.append(var.start if var.type == "String" else float(var.start))
-        return values[0] if len(info) == 1 and info[0] == name else values
+        return values[0] if len(elements) == 1 and elements[0] == name else values
+
+    def structural(self, instance: str, name: str) -> int:
+        """A structural constant of an instance's FMU (robots, dims, ...)."""
+        return int(self.setup(instance).interface.variables[name].start)
 
 
 def _schema_error(source: str, error: jsonschema.ValidationError) -> InputError:
@@ -77,12 +90,14 @@ def _schema_error(source: str, error: jsonschema.ValidationError) -> InputError:
 
 
 def load(path: str | Path, overrides: dict[str, Any] | None = None, fmu_dir: str | Path | None = None) -> Scenario:
-    """Read, validate and resolve a scenario file (JSON, or an SSP archive or folder); raises InputError."""
-    source = str(path)
-    if str(path).endswith(".ssp") or (Path(path).is_dir() and (Path(path) / "SystemStructure.ssd").is_file()):
-        from hsi_cosim import ssp
+    """Read, validate and resolve a scenario file (JSON, or an SSP archive or folder); raises InputError.
 
-        raw, base = ssp.load(path)
+    ``overrides`` maps "experiment.field", "instance.parameter" or
+    "instance.structure.key" to a value (see ``hsi_cosim.scenario.overrides``).
+    """
+    source = str(path)
+    if is_ssp(path):
+        raw, base = load_ssp(path)
         return from_dict(raw, source, base, overrides, fmu_dir)
     try:
         raw = json.loads(Path(path).read_text())
@@ -98,13 +113,7 @@ def from_dict(raw: dict[str, Any], source: str, base_dir: Path, overrides: dict[
     """Validate and resolve a scenario given as a dict (see :func:`load`)."""
     raw = copy.deepcopy(raw)
     if overrides:
-        raw.setdefault("experiment", {}).update({k: v for k, v in overrides.items() if v is not None})
-        if overrides.get("step") and "output_interval" not in overrides:
-            exp = raw["experiment"]
-            if isinstance(exp.get("output_interval"), (int, float)) and isinstance(exp["step"], (int, float)):
-                # keep the output interval a whole number of (new) steps
-                k = max(1, round(exp["output_interval"] / exp["step"]))
-                exp["output_interval"] = k * exp["step"]
+        apply_overrides(raw, overrides, source)
     errors = sorted(jsonschema.Draft202012Validator(_SCHEMA).iter_errors(raw), key=lambda e: list(e.absolute_path))
     if errors:
         raise _schema_error(source, errors[0])
@@ -114,16 +123,15 @@ def from_dict(raw: dict[str, Any], source: str, base_dir: Path, overrides: dict[
         fmu_path, fmu_type = _resolve_fmu(source, base_dir, name, spec, fmu_dir)
         types[name] = fmu_type
         instances.append(InstanceSetup(name, fmu_path, _parameters(source, name, fmu_path, spec.get("parameters", {}))))
-    paths = {s.name: s.path for s in instances}
-    connections = _connections(source, raw["connections"], paths)
-    record = _record(source, raw.get("record", []), paths)
+    fmus = {s.name: s.interface for s in instances}
+    connections = _connections(source, raw["connections"], fmus)
+    record = _record(source, raw.get("record", []), fmus)
     analysis = raw.get("analysis", {})
     for role, inst in analysis.items():
-        if inst not in paths:
+        if inst not in fmus:
             raise InputError(source, f"analysis.{role}", f"unknown instance {inst!r}")
-    deps = {n: output_dependencies(p) for n, p in paths.items()}
     try:
-        evaluation_order(list(paths), connections, deps)
+        evaluation_order(list(fmus), connections, {n: f.dependencies for n, f in fmus.items()})
     except AlgebraicLoopError as exc:
         raise InputError(source, "connections", str(exc)) from None
     return Scenario(source, raw["name"], raw.get("description", ""), raw, experiment, interval, instances,
@@ -167,7 +175,7 @@ def _resolve_fmu(source: str, base_dir: Path, name: str, spec: dict[str, Any],
         raise InputError(source, f"{where}.fmu", f"expected a built-in FMU type ({', '.join(FMU_TYPES)}) or an "
                          f"existing .fmu file, got {fmu!r}")
     try:
-        md = model_description(str(path))
+        md = interface(path).model_description
     except Exception as exc:  # noqa: BLE001 - any unreadable FMU is bad input
         raise InputError(source, f"{where}.fmu", f"cannot read {path}: {exc}") from None
     if md.coSimulation is None:
@@ -177,8 +185,8 @@ def _resolve_fmu(source: str, base_dir: Path, name: str, spec: dict[str, Any],
 
 def _parameters(source: str, inst: str, path: str, params: dict[str, Any]) -> dict[str, float | str]:
     """Scalar start values from the scenario's parameter entries (vector values expand)."""
-    vars_, vecs = variables(path), vectors(path)
-    md_vars = {v.name: v for v in model_description(path).modelVariables}
+    fmu = interface(path)
+    vars_, vecs = fmu.variables, fmu.vectors
     out: dict[str, float | str] = {}
     for key, value in params.items():
         where = f"instances.{inst}.parameters.{key}"
@@ -194,7 +202,7 @@ def _parameters(source: str, inst: str, path: str, params: dict[str, Any]) -> di
             elements, values = [key], [value]
         else:
             try:
-                elements = expand(parse_signal(f"{inst}.{key}"), vecs)
+                elements = [sig.variable for sig in select(f"{inst}.{key}", {inst: vecs})]
             except ValueError as exc:
                 raise InputError(source, where, str(exc)) from None
             values = value if isinstance(value, list) else [value] * len(elements)
@@ -214,57 +222,53 @@ def _parameters(source: str, inst: str, path: str, params: dict[str, Any]) -> di
                 raise InputError(source, where, f"{element} is {var.type}; expected a number, got {v!r}")
             if not math.isfinite(v):
                 raise InputError(source, where, f"{element} must be finite")
-            low = md_vars[element].min
+            low = var.min
             if low is not None and v < float(low):
                 raise InputError(source, where, f"{element} must be >= {float(low):g}, got {v:g}")
             out[element] = float(v)
     return out
 
 
-def _signal(source: str, where: str, text: str, paths: dict[str, str]) -> tuple[str, list[str]]:
+def _signals(source: str, where: str, text: str, fmus: dict[str, Any]) -> list[Signal]:
     try:
-        sig = parse_signal(text)
-        if sig.instance not in paths:
-            raise ValueError(f"unknown instance {sig.instance!r} (instances: {', '.join(paths)})")
-        return sig.instance, expand(sig, vectors(paths[sig.instance]))
+        return select(text, {n: f.vectors for n, f in fmus.items()})
     except ValueError as exc:
         raise InputError(source, where, str(exc)) from None
 
 
-def _connections(source: str, items: list[list[str]], paths: dict[str, str]) -> list[Connection]:
+def _connections(source: str, items: list[list[str]], fmus: dict[str, Any]) -> list[Connection]:
     out: list[Connection] = []
-    fed: dict[tuple[str, str], str] = {}
+    fed: dict[Signal, Signal] = {}
     for k, (src_text, dst_text) in enumerate(items):
         where = f"connections.{k}"
-        src, src_vars = _signal(source, where, src_text, paths)
-        dst, dst_vars = _signal(source, where, dst_text, paths)
-        if len(src_vars) != len(dst_vars):
-            raise InputError(source, where, f"{src_text} has width {len(src_vars)} but {dst_text} has width "
-                             f"{len(dst_vars)}")
-        for a, b in zip(src_vars, dst_vars):
-            va, vb = variables(paths[src])[a], variables(paths[dst])[b]
+        sources = _signals(source, where, src_text, fmus)
+        targets = _signals(source, where, dst_text, fmus)
+        if len(sources) != len(targets):
+            raise InputError(source, where, f"{src_text} has width {len(sources)} but {dst_text} has width "
+                             f"{len(targets)}")
+        for a, b in zip(sources, targets):
+            va, vb = fmus[a.instance].variables[a.variable], fmus[b.instance].variables[b.variable]
             if va.causality != "output":
-                raise InputError(source, where, f"{src}.{a} is not an output (causality {va.causality!r})")
+                raise InputError(source, where, f"{a} is not an output (causality {va.causality!r})")
             if vb.causality != "input":
-                raise InputError(source, where, f"{dst}.{b} is not an input (causality {vb.causality!r})")
+                raise InputError(source, where, f"{b} is not an input (causality {vb.causality!r})")
             if va.type != "Real" or vb.type != "Real":
                 raise InputError(source, where, "only Real variables can be connected")
-            if (dst, b) in fed:
-                raise InputError(source, where, f"{dst}.{b} is already fed by {fed[(dst, b)]}")
-            fed[(dst, b)] = f"{src}.{a}"
-            out.append(Connection(src, a, dst, b))
+            if b in fed:
+                raise InputError(source, where, f"{b} is already fed by {fed[b]}")
+            fed[b] = a
+            out.append(Connection(a, b))
     return out
 
 
-def _record(source: str, items: list[str], paths: dict[str, str]) -> list[tuple[str, str]]:
-    out: list[tuple[str, str]] = []
+def _record(source: str, items: list[str], fmus: dict[str, Any]) -> list[Signal]:
+    out: list[Signal] = []
     for k, text in enumerate(items):
-        inst, names = _signal(source, f"record.{k}", text, paths)
-        for name in names:
-            if variables(paths[inst])[name].causality != "output":
-                raise InputError(source, f"record.{k}", f"{inst}.{name} is not an output")
-            if (inst, name) not in out:
-                out.append((inst, name))
+        for sig in _signals(source, f"record.{k}", text, fmus):
+            if fmus[sig.instance].variables[sig.variable].causality != "output":
+                raise InputError(source, f"record.{k}", f"{sig} is not an output")
+            if sig not in out:
+                out.append(sig)
     return out
 
 

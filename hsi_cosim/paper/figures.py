@@ -9,7 +9,9 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from hsi_cosim.analysis import HumanSwarmRoles, columns, robot_positions, tracking_error  # noqa: E402
+from hsi_cosim.engine.signals import Signal  # noqa: E402
+from hsi_cosim.paper.analysis import columns, robot_positions, tracking_error  # noqa: E402
+from hsi_cosim.paper.system import PaperSystem  # noqa: E402
 
 TASK_LABELS = ("task 1 (mean x)", "task 2 (mean y)", "task 3 (variance)")
 
@@ -21,13 +23,13 @@ def _save(fig: plt.Figure, path: Path) -> Path:
     return path
 
 
-def task_functions(roles: HumanSwarmRoles, t: np.ndarray, cols: list[str], v: np.ndarray, path: Path) -> Path:
+def task_functions(system: PaperSystem, t: np.ndarray, cols: list[Signal], v: np.ndarray, path: Path) -> Path:
     """Fig. 3: each task function of the master (scaled by alpha) and of the swarm."""
-    X_l = v[:, columns(cols, roles.master_arm, "X_l")]
-    X_r = v[:, columns(cols, roles.swarm_controller, "X_r")]
+    X_l = v[:, columns(cols, system.roles["master_arm"], "X_l")]
+    X_r = v[:, columns(cols, system.roles["swarm_controller"], "X_r")]
     fig, axes = plt.subplots(3, 1, figsize=(8, 7), sharex=True)
     for i, ax in enumerate(axes):
-        ax.plot(t, roles.alpha * X_l[:, i], label=r"master $\alpha X_l$")
+        ax.plot(t, system.alpha * X_l[:, i], label=r"master $\alpha X_l$")
         ax.plot(t, X_r[:, i], "--", label=r"swarm $X_r$")
         ax.set_ylabel(TASK_LABELS[i])
         ax.grid(alpha=0.3)
@@ -37,9 +39,9 @@ def task_functions(roles: HumanSwarmRoles, t: np.ndarray, cols: list[str], v: np
     return _save(fig, path)
 
 
-def tracking_errors(roles: HumanSwarmRoles, t: np.ndarray, cols: list[str], v: np.ndarray, path: Path) -> Path:
+def tracking_errors(system: PaperSystem, t: np.ndarray, cols: list[Signal], v: np.ndarray, path: Path) -> Path:
     """Fig. 4: scaled tracking errors alpha X_l - X_r."""
-    err = tracking_error(roles, cols, v)
+    err = tracking_error(system, cols, v)
     fig, ax = plt.subplots(figsize=(8, 4))
     for i in range(err.shape[1]):
         ax.plot(t, err[:, i], label=TASK_LABELS[i])
@@ -51,25 +53,25 @@ def tracking_errors(roles: HumanSwarmRoles, t: np.ndarray, cols: list[str], v: n
     return _save(fig, path)
 
 
-def _obstacles(ax: plt.Axes, roles: HumanSwarmRoles) -> None:
-    for c, R, r in zip(roles.centres, roles.R_o, roles.r_o):
+def _obstacles(ax: plt.Axes, system: PaperSystem) -> None:
+    for c, R, r in zip(system.centres, system.R_o, system.r_o):
         ax.add_patch(plt.Circle(c[:2], r, fill=False, color="k", lw=1.5))
         ax.add_patch(plt.Circle(c[:2], R, fill=False, color="k", ls="--", lw=1.0))
 
 
-def snapshots(roles: HumanSwarmRoles, t: np.ndarray, cols: list[str], v: np.ndarray, path: Path) -> Path:
+def snapshots(system: PaperSystem, t: np.ndarray, cols: list[Signal], v: np.ndarray, path: Path) -> Path:
     """Fig. 5: the robots at several times, obstacles with r_o solid and R_o dashed."""
-    P = robot_positions(roles, cols, v)
-    marks = [s for s, _ in roles.segments] + [t[-1]] if roles.segments else list(np.linspace(t[0], t[-1], 6))
+    P = robot_positions(system, cols, v)
+    marks = [s for s, _ in system.segments] + [t[-1]] if system.segments else list(np.linspace(t[0], t[-1], 6))
     marks = sorted({float(t[0]), *marks})
     ks = sorted({int(np.argmin(np.abs(t - m))) for m in marks})
-    lo = np.minimum(P[..., :2].min(axis=(0, 1)), (roles.centres[:, :2] - roles.R_o[:, None]).min(axis=0)) - 5
-    hi = np.maximum(P[..., :2].max(axis=(0, 1)), (roles.centres[:, :2] + roles.R_o[:, None]).max(axis=0)) + 5
+    lo = np.minimum(P[..., :2].min(axis=(0, 1)), (system.centres[:, :2] - system.R_o[:, None]).min(axis=0)) - 5
+    hi = np.maximum(P[..., :2].max(axis=(0, 1)), (system.centres[:, :2] + system.R_o[:, None]).max(axis=0)) + 5
     ncol = 3
     nrow = int(np.ceil(len(ks) / ncol))
     fig, axes = plt.subplots(nrow, ncol, figsize=(4.2 * ncol, 3.2 * nrow), squeeze=False)
     for ax, k in zip(axes.flat, ks):
-        _obstacles(ax, roles)
+        _obstacles(ax, system)
         ax.plot(P[: k + 1, :, 0], P[: k + 1, :, 1], color="0.8", lw=0.6)
         ax.plot(P[k, :, 0], P[k, :, 1], "o", ms=5)
         ax.plot(*P[k, :, :2].mean(axis=0), "k+", ms=9)
@@ -84,29 +86,29 @@ def snapshots(roles: HumanSwarmRoles, t: np.ndarray, cols: list[str], v: np.ndar
     return _save(fig, path)
 
 
-def obstacle_distances(roles: HumanSwarmRoles, t: np.ndarray, cols: list[str], v: np.ndarray, path: Path) -> Path:
+def obstacle_distances(system: PaperSystem, t: np.ndarray, cols: list[Signal], v: np.ndarray, path: Path) -> Path:
     """Fig. 6: each robot's distance to the largest obstacle's centre."""
-    P = robot_positions(roles, cols, v)
-    j = int(np.argmax(roles.R_o))
-    d = np.linalg.norm(P - roles.centres[j], axis=2)
+    P = robot_positions(system, cols, v)
+    j = int(np.argmax(system.R_o))
+    d = np.linalg.norm(P - system.centres[j], axis=2)
     fig, ax = plt.subplots(figsize=(8, 4))
     ax.plot(t, d, lw=1.0)
-    ax.axhline(roles.r_o[j], color="k", lw=1.5, label=f"r_o = {roles.r_o[j]:g}")
-    ax.axhline(roles.R_o[j], color="k", ls="--", lw=1.0, label=f"R_o = {roles.R_o[j]:g}")
-    ax.set_ylim(0, max(3 * roles.R_o[j], float(np.percentile(d, 5)) * 1.2))
+    ax.axhline(system.r_o[j], color="k", lw=1.5, label=f"r_o = {system.r_o[j]:g}")
+    ax.axhline(system.R_o[j], color="k", ls="--", lw=1.0, label=f"R_o = {system.R_o[j]:g}")
+    ax.set_ylim(0, max(3 * system.R_o[j], float(np.percentile(d, 5)) * 1.2))
     ax.set_xlabel("time [s]")
     ax.set_ylabel("distance to obstacle centre")
-    ax.set_title(f"Robot distances to the largest obstacle at {roles.centres[j].tolist()} (Fig. 6)")
+    ax.set_title(f"Robot distances to the largest obstacle at {system.centres[j].tolist()} (Fig. 6)")
     ax.legend()
     ax.grid(alpha=0.3)
     return _save(fig, path)
 
 
-def storage(t: np.ndarray, cols: list[str], v: np.ndarray, path: Path) -> Path:
+def storage(t: np.ndarray, cols: list[Signal], v: np.ndarray, path: Path) -> Path:
     """The storage functional V(t) of eq. (14) and W(t) of eq. (19)."""
     fig, ax = plt.subplots(figsize=(8, 4))
-    ax.plot(t, v[:, cols.index("storage.V")], label="V (14)")
-    ax.plot(t, v[:, cols.index("storage.W")], "--", label=r"W = V - $\alpha \int F_l^T p_l$ (19)")
+    ax.plot(t, v[:, cols.index(Signal("storage", "V"))], label="V (14)")
+    ax.plot(t, v[:, cols.index(Signal("storage", "W"))], "--", label=r"W = V - $\alpha \int F_l^T p_l$ (19)")
     ax.set_xlabel("time [s]")
     ax.set_ylabel("storage")
     ax.grid(alpha=0.3)
@@ -115,12 +117,12 @@ def storage(t: np.ndarray, cols: list[str], v: np.ndarray, path: Path) -> Path:
     return _save(fig, path)
 
 
-def paper_figures(roles: HumanSwarmRoles, t: np.ndarray, cols: list[str], v: np.ndarray, out: Path) -> list[Path]:
+def paper_figures(system: PaperSystem, t: np.ndarray, cols: list[Signal], v: np.ndarray, out: Path) -> list[Path]:
     """Write Figs. 3-6 (and fig_storage.png when V was recorded) into out."""
-    extra = [storage(t, cols, v, out / "fig_storage.png")] if "storage.V" in cols else []
+    extra = [storage(t, cols, v, out / "fig_storage.png")] if Signal("storage", "V") in cols else []
     return extra + [
-        task_functions(roles, t, cols, v, out / "fig3_task_functions.png"),
-        tracking_errors(roles, t, cols, v, out / "fig4_tracking_errors.png"),
-        snapshots(roles, t, cols, v, out / "fig5_snapshots.png"),
-        obstacle_distances(roles, t, cols, v, out / "fig6_obstacle_distances.png"),
+        task_functions(system, t, cols, v, out / "fig3_task_functions.png"),
+        tracking_errors(system, t, cols, v, out / "fig4_tracking_errors.png"),
+        snapshots(system, t, cols, v, out / "fig5_snapshots.png"),
+        obstacle_distances(system, t, cols, v, out / "fig6_obstacle_distances.png"),
     ]

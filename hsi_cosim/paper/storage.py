@@ -17,10 +17,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from components import phantom_omni as omni
-from components import swarm
+from hsi_cosim.engine.master import CoSimulation
+from hsi_cosim.engine.observers import SampledSeries
+from hsi_cosim.engine.signals import Signal
 from hsi_cosim.errors import InputError, SimulationError
-from hsi_cosim.master import CoSimulation
-from hsi_cosim.scenario import Scenario
+from hsi_cosim.paper.system import MODELS, PaperSystem
 
 SIGNALS = {  # role -> variables read every step
     "master_arm": ("q_l", "dX_l"),
@@ -44,16 +45,13 @@ class StorageParameters:
     T_r: float
 
     @classmethod
-    def from_scenario(cls, sc: Scenario) -> StorageParameters:
-        from hsi_cosim.reference import ReferenceSystem
-
-        ref = ReferenceSystem.from_scenario(sc)
-        ml, sl = ref.master, ref.swarm_law
+    def of(cls, system: PaperSystem) -> StorageParameters:
+        system.require(*MODELS, what="the storage functional (14)")
+        ml, sl = system.master_law, system.swarm_law
         if (ml.alpha, ml.k_t, ml.k_d) != (sl.alpha, sl.k_t, sl.k_d):
-            raise InputError(sc.source, "instances", "eq. (14) needs the same alpha, k_t and k_d on both sides")
-        m_coord = np.repeat(ref.m, ref.r)
-        return cls(ml.alpha, ml.k_t, ml.k_d, ml.Gamma, sl.Gamma, ref.th_l,
-                   swarm.theta_r(ref.m, ref.c, ref.r), m_coord, ref.T_l, ref.T_r)
+            raise InputError(system.source, "instances", "eq. (14) needs the same alpha, k_t and k_d on both sides")
+        return cls(ml.alpha, ml.k_t, ml.k_d, ml.Gamma, sl.Gamma, system.arm.theta_l, system.theta_r(),
+                   np.repeat(system.plant.m, system.dims), system.T_l, system.T_r)
 
     def point_terms(self, q_l, s_l, e_l, th_l, s_r, e_r, th_r) -> float:  # noqa: ANN001
         """The terms of (14) that depend on the present only."""
@@ -86,34 +84,34 @@ class WindowIntegral:
 
 
 class StorageObserver:
-    """Computes V and W at every communication step; keeps them at the output interval."""
+    """Computes V and W at every communication step; keeps them by the rule of SampledSeries."""
 
-    def __init__(self, sc: Scenario) -> None:
-        self.p = StorageParameters.from_scenario(sc)
-        self.roles = sc.analysis
-        self.interval = sc.output_interval
-        self.times: list[float] = []
-        self.V: list[float] = []
-        self.W: list[float] = []
+    COLUMNS = (Signal("storage", "V"), Signal("storage", "W"))
 
-    def signals(self, vectors: dict[str, dict[str, list[str]]]) -> list[tuple[str, str]]:
+    def __init__(self, system: PaperSystem, output_interval: float) -> None:
+        self.p = StorageParameters.of(system)
+        self.roles = system.roles
+        self.interval = output_interval
+
+    def signals(self, vectors: dict[str, dict[str, list[str]]]) -> list[Signal]:
         out = []
         for role, names in SIGNALS.items():
             inst = self.roles[role]
-            out += [(inst, e) for name in names for e in vectors[inst][name]]
+            out += [Signal(inst, e) for name in names for e in vectors[inst][name]]
         return out
 
     def on_start(self, sim: CoSimulation) -> None:
         def idx(role: str, name: str) -> np.ndarray:
             inst = self.roles[role]
-            return np.array([i for k, i in sim.index.items() if k.startswith(f"{inst}.{name}[")], dtype=np.intp)
+            return np.array([i for sig, i in sim.index.items() if sig.instance == inst and sig.base == name],
+                            dtype=np.intp)
 
         self.idx = {name: idx(role, name) for role, names in SIGNALS.items() for name in names}
+        self.series = SampledSeries.for_interval(self.interval, sim.experiment.step)
         self.win_l, self.win_r = WindowIntegral(self.p.T_l), WindowIntegral(self.p.T_r)
         self.supplied, self._last = 0.0, None
         self.max_rise = {"V": 0.0, "W": 0.0}  # largest rise between two communication points
         self._prev: tuple[float, float] | None = None
-        self._every = max(1, int(round(self.interval / sim.experiment.step)))
         self._k = 0
 
     def on_step(self, t: float, y: np.ndarray) -> None:
@@ -131,11 +129,14 @@ class StorageObserver:
             self.max_rise["V"] = max(self.max_rise["V"], V - self._prev[0])
             self.max_rise["W"] = max(self.max_rise["W"], W - self._prev[1])
         self._prev = (V, W)
-        if self._k % self._every == 0:
-            self.times.append(t)
-            self.V.append(V)
-            self.W.append(W)
+        self.series.offer(self._k, t, np.array([V, W]))
         self._k += 1
 
     def on_finish(self, sim: CoSimulation, error: SimulationError | None) -> None:
-        pass
+        self.series.close()
+
+    def data(self) -> tuple[np.ndarray, np.ndarray]:
+        """(times, [V, W] per row); empty if the run never started."""
+        if not hasattr(self, "series"):
+            return np.zeros(0), np.zeros((0, 2))
+        return self.series.data(2)

@@ -1,13 +1,14 @@
-"""One FMU instance driven through FMPy's low-level API (fmpy.fmi2.FMU2Slave).
+"""FMU files and instances: an FMU's declared interface, and one instance driven through FMPy.
 
-Value references are resolved once; each batched getReal/setReal reuses
+:func:`interface` reads a modelDescription once per file version. An
+:class:`FmuInstance` drives fmpy.fmi2.FMU2Slave. Value references are resolved once; each batched getReal/setReal reuses
 preallocated ctypes buffers. Log messages of the FMU are collected per
 instance so that a failure can be reported with the FMU's own words.
 """
 from __future__ import annotations
 
 import atexit
-import re
+import ctypes
 import shutil
 from dataclasses import dataclass
 from functools import cache
@@ -27,20 +28,10 @@ from fmpy.fmi2 import (
 )
 from fmpy.model_description import ModelDescription
 
+from hsi_cosim.engine.signals import split_element
 from hsi_cosim.errors import SimulationError
 
-_ELEMENT = re.compile(r"^(?P<base>.+)\[(?P<index>\d+)\]$")
 STATUS = {0: "ok", 1: "warning", 2: "discard", 3: "error", 4: "fatal", 5: "pending"}
-
-
-def model_description(path: str) -> ModelDescription:
-    """The parsed modelDescription of an FMU file (cached per path and file version)."""
-    return _model_description(str(path), Path(path).stat().st_mtime_ns)
-
-
-@cache
-def _model_description(path: str, mtime_ns: int) -> ModelDescription:
-    return read_model_description(path)
 
 
 @dataclass(frozen=True)
@@ -55,59 +46,97 @@ class VariableInfo:
     start: str | None
     unit: str | None
     description: str | None
+    min: str | None
 
 
-def variables(path: str) -> dict[str, VariableInfo]:
-    """Scalar variables of an FMU by name."""
-    out = {}
-    for v in model_description(path).modelVariables:
-        out[v.name] = VariableInfo(v.name, v.valueReference, v.type, v.causality, v.variability,
-                                   v.start, v.unit, v.description)
-    return out
+@dataclass(frozen=True)
+class FmuInterface:
+    """What an FMU file declares, read once from its modelDescription (see :func:`interface`).
 
-
-def vectors(path: str) -> dict[str, list[str]]:
-    """Element names of each variable, grouping structured names base[1] .. base[k]."""
-    groups: dict[str, list[tuple[int, str]]] = {}
-    for name in variables(path):
-        match = _ELEMENT.match(name)
-        base, index = (match["base"], int(match["index"])) if match else (name, 0)
-        groups.setdefault(base, []).append((index, name))
-    return {base: [name for _, name in sorted(items)] for base, items in groups.items()}
-
-
-def output_dependencies(path: str, initial: bool = False) -> dict[str, list[str]]:
-    """For each output, the inputs it depends on directly (ModelStructure).
-
-    With initial=True, the dependencies in Initialization Mode (InitialUnknowns).
-    An output without a dependencies attribute depends on every input (FMI 2).
+    variables: the scalar variables by name. vectors: the element names of each
+    variable, grouping structured names base[1] .. base[k] (a scalar maps to
+    itself). dependencies: for each output, the inputs it depends on directly
+    (ModelStructure/Outputs); initial_dependencies: the same in Initialization
+    Mode (InitialUnknowns). An output without a dependencies attribute depends on
+    every input (FMI 2); one missing from InitialUnknowns depends on no input there.
     """
-    md = model_description(path)
+
+    path: str
+    model_description: ModelDescription
+    variables: dict[str, VariableInfo]
+    vectors: dict[str, list[str]]
+    dependencies: dict[str, list[str]]
+    initial_dependencies: dict[str, list[str]]
+
+    @property
+    def model_identifier(self) -> str | None:
+        cs = self.model_description.coSimulation
+        return cs.modelIdentifier if cs is not None else None
+
+
+def interface(path: str | Path) -> FmuInterface:
+    """The interface of an FMU file, cached per path and file version (a rebuilt FMU is read afresh)."""
+    path = str(path)
+    return _interface(path, Path(path).stat().st_mtime_ns)
+
+
+@cache
+def _interface(path: str, mtime_ns: int) -> FmuInterface:
+    md = read_model_description(path)
+    variables = {v.name: VariableInfo(v.name, v.valueReference, v.type, v.causality, v.variability, v.start,
+                                      v.unit, v.description, v.min) for v in md.modelVariables}
+    groups: dict[str, list[tuple[int, str]]] = {}
+    for name in variables:
+        base, index = split_element(name)
+        groups.setdefault(base, []).append((index or 0, name))
+    vectors = {base: [name for _, name in sorted(items)] for base, items in groups.items()}
+    return FmuInterface(path, md, variables, vectors, _dependencies(md, initial=False),
+                        _dependencies(md, initial=True))
+
+
+def _dependencies(md: ModelDescription, initial: bool) -> dict[str, list[str]]:
     inputs = [v.name for v in md.modelVariables if v.causality == "input"]
-    unknowns = md.initialUnknowns if initial else md.outputs
     deps: dict[str, list[str]] = {}
-    for u in unknowns:
+    for u in md.initialUnknowns if initial else md.outputs:
         if u.variable.causality != "output":
             continue
         if u.dependencies is None:
             deps[u.variable.name] = list(inputs)
         else:
             deps[u.variable.name] = [d.name for d in u.dependencies if d.causality == "input"]
-    for v in md.modelVariables:  # outputs missing from InitialUnknowns depend on nothing there
+    for v in md.modelVariables:
         if v.causality == "output":
             deps.setdefault(v.name, [] if initial else list(inputs))
     return deps
+
+
+@dataclass(frozen=True)
+class ValueBuffers:
+    """Preallocated ctypes arrays for one batched fmi2GetReal or fmi2SetReal, and a numpy view of the values."""
+
+    value_references: ctypes.Array
+    values: ctypes.Array
+    view: np.ndarray
+    size: int
+
+    @classmethod
+    def of(cls, vrs: list[int]) -> ValueBuffers:
+        n = len(vrs)
+        values = (fmi2Real * n)()
+        return cls((fmi2ValueReference * n)(*vrs), values, np.frombuffer(values, dtype=np.float64) if n
+                   else np.zeros(0), n)
 
 
 class FmuInstance:
     """An instantiated FMU with batched, preallocated Real access."""
 
     def __init__(self, name: str, path: str, unzip_dir: str) -> None:
-        md = model_description(path)
+        self.interface = interface(path)
+        md = self.interface.model_description
         if md.coSimulation is None:
             raise ValueError(f"{path} is not a co-simulation FMU")
         self.name, self.path, self.time = name, path, 0.0
-        self.vars = variables(path)
+        self.vars = self.interface.variables
         self.messages: list[str] = []
         self._callbacks = fmi2CallbackFunctions()
         self._callbacks.logger = fmi2CallbackLoggerTYPE(self._log)
@@ -117,8 +146,7 @@ class FmuInstance:
                                modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
         self._instantiated = False
         self.fatal = False  # after fmi2Fatal the FMI 2.0 standard allows only fmi2FreeInstance
-        self._in: tuple = ()
-        self._out: tuple = ()
+        self._in = self._out = ValueBuffers.of([])
 
     # ---- logging and errors -----------------------------------------------------------
     def _log(self, env, instance, status, category, message) -> None:  # noqa: ANN001 - ctypes callback
@@ -190,41 +218,33 @@ class FmuInstance:
     # ---- batched real access ----------------------------------------------------------
     def bind(self, inputs: list[str], outputs: list[str]) -> None:
         """Fix the scalar inputs and outputs that set_inputs/get_outputs exchange."""
-        self._in = self._buffers([self.vars[n].valueReference for n in inputs])
-        self._out = self._buffers([self.vars[n].valueReference for n in outputs])
+        self._in = self.buffers(inputs)
+        self._out = self.buffers(outputs)
         self.inputs, self.outputs = list(inputs), list(outputs)
 
-    @staticmethod
-    def _buffers(vrs: list[int]) -> tuple:
-        n = len(vrs)
-        vr_array = (fmi2ValueReference * n)(*vrs)
-        value_array = (fmi2Real * n)()
-        view = np.frombuffer(value_array, dtype=np.float64) if n else np.zeros(0)
-        return vr_array, value_array, view, n
+    def buffers(self, names: list[str]) -> ValueBuffers:
+        """Preallocated buffers for some Real variables (see set_inputs)."""
+        return ValueBuffers.of([self.vars[n].valueReference for n in names])
 
-    def set_inputs(self, values: np.ndarray, which: np.ndarray | None = None) -> None:
+    def set_inputs(self, values: np.ndarray, which: ValueBuffers | None = None) -> None:
         """One batched fmi2SetReal of the bound inputs (or of the subset ``which``)."""
-        vr_array, value_array, view, n = self._in if which is None else which
-        if n:
-            view[:] = values
+        buf = self._in if which is None else which
+        if buf.size:
+            buf.view[:] = values
             try:
-                self.slave.fmi2SetReal(self.slave.component, vr_array, n, value_array)
+                self.slave.fmi2SetReal(self.slave.component, buf.value_references, buf.size, buf.values)
             except Exception as exc:  # noqa: BLE001
                 raise self.failure("fmi2SetReal", exc) from None
 
-    def subset(self, names: list[str]) -> tuple:
-        """Preallocated buffers for a subset of the inputs (see set_inputs)."""
-        return self._buffers([self.vars[n].valueReference for n in names])
-
     def get_outputs(self) -> np.ndarray:
         """One batched fmi2GetReal of the bound outputs (a view, valid until the next call)."""
-        vr_array, value_array, view, n = self._out
-        if n:
+        buf = self._out
+        if buf.size:
             try:
-                self.slave.fmi2GetReal(self.slave.component, vr_array, n, value_array)
+                self.slave.fmi2GetReal(self.slave.component, buf.value_references, buf.size, buf.values)
             except Exception as exc:  # noqa: BLE001
                 raise self.failure("fmi2GetReal", exc) from None
-        return view
+        return buf.view
 
     def do_step(self, t: float, h: float) -> None:
         try:

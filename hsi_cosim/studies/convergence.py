@@ -14,8 +14,9 @@ from pathlib import Path
 
 import numpy as np
 
-from hsi_cosim.run import RunResult, reference, simulate
-from hsi_cosim.scenario import Scenario
+from hsi_cosim.engine.signals import Signal
+from hsi_cosim.scenario.loader import Scenario
+from hsi_cosim.studies.run import RunResult, reference, simulate
 
 
 @dataclass
@@ -45,16 +46,17 @@ def common_interval(steps: list[float], interval: float) -> float:
     return float(multiple)
 
 
-def compared_columns(result: RunResult, roles: dict[str, str]) -> list[str]:
-    prefixes = (f"{roles['master_arm']}.X_l[", f"{roles['swarm_controller']}.X_r[")
-    return [c for c in result.columns if c.startswith(prefixes)]
+def compared_signals(result: RunResult, roles: dict[str, str]) -> list[Signal]:
+    """The elements of X_l and X_r, the signals the study compares."""
+    wanted = {(roles["master_arm"], "X_l"), (roles["swarm_controller"], "X_r")}
+    return [s for s in result.signals if (s.instance, s.base) in wanted]
 
 
-def differences(run: RunResult, ref: RunResult, columns: list[str]) -> np.ndarray:
+def differences(run: RunResult, ref: RunResult, signals: list[Signal]) -> np.ndarray:
     """run - ref at the run's recorded times (which the reference also recorded)."""
     keep = np.isin(np.round(ref.times, 9), np.round(run.times, 9))
-    a = run.values[:, [run.columns.index(c) for c in columns]]
-    b = ref.values[keep][:, [ref.columns.index(c) for c in columns]]
+    a = run.values[:, [run.signals.index(c) for c in signals]]
+    b = ref.values[keep][:, [ref.signals.index(c) for c in signals]]
     n = min(len(a), len(b))
     return a[:n] - b[:n]
 
@@ -68,10 +70,10 @@ def study(load: callable, steps: list[float], reference_step: float) -> tuple[li
     previous: dict[str, tuple[float, float]] = {}
     for h in steps:
         run = simulate(load(h))
-        columns = compared_columns(run, base.analysis)
-        d = differences(run, ref, columns)
-        span = ref.values[:, [ref.columns.index(c) for c in columns]]
-        for j, c in enumerate(columns):
+        signals = compared_signals(run, base.analysis)
+        d = differences(run, ref, signals)
+        span = ref.values[:, [ref.signals.index(c) for c in signals]]
+        for j, c in enumerate(map(str, signals)):
             rms, mx = float(np.sqrt(np.mean(d[:, j] ** 2))), float(np.max(np.abs(d[:, j])))
             order = None
             if c in previous and rms > 0 and previous[c][1] > 0:

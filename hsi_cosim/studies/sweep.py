@@ -1,8 +1,10 @@
 """Parameter sweeps on Dask: one co-simulation run per case, metrics collected into sweep.csv.
 
 A sweep file names a base scenario, values set in every case ("set") and the
-values to vary, as a grid (every combination) or a list of cases. Keys are "instance.parameter",
-"instance.structure.key" or "experiment.field". The FMUs of every case are built
+values to vary, as a grid (every combination) or a list of cases. Keys are
+those of ``hsi_cosim.scenario.overrides`` ("instance.parameter",
+"instance.structure.key" or "experiment.field"), applied as a command-line
+option would be. The FMUs of every case are built
 once, here, and reach the workers as bytes with the tasks (scattered once), so a
 worker needs only the installed hsi-cosim package. Each case runs in a worker
 process (pythonfmu FMUs share one interpreter per process, so threads would
@@ -22,6 +24,7 @@ from typing import Any
 import jsonschema
 
 from hsi_cosim.errors import InputError
+from hsi_cosim.scenario.overrides import apply as apply_overrides
 
 SWEEP_SCHEMA = {
     "type": "object",
@@ -39,19 +42,6 @@ SWEEP_SCHEMA = {
 }
 METRICS = ("final_tracking_error", "peak_tracking_error", "settled", "min_obstacle_clearance",
            "min_inter_robot_distance", "wall_time_s", "time_reached", "error")
-
-
-def _apply(raw: dict[str, Any], key: str, value: Any, source: str) -> None:
-    parts = key.split(".")
-    if parts[0] == "experiment" and len(parts) == 2:
-        raw["experiment"][parts[1]] = value
-    elif len(parts) == 3 and parts[1] == "structure" and parts[0] in raw["instances"]:
-        raw["instances"][parts[0]].setdefault("structure", {})[parts[2]] = value
-    elif len(parts) == 2 and parts[0] in raw["instances"]:
-        raw["instances"][parts[0]].setdefault("parameters", {})[parts[1]] = value
-    else:
-        raise InputError(source, key, "expected 'instance.parameter', 'instance.structure.key' or "
-                         "'experiment.field' with a known instance")
 
 
 def load_cases(path: Path) -> tuple[dict[str, Any], dict[str, Any], list[dict[str, Any]]]:
@@ -77,31 +67,21 @@ def load_cases(path: Path) -> tuple[dict[str, Any], dict[str, Any], list[dict[st
         cases = [dict(zip(keys, values)) for values in itertools.product(*spec["grid"].values())]
     else:
         cases = spec["cases"]
-    for key, value in spec.get("set", {}).items():  # applied to every case
-        _apply(base, key, value, f"{source}: set")
+    apply_overrides(base, spec.get("set", {}), f"{source}: set")  # applied to every case
     for k, case in enumerate(cases):
-        trial = copy.deepcopy(base)
-        for key, value in case.items():
-            _apply(trial, key, value, f"{source}: case {k}")
+        apply_overrides(copy.deepcopy(base), case, f"{source}: case {k}")
     return spec, {"raw": base, "dir": str(base_path.parent), "source": str(base_path)}, cases
-
-
-def _case_scenario(base: dict[str, Any], case: dict[str, Any]) -> dict[str, Any]:
-    raw = copy.deepcopy(base["raw"])
-    for key, value in case.items():
-        _apply(raw, key, value, base["source"])
-    return raw
 
 
 def prepare(base: dict[str, Any], cases: list[dict[str, Any]], fmu_dir: str | None) -> tuple[list[dict], dict]:
     """Validate every case here (building its FMUs); return the case scenarios with FMU file names, and the FMUs."""
-    from hsi_cosim import scenario
+    from hsi_cosim.scenario.loader import from_dict
 
     blobs: dict[str, bytes] = {}
     prepared = []
     for case in cases:
-        raw = _case_scenario(base, case)
-        sc = scenario.from_dict(raw, base["source"], Path(base["dir"]), None, fmu_dir)
+        raw = apply_overrides(copy.deepcopy(base["raw"]), case, base["source"])
+        sc = from_dict(raw, base["source"], Path(base["dir"]), None, fmu_dir)
         for setup in sc.instances:
             data = Path(setup.path).read_bytes()
             name = f"{hashlib.sha256(data).hexdigest()[:16]}_{Path(setup.path).name}"
@@ -117,8 +97,9 @@ def run_case(raw: dict[str, Any], blobs: dict[str, bytes], settle: float) -> dic
     """Worker side: write the FMUs (once per process), run one case, return its metrics."""
     import numpy as np
 
-    from hsi_cosim import analysis, scenario
-    from hsi_cosim.run import simulate
+    from hsi_cosim.paper import analysis
+    from hsi_cosim.scenario.loader import from_dict
+    from hsi_cosim.studies.run import simulate
 
     folder = Path(tempfile.gettempdir()) / "hsi-cosim-sweep-fmus"
     folder.mkdir(exist_ok=True)
@@ -131,11 +112,9 @@ def run_case(raw: dict[str, Any], blobs: dict[str, bytes], settle: float) -> dic
     out: dict[str, Any] = dict.fromkeys(METRICS)
     t0 = time.perf_counter()
     try:
-        sc = scenario.from_dict(raw, "sweep case", folder)
-        result = simulate(sc)
+        result = simulate(from_dict(raw, "sweep case", folder))
         s = result.summary
-        roles = analysis.HumanSwarmRoles.from_scenario(sc)
-        err = np.abs(analysis.tracking_error(roles, result.columns, result.values))
+        err = np.abs(analysis.tracking_error(result.system, result.signals, result.values))
         out.update(final_tracking_error=float(err[-1].max()), peak_tracking_error=float(err.max()),
                    settled=bool(err[-1].max() < settle and not s["partial"]),
                    min_obstacle_clearance=min(o["min_distance"] - o["r_o"] for o in s["min_obstacle_distance"]),

@@ -1,0 +1,277 @@
+"""The fixed-step master algorithm, on FMPy's low-level API.
+
+Semantics, for communication points t_k = t0 + k h:
+
+The algorithms are classes behind one small interface (:class:`Algorithm`):
+``exchange_before`` runs before every instance steps from t_k, ``exchange_after``
+once they all have reached t_(k+1) (and once at t0).
+
+Gauss-Seidel (default, :class:`GaussSeidel`). At t_k the instances are visited
+in dependency order (``graph.evaluation_order``): each gets its inputs from outputs already
+computed at t_k (one batched fmi2SetReal), then returns its outputs at t_k (one
+batched fmi2GetReal). Inputs that feed no output directly and whose source is
+visited later (e.g. the torque into a plant) are set after the pass. Then every
+instance steps from t_k to t_k + h. So a controller's output at t_k is computed
+from its inputs at t_k: no extra step of latency.
+
+Jacobi (as libcosim, :class:`Jacobi`). After every instance has stepped to t_k, all outputs
+are read, then all inputs are set from them and every instance steps. An
+output with direct feedthrough read at t_k was therefore computed from the
+inputs of t_(k-1): each feedthrough hop adds one step of latency.
+
+Initialization. All instances are instantiated, parameters and start values
+set, and Initialization Mode entered; the outputs are then propagated once in
+the order given by the InitialUnknowns dependencies, and Initialization Mode
+exited. Observers see t0 and each t_k; they, not this loop, record, report
+progress and compute metrics.
+"""
+from __future__ import annotations
+
+import time as _time
+from dataclasses import dataclass, field
+from typing import ClassVar, Protocol
+
+import numpy as np
+
+from hsi_cosim.engine.fmu import FmuInstance, FmuInterface, ValueBuffers, interface, open_instance
+from hsi_cosim.engine.graph import Connection, evaluation_order
+from hsi_cosim.engine.signals import Signal
+from hsi_cosim.errors import SimulationError
+
+
+@dataclass
+class InstanceSetup:
+    """An FMU instance of a system: its FMU file and its parameter and start values (scalar names)."""
+
+    name: str
+    path: str
+    start_values: dict[str, float | str] = field(default_factory=dict)
+
+    @property
+    def interface(self) -> FmuInterface:
+        """The FMU's declared interface (read once per file)."""
+        return interface(self.path)
+
+
+@dataclass
+class Experiment:
+    start_time: float
+    stop_time: float
+    step: float
+    algorithm: str = "gauss-seidel"
+
+    @property
+    def steps(self) -> int:
+        return int(round((self.stop_time - self.start_time) / self.step))
+
+
+class Observer(Protocol):
+    """Hooks called by the master; ``y`` is the vector of all outputs read this step."""
+
+    def on_start(self, sim: CoSimulation) -> None: ...
+
+    def on_step(self, t: float, y: np.ndarray) -> None: ...
+
+    def on_finish(self, sim: CoSimulation, error: SimulationError | None) -> None: ...
+
+
+@dataclass
+class RunInfo:
+    steps: int = 0
+    time: float = 0.0
+    wall_time_s: float = 0.0
+    error: SimulationError | None = None
+
+    @property
+    def partial(self) -> bool:
+        return self.error is not None
+
+
+@dataclass(frozen=True)
+class InputTransfer:
+    """One batched fmi2SetReal: the inputs in ``buffers`` take the values y[sources]."""
+
+    instance: FmuInstance
+    sources: np.ndarray
+    buffers: ValueBuffers
+
+    def apply(self, y: np.ndarray) -> None:
+        self.instance.set_inputs(y[self.sources], self.buffers)
+
+
+@dataclass(frozen=True)
+class OutputTransfer:
+    """One batched fmi2GetReal: the instance's bound outputs go to y[targets]."""
+
+    instance: FmuInstance
+    targets: slice
+
+    def apply(self, y: np.ndarray) -> None:
+        y[self.targets] = self.instance.get_outputs()
+
+
+class Algorithm:
+    """How variables are transferred around the doStep of every instance; see the module docstring."""
+
+    name: ClassVar[str]
+
+    def __init__(self, sim: CoSimulation, order: list[str]) -> None:
+        self.y = sim.y
+        self.outputs = [OutputTransfer(sim.instances[n], sim.output_slice[n]) for n in order]
+
+    def exchange_before(self) -> None:
+        """Before every instance steps from t_k."""
+
+    def exchange_after(self) -> None:
+        """After every instance has reached t_(k+1), and once at t0: y holds the outputs at that point."""
+
+
+class GaussSeidel(Algorithm):
+    """In dependency order: each instance's early inputs, then its outputs; the late inputs after the pass."""
+
+    name = "gauss-seidel"
+
+    def __init__(self, sim: CoSimulation, order: list[str]) -> None:
+        super().__init__(sim, order)
+        pos = {n: i for i, n in enumerate(order)}
+        self.passes: list[tuple[InputTransfer | None, OutputTransfer]] = []
+        self.late: list[InputTransfer] = []
+        for n, out in zip(order, self.outputs):
+            conns = [c for c in sim.connections if c.dst == n]
+            self.passes.append((sim.transfer(n, [c for c in conns if pos[c.src] < pos[n]]), out))
+            late = sim.transfer(n, [c for c in conns if pos[c.src] >= pos[n]])
+            if late:
+                self.late.append(late)
+
+    def exchange_after(self) -> None:
+        y = self.y
+        for early, out in self.passes:
+            if early:
+                early.apply(y)
+            out.apply(y)
+        for late in self.late:
+            late.apply(y)
+
+
+class Jacobi(Algorithm):
+    """Every input from the outputs read at t_k, then every instance steps; then every output at t_(k+1)."""
+
+    name = "jacobi"
+
+    def __init__(self, sim: CoSimulation, order: list[str]) -> None:
+        super().__init__(sim, order)
+        transfers = [sim.transfer(n, [c for c in sim.connections if c.dst == n]) for n in order]
+        self.inputs = [t for t in transfers if t]
+
+    def exchange_before(self) -> None:
+        for transfer in self.inputs:
+            transfer.apply(self.y)
+
+    def exchange_after(self) -> None:
+        for out in self.outputs:
+            out.apply(self.y)
+
+
+ALGORITHMS: dict[str, type[Algorithm]] = {a.name: a for a in (GaussSeidel, Jacobi)}
+
+
+class CoSimulation:
+    """A system of FMU instances and connections, run with a fixed communication step.
+
+    ``observe`` lists extra scalar outputs to read every step.
+    """
+
+    def __init__(self, instances: list[InstanceSetup], connections: list[Connection], experiment: Experiment,
+                 observe: list[Signal] = ()) -> None:
+        if experiment.algorithm not in ALGORITHMS:
+            raise ValueError(f"algorithm must be one of {tuple(ALGORITHMS)}, got {experiment.algorithm!r}")
+        self.setups = {s.name: s for s in instances}
+        self.connections = list(connections)
+        self.experiment = experiment
+        names = list(self.setups)
+        self.dependencies = {n: self.setups[n].interface.dependencies for n in names}
+        self.initial_dependencies = {n: self.setups[n].interface.initial_dependencies for n in names}
+        self.order = evaluation_order(names, self.connections, self.dependencies)
+        self.initial_order = evaluation_order(names, self.connections, self.initial_dependencies)
+        # Outputs read per instance: connected sources and observed signals, in a fixed layout.
+        wanted: dict[str, list[str]] = {n: [] for n in names}
+        for sig in [c.source for c in self.connections] + list(observe):
+            if sig.variable not in wanted[sig.instance]:
+                wanted[sig.instance].append(sig.variable)
+        self.outputs = wanted
+        self.index: dict[Signal, int] = {}
+        self.output_slice: dict[str, slice] = {}
+        for n in names:
+            first = len(self.index)
+            for var in wanted[n]:
+                self.index[Signal(n, var)] = len(self.index)
+            self.output_slice[n] = slice(first, len(self.index))
+        self.y = np.zeros(len(self.index))
+        self.run_info = RunInfo()
+        self.instances: dict[str, FmuInstance] = {}
+
+    # ---- set-up -----------------------------------------------------------------------
+    def transfer(self, name: str, conns: list[Connection]) -> InputTransfer | None:
+        """The batched transfer into instance ``name`` of the given connections (None for none)."""
+        if not conns:
+            return None
+        inst = self.instances[name]
+        sources = np.array([self.index[c.source] for c in conns], dtype=np.intp)
+        return InputTransfer(inst, sources, inst.buffers([c.target.variable for c in conns]))
+
+    def _check_finite(self, t: float) -> None:
+        if not np.all(np.isfinite(self.y)):
+            bad = [sig for sig, i in self.index.items() if not np.isfinite(self.y[i])]
+            raise SimulationError(bad[0].instance, t, f"non-finite output {', '.join(map(str, bad[:4]))}")
+
+    def initialize(self) -> None:
+        exp = self.experiment
+        for n, setup in self.setups.items():
+            self.instances[n] = inst = open_instance(n, setup.path)
+            inst.bind([c.target.variable for c in self.connections if c.dst == n], self.outputs[n])
+            inst.instantiate(exp.start_time, exp.stop_time)
+            inst.set_start_values(setup.start_values)
+        for inst in self.instances.values():
+            inst.enter_initialization()
+        GaussSeidel(self, self.initial_order).exchange_after()  # outputs in InitialUnknowns order
+        for inst in self.instances.values():
+            inst.exit_initialization()
+
+    # ---- the time loop ------------------------------------------------------------------
+    def run(self, observers: list[Observer] = ()) -> RunInfo:
+        """Initialize, step to the stop time, terminate. Failures end up in RunInfo.error."""
+        exp, info = self.experiment, self.run_info
+        wall0 = _time.perf_counter()
+        t = exp.start_time
+        started: list[Observer] = []
+        try:
+            self.initialize()
+            for obs in observers:
+                obs.on_start(self)
+                started.append(obs)
+            insts = list(self.instances.values())
+            h, t0, steps = exp.step, exp.start_time, exp.steps
+            algorithm = ALGORITHMS[exp.algorithm](self, self.order)
+            algorithm.exchange_after()  # the outputs at t0
+            self._check_finite(t)
+            for obs in observers:
+                obs.on_step(t, self.y)
+            for k in range(steps):
+                algorithm.exchange_before()
+                for inst in insts:
+                    inst.do_step(t, h)
+                t = t0 + (k + 1) * h
+                algorithm.exchange_after()
+                self._check_finite(t)
+                info.steps, info.time = k + 1, t
+                for obs in observers:
+                    obs.on_step(t, self.y)
+        except SimulationError as exc:
+            info.error = exc
+        finally:
+            for inst in self.instances.values():
+                inst.close()
+            info.wall_time_s = _time.perf_counter() - wall0
+        for obs in started:
+            obs.on_finish(self, info.error)
+        return info

@@ -1,0 +1,103 @@
+"""Observers of a co-simulation run: the one sampling rule of recorded values, recording, progress."""
+from __future__ import annotations
+
+import sys
+import time
+
+import numpy as np
+
+from hsi_cosim.engine.master import CoSimulation
+from hsi_cosim.engine.signals import Signal
+from hsi_cosim.errors import SimulationError
+
+
+class SampledSeries:
+    """Rows kept at every ``every``-th point of a fixed-step run (k = 0, every, 2 every, ...) and at the
+    last point reached, whether that is the stop time off the grid or the point before a failure.
+
+    Everything hsi-cosim records (the Recorder's signals, the storage functional,
+    the monolithic reference) keeps its rows through this class, so their times agree.
+    """
+
+    def __init__(self, every: int) -> None:
+        self.every = max(1, every)
+        self.times: list[float] = []
+        self.rows: list[np.ndarray] = []
+        self._pending: tuple[float, np.ndarray] | None = None
+
+    @classmethod
+    def for_interval(cls, interval: float, step: float) -> SampledSeries:
+        return cls(int(round(interval / step)))
+
+    def offer(self, k: int, t: float, row: np.ndarray) -> None:
+        """The row at point k (time t); a copy is kept if k is on the grid, or until the next offer."""
+        if k % self.every == 0:
+            self.times.append(t)
+            self.rows.append(np.array(row, dtype=float))
+            self._pending = None
+        else:
+            self._pending = (t, np.array(row, dtype=float))
+
+    def close(self) -> None:
+        """Keep the last point offered if it was off the grid."""
+        if self._pending is not None:
+            self.times.append(self._pending[0])
+            self.rows.append(self._pending[1])
+            self._pending = None
+
+    def data(self, width: int) -> tuple[np.ndarray, np.ndarray]:
+        """(times, values) with values[k, j] the j-th entry of the row at times[k]."""
+        if not self.rows:
+            return np.zeros(0), np.zeros((0, width))
+        return np.array(self.times), np.vstack(self.rows)
+
+
+class Recorder:
+    """Records the chosen signals by the rule of :class:`SampledSeries` at the output interval."""
+
+    def __init__(self, signals: list[Signal], output_interval: float) -> None:
+        self.signals = list(signals)
+        self.interval = output_interval
+
+    def on_start(self, sim: CoSimulation) -> None:
+        self._idx = np.array([sim.index[s] for s in self.signals], dtype=np.intp)
+        exp = sim.experiment
+        self._t0, self._h = exp.start_time, exp.step
+        self.series = SampledSeries.for_interval(self.interval, exp.step)
+
+    def on_step(self, t: float, y: np.ndarray) -> None:
+        self.series.offer(int(round((t - self._t0) / self._h)), t, y[self._idx])
+
+    def on_finish(self, sim: CoSimulation, error: SimulationError | None) -> None:
+        self.series.close()
+
+    def data(self) -> tuple[np.ndarray, np.ndarray]:
+        """(times, values) with values[k, j] the j-th signal at times[k]."""
+        if not hasattr(self, "series"):
+            return np.zeros(0), np.zeros((0, len(self.signals)))
+        return self.series.data(len(self.signals))
+
+
+class Progress:
+    """A tqdm progress bar in simulated seconds, shown once a run takes longer than ``delay`` s."""
+
+    def __init__(self, delay: float = 1.0) -> None:
+        self.delay = delay
+
+    def on_start(self, sim: CoSimulation) -> None:
+        from tqdm import tqdm
+
+        exp = sim.experiment
+        self._bar = tqdm(total=exp.stop_time - exp.start_time, unit="s sim", delay=self.delay, file=sys.stderr,
+                         bar_format="{l_bar}{bar}| {n:.1f}/{total:.1f} s [{elapsed}<{remaining}]", leave=False)
+        self._t0, self._shown, self._next = exp.start_time, 0.0, time.perf_counter() + 0.1
+
+    def on_step(self, t: float, y: np.ndarray) -> None:
+        now = time.perf_counter()
+        if now >= self._next:  # throttle: the bar costs nothing on most steps
+            self._bar.update(t - self._t0 - self._shown)
+            self._shown = t - self._t0
+            self._next = now + 0.1
+
+    def on_finish(self, sim: CoSimulation, error: SimulationError | None) -> None:
+        self._bar.close()

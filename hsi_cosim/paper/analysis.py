@@ -1,0 +1,103 @@
+"""Metrics of the human-swarm system, from a run's recorded signals (Sec. V).
+
+The metrics read the signals of the instances that play the roles of
+:class:`~hsi_cosim.paper.system.PaperSystem` and know nothing of the FMUs otherwise.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from hsi_cosim.engine.master import CoSimulation
+from hsi_cosim.engine.signals import Signal
+from hsi_cosim.errors import SimulationError
+from hsi_cosim.paper.system import PaperSystem
+
+
+class Extremes:
+    """Tracks the smallest value of some signals over every communication step."""
+
+    def __init__(self, signals: list[Signal]) -> None:
+        self.signals = signals
+        self.minimum = np.full(len(signals), np.inf)
+
+    def on_start(self, sim: CoSimulation) -> None:
+        self._idx = np.array([sim.index[s] for s in self.signals], dtype=np.intp)
+
+    def on_step(self, t: float, y: np.ndarray) -> None:
+        np.minimum(self.minimum, y[self._idx], out=self.minimum)
+
+    def on_finish(self, sim: CoSimulation, error: SimulationError | None) -> None:
+        pass
+
+
+def vector(vectors: dict[str, dict[str, list[str]]], instance: str, base: str) -> list[Signal]:
+    """The signals of the vector ``base`` of ``instance``, given each instance's vectors."""
+    return [Signal(instance, e) for e in vectors[instance][base]]
+
+
+def recorded(system: PaperSystem, vectors: dict[str, dict[str, list[str]]]) -> list[Signal]:
+    """The signals the figures and metrics need."""
+    roles = system.roles
+    return (vector(vectors, roles["master_arm"], "X_l") + vector(vectors, roles["swarm_controller"], "X_r")
+            + vector(vectors, roles["swarm"], "q_r"))
+
+
+def minimum_signals(system: PaperSystem, vectors: dict[str, dict[str, list[str]]]) -> list[Signal]:
+    """The distances whose smallest value over the run the summary reports."""
+    ctrl = system.roles["swarm_controller"]
+    return vector(vectors, ctrl, "d_obstacle_min") + vector(vectors, ctrl, "d_robot_min")
+
+
+def columns(signals: list[Signal], instance: str, base: str) -> list[int]:
+    """Positions of the elements of ``instance.base`` among ``signals``."""
+    return [i for i, s in enumerate(signals) if s.instance == instance and s.base == base]
+
+
+def tracking_error(system: PaperSystem, signals: list[Signal], values: np.ndarray) -> np.ndarray:
+    """alpha X_l - X_r over the recorded times (k x m)."""
+    X_l = values[:, columns(signals, system.roles["master_arm"], "X_l")]
+    X_r = values[:, columns(signals, system.roles["swarm_controller"], "X_r")]
+    return system.alpha * X_l - X_r
+
+
+def robot_positions(system: PaperSystem, signals: list[Signal], values: np.ndarray) -> np.ndarray:
+    """Robot positions over the recorded times (k x n x r)."""
+    q = values[:, columns(signals, system.roles["swarm"], "q_r")]
+    return q.reshape(len(values), -1, system.dims)
+
+
+def summary_metrics(system: PaperSystem, times: np.ndarray, signals: list[Signal], values: np.ndarray,
+                    minima: np.ndarray, stop_time: float) -> dict:
+    """The paper's figures of merit for summary.json."""
+    err = tracking_error(system, signals, values)
+    out: dict = {"tracking_error_final": err[-1].tolist(), "tracking_error_final_time": float(times[-1])}
+    segments = system.segments
+    ends = [t for t, _ in segments[1:]] + ([stop_time] if segments else [])
+    at = {}
+    for t_end in ends:
+        k = int(np.searchsorted(times, t_end + 1e-9, side="right")) - 1
+        if k >= 0 and abs(times[k] - t_end) < 1e-6 * max(1.0, t_end):
+            at[f"{t_end:g}"] = err[k].tolist()
+    out["tracking_error_at"] = at
+    n_o = len(system.R_o)
+    out["min_obstacle_distance"] = [
+        {"centre": system.centres[j].tolist(), "R_o": float(system.R_o[j]), "r_o": float(system.r_o[j]),
+         "min_distance": float(minima[j])} for j in range(n_o)]
+    out["min_inter_robot_distance"] = float(minima[n_o])
+    out["collision_radius"] = system.r_c
+    return out
+
+
+def paper_checks(summary: dict) -> dict[str, bool]:
+    """The claims of Sec. V, evaluated on a summary (see the README)."""
+    at = summary.get("tracking_error_at", {})
+    final = summary.get("tracking_error_final", [np.inf])
+    obstacles = summary.get("min_obstacle_distance", [])
+    largest = max(obstacles, key=lambda o: o["R_o"]) if obstacles else None
+    return {
+        "tracking_below_0.2_at_segment_ends": bool(at) and all(max(map(abs, e)) < 0.2 for e in at.values()),
+        "tracking_below_0.05_at_stop": max(map(abs, final)) < 0.05,
+        "no_robot_within_r_o": all(o["min_distance"] > o["r_o"] for o in obstacles),
+        "a_robot_entered_largest_R_o": largest is not None and largest["min_distance"] < largest["R_o"],
+        "no_collision": summary.get("min_inter_robot_distance", 0.0) > summary.get("collision_radius", np.inf),
+    }

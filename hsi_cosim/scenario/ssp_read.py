@@ -1,0 +1,111 @@
+"""SSP 1.0 import: an SSP archive (or a folder holding SystemStructure.ssd) as a scenario document.
+
+``load(path)`` returns a scenario dict that ``loader.from_dict`` validates like
+any other, reading inline parameter values or .ssv files, the default
+experiment with libcosim's fixed-step annotation, and the master's own settings
+from the "org.hsi-cosim" annotation that ``ssp_write`` writes.
+"""
+from __future__ import annotations
+
+import atexit
+import json
+import shutil
+import tempfile
+import zipfile
+from pathlib import Path
+from typing import Any
+from xml.etree import ElementTree as ET
+
+from hsi_cosim.errors import InputError
+
+NS = {
+    "ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
+    "ssc": "http://ssp-standard.org/SSP1/SystemStructureCommon",
+    "ssv": "http://ssp-standard.org/SSP1/SystemStructureParameterValues",
+    "osp": "https://opensimulationplatform.com/SSP/OSPAnnotations",
+    "hsi": "urn:hsi-cosim:ssp",
+}
+ANNOTATION = "org.hsi-cosim"
+
+
+def is_ssp(path: str | Path) -> bool:
+    """An SSP archive (.ssp) or a folder holding SystemStructure.ssd."""
+    return str(path).endswith(".ssp") or (Path(path).is_dir() and (Path(path) / "SystemStructure.ssd").is_file())
+
+
+def _unpack(path: Path) -> Path:
+    """The folder holding SystemStructure.ssd: the path itself, or an extracted archive (removed at exit)."""
+    if path.is_dir():
+        return path
+    folder = Path(tempfile.mkdtemp(prefix="hsi_ssp_"))
+    atexit.register(shutil.rmtree, folder, True)
+    try:
+        with zipfile.ZipFile(path) as zf:
+            zf.extractall(folder)
+    except (OSError, zipfile.BadZipFile) as exc:
+        raise InputError(str(path), "", f"not an SSP archive: {exc}") from None
+    return folder
+
+
+def load(path: Path | str) -> tuple[dict[str, Any], Path]:
+    """A scenario dict (and its base folder) from an SSP archive or folder; raises InputError."""
+    path = Path(path)
+    source = str(path)
+    if not path.exists():
+        raise InputError(source, "", "no such file")
+    folder = _unpack(path)
+    ssd = folder / "SystemStructure.ssd"
+    try:
+        root = ET.parse(ssd).getroot()
+    except (OSError, ET.ParseError) as exc:
+        raise InputError(source, "SystemStructure.ssd", f"cannot read: {exc}") from None
+    system = root.find("ssd:System", NS)
+    if system is None:
+        raise InputError(source, "SystemStructure.ssd", "no ssd:System element")
+    instances: dict[str, Any] = {}
+    for comp in system.findall("ssd:Elements/ssd:Component", NS):
+        name, src = comp.get("name"), comp.get("source")
+        params: dict[str, Any] = {}
+        for binding in comp.findall("ssd:ParameterBindings/ssd:ParameterBinding", NS):
+            if binding.get("source"):
+                pset = ET.parse(folder / binding.get("source")).getroot()
+            else:
+                pset = binding.find("ssd:ParameterValues/ssv:ParameterSet", NS)
+            for p in pset.findall("ssv:Parameters/ssv:Parameter", NS) if pset is not None else []:
+                prefix = binding.get("prefix") or ""
+                value_node = next(iter(p), None)
+                if value_node is None:
+                    continue
+                kind = value_node.tag.split("}")[1]
+                raw = value_node.get("value")
+                params[p.get("name")[len(prefix):]] = raw if kind == "String" else float(raw)
+        instances[name] = {"fmu": str((folder / src).resolve()), "parameters": params}
+    connections = [[f"{c.get('startElement')}.{c.get('startConnector')}",
+                    f"{c.get('endElement')}.{c.get('endConnector')}"]
+                   for c in system.findall("ssd:Connections/ssd:Connection", NS)]
+    experiment: dict[str, Any] = {}
+    settings: dict[str, Any] = {}
+    default = root.find("ssd:DefaultExperiment", NS)
+    if default is not None:
+        experiment["start_time"] = float(default.get("startTime", 0.0))
+        if default.get("stopTime") is not None:
+            experiment["stop_time"] = float(default.get("stopTime"))
+        for ann in default.findall("ssd:Annotations/ssc:Annotation", NS):
+            fixed = ann.find("osp:Algorithm/osp:FixedStepAlgorithm", NS)
+            if ann.get("type") == "com.opensimulationplatform" and fixed is not None:
+                experiment["step"] = float(fixed.get("baseStepSize"))
+            node = ann.find("hsi:Settings", NS)
+            if ann.get("type") == ANNOTATION and node is not None and node.text:
+                settings = json.loads(node.text)
+    if "algorithm" in settings:
+        experiment["algorithm"] = settings["algorithm"]
+    if "output_interval" in settings:
+        experiment["output_interval"] = settings["output_interval"]
+    if "step" not in experiment and "step" in settings:
+        experiment["step"] = settings["step"]
+    scenario = {"name": root.get("name") or path.stem, "instances": instances, "connections": connections,
+                "experiment": experiment}
+    for key in ("record", "analysis", "description"):
+        if settings.get(key):
+            scenario[key] = settings[key]
+    return scenario, folder

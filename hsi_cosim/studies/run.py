@@ -1,0 +1,130 @@
+"""One run of a scenario: the co-simulation with its observers, then the result files."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from hsi_cosim.engine.master import CoSimulation, Observer, RunInfo
+from hsi_cosim.engine.observers import Progress, Recorder
+from hsi_cosim.engine.results import write_csv, write_json
+from hsi_cosim.engine.signals import Signal
+from hsi_cosim.paper import analysis
+from hsi_cosim.paper.storage import StorageObserver
+from hsi_cosim.paper.system import PaperSystem
+from hsi_cosim.scenario.loader import Scenario
+
+
+@dataclass
+class RunResult:
+    info: RunInfo
+    summary: dict[str, Any]
+    times: np.ndarray
+    signals: list[Signal]
+    values: np.ndarray
+    system: PaperSystem | None = None
+
+    @property
+    def columns(self) -> list[str]:
+        """The results.csv column names of the signals."""
+        return [str(s) for s in self.signals]
+
+
+def _vectors(sc: Scenario) -> dict[str, dict[str, list[str]]]:
+    return {s.name: s.interface.vectors for s in sc.instances}
+
+
+def _header(sc: Scenario, info: RunInfo, algorithm: str) -> dict[str, Any]:
+    exp = sc.experiment
+    simulated = info.time - exp.start_time
+    return {
+        "scenario": sc.name,
+        "algorithm": algorithm,
+        "communication_step_s": exp.step,
+        "start_time": exp.start_time,
+        "stop_time": exp.stop_time,
+        "time_reached": info.time,
+        "steps": info.steps,
+        "wall_time_s": info.wall_time_s,
+        "real_time_factor": simulated / info.wall_time_s if info.wall_time_s > 0 else None,
+        "partial": info.partial,
+        "error": str(info.error) if info.error else None,
+    }
+
+
+def _metrics(summary: dict[str, Any], system: PaperSystem | None, times: np.ndarray, signals: list[Signal],
+             values: np.ndarray, minima: np.ndarray, stop_time: float) -> None:
+    if system is not None and len(times):
+        summary.update(analysis.summary_metrics(system, times, signals, values, minima, stop_time))
+        summary["paper_checks"] = analysis.paper_checks(summary)
+
+
+def simulate(sc: Scenario, progress: bool = False, extra_observers: list[Observer] = (),
+             storage: bool = False) -> RunResult:
+    """Run a scenario and compute its summary (no files); storage=True adds V and W of eq. (14)/(19)."""
+    vecs = _vectors(sc)
+    system = PaperSystem.from_scenario(sc)
+    record = list(sc.record)
+    extremes = None
+    if system:
+        record += [s for s in analysis.recorded(system, vecs) if s not in record]
+        extremes = analysis.Extremes(analysis.minimum_signals(system, vecs))
+    recorder = Recorder(record, sc.output_interval)
+    observe = record + (list(extremes.signals) if extremes else [])
+    storage_obs = None
+    if storage:
+        storage_obs = StorageObserver(PaperSystem.required(sc, "the storage functional (14)"), sc.output_interval)
+        observe += storage_obs.signals(vecs)
+        extra_observers = [*extra_observers, storage_obs]
+    sim = CoSimulation(sc.instances, sc.connections, sc.experiment, observe=observe)
+    observers: list[Observer] = [recorder, *([extremes] if extremes else []), *extra_observers]
+    if progress:
+        observers.append(Progress())
+    info = sim.run(observers)
+    times, values = recorder.data()
+    signals = list(recorder.signals)
+    if storage_obs is not None:
+        values = np.column_stack([values, storage_obs.data()[1]])  # the same sampling rule: the same times
+        signals += list(StorageObserver.COLUMNS)
+    summary = _header(sc, info, sc.experiment.algorithm)
+    _metrics(summary, system, times, signals, values, extremes.minimum if extremes else None,
+             sc.experiment.stop_time)
+    if storage_obs is not None and len(times):
+        V, W = values[:, -2], values[:, -1]
+        rise = storage_obs.max_rise
+        summary["storage"] = {"V_initial": V[0], "V_final": V[-1], "W_final": W[-1],
+                              "max_rise_V": rise["V"], "max_rise_W": rise["W"],
+                              "max_rise_V_relative": rise["V"] / V[0], "max_rise_W_relative": rise["W"] / V[0]}
+    return RunResult(info, summary, times, signals, values, system)
+
+
+def write_outputs(sc: Scenario, result: RunResult, out: Path, plots: bool = True) -> list[Path]:
+    """results.csv, summary.json and (for a human-swarm scenario) the paper's figures."""
+    out.mkdir(parents=True, exist_ok=True)
+    write_csv(out / "results.csv", result.times, result.columns, result.values)
+    write_json(out / "summary.json", result.summary)
+    files = [out / "results.csv", out / "summary.json"]
+    if plots and result.system and len(result.times) > 1:
+        from hsi_cosim.paper.figures import paper_figures
+
+        files += paper_figures(result.system, result.times, result.signals, result.values, out)
+    return files
+
+
+def reference(sc: Scenario, h: float) -> RunResult:
+    """The monolithic reference of a human-swarm scenario, with the same columns and summary as simulate()."""
+    from hsi_cosim.paper.reference import available, simulate_reference
+
+    system = PaperSystem.required(sc, "the reference")
+    vecs = _vectors(sc)
+    record = list(sc.record) + [s for s in analysis.recorded(system, vecs) if s not in sc.record]
+    signals = available(system, record)
+    info, times, values, minima = simulate_reference(system, sc.experiment, h, signals, sc.output_interval,
+                                                     analysis.minimum_signals(system, vecs))
+    summary = _header(sc, info, "monolithic RK4")
+    summary["communication_step_s"] = None
+    summary["reference_step_s"] = h
+    _metrics(summary, system, times, signals, values, minima, sc.experiment.stop_time)
+    return RunResult(info, summary, times, signals, values, system)
