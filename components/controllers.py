@@ -83,7 +83,7 @@ class SwarmLaw:
         a_r = d/dt v_r = dJ_r^T z + J_r^T A^-1 (k_t de_r - dJ_r Psi_s - J_r dPsi_s - dA z) + dPsi_s
 
     with dA = dJ_r J_r^T + J_r dJ_r^T and dPsi_s = -(Hessian of f_a) dq_r: the exact
-    derivative of v_r along the motion (model_equations.md section 4), no finite differences.
+    derivative of v_r along the motion (docs/model.md, section 4), no finite differences.
     """
 
     alpha: float

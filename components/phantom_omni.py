@@ -1,6 +1,6 @@
 """3-DOF Phantom Omni master arm: kinematics, dynamics and regressor, eqs. (1)-(2).
 
-Assumptions (model_equations.md section 1): the turret turns about y only (so
+Assumptions (docs/model.md, section 1): the turret turns about y only (so
 I1x, I1z and m1 drop out), q3 is the forearm's absolute angle (parallelogram
 linkage), centres of mass at l1/2 and l2/2, gravity along -y. The home pose
 q = 0 maps to X = 0.

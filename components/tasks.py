@@ -5,7 +5,7 @@ with Jacobian J_r (m x rn), eqs. (5)-(6), (20)-(22). Autonomous tasks
 (Sec. IV-B) are scalar auxiliary functions f_a(q_r) whose negative gradient is
 Psi_s, projected into the null space of J_r, eq. (8).
 
-Errata applied (model_equations.md section 3): the obstacle gradient is the
+Errata applied (docs/model.md, section 7): the obstacle gradient is the
 exact gradient of (24) times a weight (the paper's printed form is weight
 R_o^2 - r_o^2); inside d <= r_o the gradient is zero, as the paper sets it.
 """

@@ -145,9 +145,11 @@ def _build(args: argparse.Namespace) -> int:
 
 
 def _info(args: argparse.Namespace) -> int:
+    from fmu_build import FMU_TYPES
     from hsi_cosim.info import describe
 
-    print(describe(args.fmu, args.fmu_dir, markdown=args.markdown))
+    tables = [describe(fmu, args.fmu_dir, markdown=args.markdown) for fmu in args.fmu or FMU_TYPES]
+    print("\n\n".join(tables))
     return 0
 
 
@@ -197,8 +199,8 @@ def parser() -> argparse.ArgumentParser:
     b.add_argument("scenario", nargs="?")
     b.add_argument("--out", help="output folder")
     b.set_defaults(func=_build)
-    i = sub.add_parser("info", help="variables of an FMU (a .fmu file or a built-in type)")
-    i.add_argument("fmu")
+    i = sub.add_parser("info", help="variables of FMUs (.fmu files or built-in types; default: every built-in type)")
+    i.add_argument("fmu", nargs="*")
     i.add_argument("--markdown", action="store_true", help="a Markdown table")
     i.set_defaults(func=_info)
     e = sub.add_parser("export-ssp", help="export a scenario as an SSP archive or an OSP folder")

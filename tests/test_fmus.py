@@ -26,7 +26,10 @@ def all_fmus(fmu_dir):
 def test_every_fmu_validates(fmu_dir, tmp_path):
     paths = all_fmus(fmu_dir) + [build_fmu("SwarmController", tmp_path, {"robots": 16, "dims": 3, "obstacles": 1}),
                                  build_fmu("SwarmPlant", tmp_path, {"robots": 16, "dims": 3})]
-    assert len(paths) >= len(FMU_TYPES) + 2
+    mds = [read_model_description(str(p)) for p in paths]
+    assert [md.modelName for md in mds] == [*FMU_TYPES, "SwarmController", "SwarmPlant"]
+    sizes = [sum(v.name.startswith("q_r[") for v in md.modelVariables) for md in mds[-2:]]
+    assert sizes == [48, 48]  # 16 robots in R^3 as 48 scalar inputs / outputs
     for path in paths:
         assert validate_fmu(str(path)) == [], path.name
 

@@ -98,6 +98,38 @@ def test_an_ssp_archive_is_a_scenario(fmu_dir, tmp_path, capsys):
     assert json.loads((out / "summary.json").read_text())["steps"] == 200
 
 
+def test_ssp_import_reads_ssv_files_with_a_prefix(tmp_path):
+    """A ParameterBinding with source= and prefix= (SSP 1.0 section 5.6): values from the .ssv, prefix removed."""
+    from hsi_cosim.scenario import ssp_read
+
+    (tmp_path / "SystemStructure.ssd").write_text(f"""<?xml version="1.0" encoding="UTF-8"?>
+<ssd:SystemStructureDescription xmlns:ssd="{ssp_read.NS['ssd']}" xmlns:ssc="{ssp_read.NS['ssc']}" version="1.0"
+    name="ssv_case">
+  <ssd:System name="ssv_case">
+    <ssd:Elements>
+      <ssd:Component name="delay" source="resources/DelayLine.fmu">
+        <ssd:ParameterBindings>
+          <ssd:ParameterBinding source="delay.ssv" prefix="delay."/>
+        </ssd:ParameterBindings>
+      </ssd:Component>
+    </ssd:Elements>
+  </ssd:System>
+  <ssd:DefaultExperiment startTime="0.5" stopTime="2.5"/>
+</ssd:SystemStructureDescription>""")
+    (tmp_path / "delay.ssv").write_text(f"""<?xml version="1.0" encoding="UTF-8"?>
+<ssv:ParameterSet xmlns:ssv="{ssp_read.NS['ssv']}" version="1.0" name="delay">
+  <ssv:Parameters>
+    <ssv:Parameter name="delay.T"><ssv:Real value="0.25"/></ssv:Parameter>
+    <ssv:Parameter name="delay.label"><ssv:String value="l2r"/></ssv:Parameter>
+  </ssv:Parameters>
+</ssv:ParameterSet>""")
+    raw, base = ssp_read.load(tmp_path)
+    assert base == tmp_path and raw["name"] == "ssv_case"
+    assert raw["instances"]["delay"]["parameters"] == {"T": 0.25, "label": "l2r"}
+    assert raw["instances"]["delay"]["fmu"] == str((tmp_path / "resources" / "DelayLine.fmu").resolve())
+    assert raw["experiment"] == {"start_time": 0.5, "stop_time": 2.5} and raw["connections"] == []
+
+
 def test_fmpy_simulate_ssp_runs_the_master_side(fmu_dir, tmp_path):
     """FMPy's minimal master: connectors start at 0 and only the FMUs' defaults are used as parameters."""
     from fmpy.ssp.simulation import simulate_ssp
@@ -115,8 +147,9 @@ def test_fmpy_simulate_ssp_runs_the_master_side(fmu_dir, tmp_path):
     theirs = np.column_stack([res[f"master_arm.X_l[{i}]"] for i in (1, 2, 3)])
     mine = simulate(sc).values
     d = np.abs(mine[1:len(theirs) + 1] - theirs[: len(mine) - 1])
-    assert d.max() < 0.05 and d[-1].max() < 1e-5  # a start-up difference that dies out
-    assert Path(archive).exists()
+    # A start-up difference (FMPy starts every connector at 0) that peaks in the first 2 s and dies out.
+    assert 1e-3 < d.max() < 0.05 and int(np.argmax(d.max(axis=1))) < 2.0 / STEP
+    assert d[-1].max() < 1e-4 * d.max()
 
 
 def test_swapping_the_human_for_a_recorded_force_reproduces_the_run(fmu_dir, tmp_path):

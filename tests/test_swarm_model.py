@@ -2,7 +2,17 @@
 import numpy as np
 
 from components import swarm
-from components.integrators import rk4_integrate
+from components.integrators import rk4_integrate, rk4_step
+
+
+def test_rk4_step_known_answers():
+    """One step of x' = x is the degree-4 Taylor polynomial of e^h; x' = f(t) is Simpson's rule, exact for cubics."""
+    h = 0.3
+    x = rk4_step(lambda t, x: x, 0.0, np.array([2.0]), h)
+    assert abs(x[0] - 2.0 * (1 + h + h**2 / 2 + h**3 / 6 + h**4 / 24)) < 1e-15
+    x = rk4_step(lambda t, x: np.array([4 * t**3 - 3 * t**2 + 1.0]), 1.0, np.array([0.5]), h)
+    exact = 0.5 + ((1 + h) ** 4 - 1) - ((1 + h) ** 3 - 1) + h  # the integral of 4t^3 - 3t^2 + 1 over [1, 1 + h]
+    assert abs(x[0] - exact) < 1e-14
 
 
 def test_regressor_equals_dynamics():

@@ -1,6 +1,7 @@
 """Monolithic reference, convergence, the storage functional (14)/(19), and Dask sweeps."""
 import csv
 import json
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -9,7 +10,9 @@ from conftest import SCENARIOS
 from hsi_cosim import scenario
 from hsi_cosim.cli import main
 from hsi_cosim.engine.signals import Signal
+from hsi_cosim.paper import analysis
 from hsi_cosim.paper.reference import History
+from hsi_cosim.paper.storage import WindowIntegral
 from hsi_cosim.studies import convergence
 from hsi_cosim.studies.run import reference, simulate
 
@@ -34,6 +37,58 @@ def test_history_hermite_interpolation_is_exact_for_cubics():
     X, dX = h.at(0.237, 0.1)
     assert np.allclose(X, f(0.237), atol=1e-12)
     assert np.allclose(h.at(-1.0, 0.1)[0], f(0.0))  # constant history before t0
+
+
+def test_common_interval_is_the_smallest_multiple_every_step_divides():
+    assert convergence.common_interval([0.02, 0.01, 0.005, 0.002, 0.001], 0.05) == pytest.approx(0.1, abs=1e-15)
+    assert convergence.common_interval([0.003], 0.05) == pytest.approx(0.15, abs=1e-15)  # 50 steps of 3 ms
+    assert convergence.common_interval([0.01, 0.004], 0.02) == pytest.approx(0.02, abs=1e-15)
+    assert convergence.common_interval([0.0075], 0.01) == pytest.approx(0.03, abs=1e-15)
+
+
+def test_window_integral_known_answers():
+    """int_{t-T}^t g for g(t) = 2 + t sampled every 0.1 s (trapezoid: exact for a line), g = g(0) before t = 0."""
+    w = WindowIntegral(0.5)
+    got = {round(0.1 * k, 9): w.add(0.1 * k, 2.0 + 0.1 * k) for k in range(11)}
+    assert got[0.0] == pytest.approx(2.0 * 0.5)               # all of the window before the start
+    assert got[0.3] == pytest.approx(2.0 * 0.2 + 0.6 + 0.045)  # 0.2 s of history, then int_0^0.3 (2 + t)
+    assert got[1.0] == pytest.approx(1.0 + (1.0 - 0.25) / 2)  # int_0.5^1 (2 + t)
+    w2 = WindowIntegral(0.25)  # a window edge between two samples: linear interpolation of the cumulative sum
+    got2 = [w2.add(0.1 * k, 1.0) for k in range(6)]
+    assert got2[-1] == pytest.approx(0.25)
+
+
+def test_summary_metrics_known_answers():
+    system = SimpleNamespace(roles={"master_arm": "arm", "swarm_controller": "ctrl"}, alpha=10.0,
+                             segments=[(20.0, None), (50.0, None), (55.0, None)], R_o=np.array([22.0, 8.0]),
+                             r_o=np.array([16.0, 5.0]), centres=np.array([[110.0, 40.0], [75.0, -2.0]]), r_c=3.0)
+    times = np.arange(0.0, 61.0, 10.0)
+    signals = [Signal("arm", f"X_l[{i}]") for i in (1, 2, 3)] + [Signal("ctrl", f"X_r[{i}]") for i in (1, 2, 3)]
+    k = np.arange(len(times))[:, None]
+    X_l = np.hstack([0.1 * k, 0.2 * k, np.ones_like(k)])
+    err = np.hstack([k, -k, 0.5 * k])
+    values = np.hstack([X_l, 10.0 * X_l - err])
+    out = analysis.summary_metrics(system, times, signals, values, np.array([20.5, 9.0, 4.25]), 60.0)
+    assert out["tracking_error_final"] == pytest.approx([6, -6, 3]) and out["tracking_error_final_time"] == 60.0
+    assert list(out["tracking_error_at"]) == ["50", "60"]  # 55 s is not a recorded time
+    assert out["tracking_error_at"]["50"] == pytest.approx([5, -5, 2.5])
+    assert [o["min_distance"] for o in out["min_obstacle_distance"]] == [20.5, 9.0]
+    assert out["min_obstacle_distance"][0] == {"centre": [110.0, 40.0], "R_o": 22.0, "r_o": 16.0, "min_distance": 20.5}
+    assert out["min_inter_robot_distance"] == 4.25 and out["collision_radius"] == 3.0
+    checks = analysis.paper_checks(out)
+    assert checks == {"tracking_below_0.2_at_segment_ends": False, "tracking_below_0.05_at_stop": False,
+                      "no_robot_within_r_o": True, "a_robot_entered_largest_R_o": True, "no_collision": True}
+
+
+def test_off_grid_stop_keeps_the_storage_columns(fmu_dir, tmp_path):
+    """One sampling rule: a stop time off the output grid keeps its last point in every recorded series."""
+    out = tmp_path / "run"
+    assert main(["--fmu-dir", str(fmu_dir), "run", str(SCENARIOS / "paper.json"), "--stop-time", "1.02", "--step",
+                 "0.01", "--storage", "--out", str(out), "--quiet"]) == 0
+    lines = (out / "results.csv").read_text().splitlines()
+    assert lines[0].endswith('"storage.V","storage.W"')
+    assert [float(x.split(",")[0]) for x in lines[-2:]] == [1.0, 1.02]  # the grid, then the stop time
+    assert (out / "fig_storage.png").stat().st_size > 5000
 
 
 @pytest.mark.parametrize("name", ["paper.json", "no_delay.json"])
@@ -100,6 +155,21 @@ def test_sweep_on_a_local_cluster(tmp_path, fmu_dir):
     meta = json.loads((out / "sweep.json").read_text())
     assert meta["workers"] == 2 and meta["cases"] == 4
     assert (out / "sweep_heatmap.png").stat().st_size > 5000
+
+
+def test_a_sweep_case_and_a_run_option_override_alike(tmp_path, fmu_dir):
+    """experiment.step in a sweep case is applied as --step is: the output interval follows the step."""
+    from hsi_cosim.studies.sweep import load_cases, prepare
+
+    sweep = tmp_path / "steps.json"
+    sweep.write_text(json.dumps({"name": "steps", "base": str(SCENARIOS / "paper.json"),
+                                 "cases": [{"experiment.step": 0.004}, {"experiment.step": 0.002}]}))
+    spec, base, cases = load_cases(sweep)
+    prepared, _ = prepare(base, cases, str(fmu_dir))
+    from_sweep = [raw["experiment"]["output_interval"] for raw in prepared]  # validated by prepare()
+    from_cli = [scenario.load(SCENARIOS / "paper.json", {"experiment.step": h}, fmu_dir).output_interval
+                for h in (0.004, 0.002)]
+    assert from_sweep == from_cli == [pytest.approx(0.048), pytest.approx(0.05)]
 
 
 def test_reference_and_storage_from_the_command_line(fmu_dir, tmp_path):

@@ -33,7 +33,7 @@ class MasterArm(Fmi2Slave):
     doStep integrates the dynamics with u_l and F_l held, by RK4 sub-steps no
     longer than h_max. No output depends directly on an input. Initial output:
     q_l_0, dq_l_0 and their images under f_l and J_l. Theta_l is the true
-    parameter vector of the regressor (model_equations.md), for analyses.
+    parameter vector of the regressor (docs/model.md, section 1), for analyses.
     """
 
     model_description = "3-DOF Phantom Omni master arm (Liu, eqs. 1-2)"
