@@ -75,7 +75,8 @@ def simulate(sc: Scenario, progress: bool = False, extra_observers: list[Observe
     observe = record + (list(extremes.signals) if extremes else [])
     storage_obs = None
     if storage:
-        storage_obs = StorageObserver(PaperSystem.required(sc, "the storage functional (14)"), sc.output_interval)
+        what = "the storage functional (14)"
+        storage_obs = StorageObserver(system or PaperSystem.required(sc, what), sc.output_interval)
         observe += storage_obs.signals(vecs)
         extra_observers = [*extra_observers, storage_obs]
     sim = CoSimulation(sc.instances, sc.connections, sc.experiment, observe=observe)
