@@ -1,4 +1,12 @@
-"""Build the hsi-cosim FMUs with pythonfmu, one per FMU type and structure."""
+"""Build the hsi-cosim FMUs with pythonfmu, one per FMU type and structure.
+
+Every FMU carries its own copy of ``components`` under a private package name
+unique to its build (``hsi_components_<stamp>``, the stamp a hash of the sources,
+the type and the structure), and its script under a private module name
+(``<module>_<stamp>``). The imports of the bundled files are rewritten to those
+names, so an FMU runs its own code whatever else the host process has loaded:
+another FMU's ``components``, an installed hsi-cosim, or an older build of itself.
+"""
 from __future__ import annotations
 
 import contextlib
@@ -7,6 +15,8 @@ import importlib
 import io
 import json
 import os
+import re
+import shutil
 import sys
 import tempfile
 import zipfile
@@ -23,6 +33,7 @@ DEFAULT_FMU_DIR = Path(os.environ.get("HSI_COSIM_FMU_DIR",
                                       / "hsi-cosim" / "fmus"))
 # Short names of the structural parameters, for file names.
 STRUCTURE_KEYS = {"robots": "n", "dims": "r", "obstacles": "o", "width": "w"}
+_IMPORT = re.compile(r"^(\s*(?:from|import)\s+)components\b", re.MULTILINE)
 
 
 def _slave_class(fmu_type: str) -> type:
@@ -55,76 +66,104 @@ def fmu_filename(fmu_type: str, structure: dict[str, int] | None = None) -> str:
     return f"{fmu_type}{suffix}.fmu"
 
 
-def source_hash() -> str:
+def source_hash(components_dir: Path = COMPONENTS_DIR) -> str:
     """Hash of every source file that goes into an FMU, and of the pythonfmu version."""
     import pythonfmu
 
     digest = hashlib.sha256(pythonfmu.__version__.encode())
-    for path in sorted(COMPONENTS_DIR.rglob("*.py")):
-        digest.update(str(path.relative_to(COMPONENTS_DIR)).encode())
+    for path in sorted(components_dir.rglob("*.py")):
+        digest.update(str(path.relative_to(components_dir)).encode())
         digest.update(path.read_bytes())
     return digest.hexdigest()
 
 
-def _build_info(fmu_type: str, structure: dict[str, int]) -> dict:
-    return {"type": fmu_type, "structure": structure, "source_hash": source_hash()}
+def _build_info(fmu_type: str, structure: dict[str, int], components_dir: Path) -> dict:
+    return {"type": fmu_type, "structure": structure, "source_hash": source_hash(components_dir)}
+
+
+def private_names(module: str, info: dict) -> tuple[str, str]:
+    """(script module, components package) names of one build, unique to its sources, type and structure."""
+    stamp = hashlib.sha256(json.dumps(info, sort_keys=True).encode()).hexdigest()[:12]
+    return f"{module}_{stamp}", f"hsi_components_{stamp}"
 
 
 def _is_current(path: Path, info: dict, module: str) -> bool:
+    private, _ = private_names(module, info)
     try:
         with zipfile.ZipFile(path) as zf:
-            stored = json.loads(zf.read(f"resources/{module}.structure.json"))
+            stored = json.loads(zf.read(f"resources/{private}.structure.json"))
     except (OSError, KeyError, zipfile.BadZipFile, json.JSONDecodeError):
         return False
     return stored == info
 
 
 def build_fmu(fmu_type: str, out_dir: Path | str = DEFAULT_FMU_DIR, structure: dict[str, int] | None = None,
-              force: bool = False) -> Path:
-    """Build one FMU (or reuse an up-to-date one) and return its path."""
+              force: bool = False, components_dir: Path | str = COMPONENTS_DIR) -> Path:
+    """Build one FMU (or reuse an up-to-date one) and return its path.
+
+    ``components_dir``: the model library to bundle (another copy of ``components``, e.g. a modified one).
+    """
     full = resolve_structure(fmu_type, structure)
-    out_dir = Path(out_dir)
+    out_dir, components_dir = Path(out_dir), Path(components_dir)
     target = out_dir / fmu_filename(fmu_type, full)
-    return _build(FMU_SOURCE_DIR / f"{FMU_MODULES[fmu_type]}.py", target, _build_info(fmu_type, full), force)
+    script = components_dir / "fmus" / f"{FMU_MODULES[fmu_type]}.py"
+    return _build(script, target, _build_info(fmu_type, full, components_dir), force, components_dir)
 
 
 def build_script(script: Path | str, out_dir: Path | str, force: bool = False) -> Path:
     """Build an FMU from a script of one's own whose class derives from components.fmus.slave_base.HsiSlave.
 
-    The script's module name must be unique among the FMUs loaded in one process.
+    Like the built-in FMUs, it carries its script and ``components`` under private names.
     """
     script = Path(script).resolve()
     info = {"type": script.stem, "structure": {}, "source_hash": source_hash() + _file_hash(script)}
-    return _build(script, Path(out_dir) / f"{script.stem}.fmu", info, force)
+    return _build(script, Path(out_dir) / f"{script.stem}.fmu", info, force, COMPONENTS_DIR)
 
 
 def _file_hash(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
-def _build(script: Path, target: Path, info: dict, force: bool) -> Path:
+def _build(script: Path, target: Path, info: dict, force: bool, components_dir: Path) -> Path:
     from pythonfmu import FmuBuilder
 
     module = script.stem
     target.parent.mkdir(parents=True, exist_ok=True)
     if not force and _is_current(target, info, module):
         return target
+    private, package = private_names(module, info)
     with tempfile.TemporaryDirectory(prefix="hsi_fmu_") as tmp:
-        structure_file = Path(tmp) / f"{module}.structure.json"
+        src = Path(tmp) / "src"
+        shutil.copytree(components_dir, src / package, ignore=shutil.ignore_patterns("__pycache__"))
+        for path in (src / package).rglob("*.py"):
+            _rewrite_imports(path, package)
+        private_script = src / f"{private}.py"
+        private_script.write_text(_IMPORT.sub(rf"\g<1>{package}", script.read_text()))
+        structure_file = Path(tmp) / f"{private}.structure.json"
         structure_file.write_text(json.dumps(info, indent=1))
         partial = target.parent / f".partial_{os.getpid()}_{target.name}"  # concurrent builds do not collide
-        # pythonfmu imports the script by module name from its folder; keep sys.path as it was.
+        # pythonfmu imports the script by module name from its folder; keep sys.path and sys.modules as they were.
         saved_path = list(sys.path)
         try:
             with contextlib.redirect_stdout(io.StringIO()):
-                FmuBuilder.build_FMU(script, dest=partial, project_files=[COMPONENTS_DIR, structure_file],
+                FmuBuilder.build_FMU(private_script, dest=partial, project_files=[src / package, structure_file],
                                      needsExecutionTool="false", canGetAndSetFMUstate="true",
                                      canSerializeFMUstate="true")
         finally:
             sys.path[:] = saved_path
+            for name in [m for m in sys.modules if m == private or m == package or m.startswith(package + ".")]:
+                del sys.modules[name]  # the build's copies live in a folder that is about to go
         _strip_caches(partial)
         os.replace(partial, target)  # never leave a half-written FMU
     return target
+
+
+def _rewrite_imports(path: Path, package: str) -> None:
+    """Point the imports of ``components`` in one bundled file at the build's private package."""
+    text = path.read_text()
+    new = _IMPORT.sub(rf"\g<1>{package}", text)
+    if new != text:
+        path.write_text(new)
 
 
 def _strip_caches(path: Path) -> None:

@@ -245,6 +245,7 @@ def test_a_refused_parameter_leaves_the_shared_interpreter_intact(fmu_dir):
     """pythonfmu 0.7.0 releases the slave class twice after an exception; the FMUs balance it."""
     import gc
     import sys
+    import zipfile
 
     from hsi_cosim.engine.fmu import open_instance
     from hsi_cosim.errors import SimulationError
@@ -261,8 +262,10 @@ def test_a_refused_parameter_leaves_the_shared_interpreter_intact(fmu_dir):
             inst.exit_initialization()
         inst.close()
 
-    refused_cycle()  # imports the FMU's module into this process
-    cls = sys.modules["hsi_delay_line"].DelayLine
+    refused_cycle()  # imports the FMU's module into this process, under its private name
+    with zipfile.ZipFile(path) as zf:
+        module = zf.read("resources/slavemodule.txt").decode()
+    cls = sys.modules[module].DelayLine
     gc.collect()
     before = sys.getrefcount(cls)
     for _ in range(3):

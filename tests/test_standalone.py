@@ -1,0 +1,79 @@
+"""Each FMU runs its own bundled code, whatever else its host has loaded (a plain FMPy process)."""
+import shutil
+import subprocess
+import sys
+import zipfile
+from pathlib import Path
+
+import pytest
+
+from fmu_build import FMU_TYPES, build_all, build_fmu
+from fmu_build.build import COMPONENTS_DIR
+
+# Run in a fresh interpreter in which the project cannot be imported, as on a machine without it.
+HOST = '''
+import importlib.abc, sys
+class NotInstalled(importlib.abc.MetaPathFinder):
+    def find_spec(self, name, path=None, target=None):
+        if name.split(".")[0] in ("components", "fmu_build", "hsi_cosim"):
+            raise ImportError(name + " is not installed on this host")
+if "--without-project" in sys.argv:
+    sys.meta_path.insert(0, NotInstalled())
+import fmpy
+for path in [a for a in sys.argv[1:] if not a.startswith("--")]:
+    r = fmpy.simulate_fmu(path, stop_time=0.05, output_interval=0.01)
+    name = r.dtype.names[1]
+    print(path.rsplit("/", 1)[-1], len(r), name, repr(float(r[name][-1])))
+'''
+
+
+def host(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-c", HOST, *map(str, args)], capture_output=True, text=True, timeout=300)
+
+
+def test_six_fmu_types_one_after_another_without_the_project(fmu_dir):
+    paths = build_all(fmu_dir)
+    # The DelayLine first: FMPy deletes its folder after the run; the MasterArm must not need it.
+    done = host("--without-project", *paths, paths[0])
+    assert done.returncode == 0, done.stderr[-2000:]
+    lines = done.stdout.splitlines()
+    assert [line.split()[0] for line in lines] == [p.name for p in paths] + [paths[0].name]
+    assert all(line.split()[1] == "6" for line in lines)  # 0 .. 0.05 s every 0.01 s
+    assert len(paths) == len(FMU_TYPES)
+
+
+def changed_components(tmp_path: Path, old: str, new: str) -> Path:
+    """A copy of the model library with one line of components/delay.py changed."""
+    copy = tmp_path / "components"
+    shutil.copytree(COMPONENTS_DIR, copy, ignore=shutil.ignore_patterns("__pycache__"))
+    source = copy / "delay.py"
+    text = source.read_text()
+    assert old in text
+    source.write_text(text.replace(old, new))
+    return copy
+
+
+def test_two_builds_of_one_type_each_run_their_own_code(fmu_dir, tmp_path):
+    ours = build_fmu("DelayLine", fmu_dir)
+    offset = changed_components(tmp_path, "            return self.values[i].copy()",
+                                "            return self.values[i] + 1000.0")
+    theirs = build_fmu("DelayLine", tmp_path / "fmus", components_dir=offset)
+    done = host("--without-project", ours, theirs, ours)
+    assert done.returncode == 0, done.stderr[-2000:]
+    finals = [float(line.split()[3]) for line in done.stdout.splitlines()]
+    assert finals == [0.0, 1000.0, 0.0]
+
+
+@pytest.mark.parametrize("project", ["--with-project", "--without-project"])
+def test_a_broken_bundle_fails_even_where_the_project_is_installed(fmu_dir, tmp_path, project):
+    """An FMU whose bundled delay.py raises at import fails: it never falls back on the host's components."""
+    good = build_fmu("DelayLine", fmu_dir)
+    broken = tmp_path / good.name
+    with zipfile.ZipFile(good) as src, zipfile.ZipFile(broken, "w") as dst:
+        for item in src.infolist():
+            data = src.read(item)
+            if item.filename.startswith("resources/hsi_components_") and item.filename.endswith("/delay.py"):
+                data = b"raise ImportError('the bundled delay.py is broken')\n" + data
+            dst.writestr(item, data)
+    done = host(project, broken)
+    assert done.returncode != 0 and "Failed to instantiate" in done.stderr, done.stderr[-2000:]
