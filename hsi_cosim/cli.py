@@ -1,17 +1,32 @@
 """The hsi-cosim command line.
 
-Exit status: 0 on success, 2 for bad input (one line on stderr, nothing
-written), 1 for a simulation that failed (its partial results are written).
+Exit status: 0 on success; 2 for bad input (one line on stderr naming the file
+or option and what was expected, nothing written); 1 for a simulation that
+failed (the message names the instance, the time and the cause; the partial
+results are written); 128 + the signal number for a run interrupted by SIGINT
+(130) or SIGTERM (143), whose results up to that point are written.
 """
 from __future__ import annotations
 
 import argparse
 import atexit
+import math
 import os
 import sys
 from pathlib import Path
 
+from hsi_cosim.engine.interrupt import Interrupted, signals_caught
 from hsi_cosim.errors import InputError
+
+
+def _output_folder(option: str, path: Path) -> Path:
+    """Check, before anything runs, that the results can be written to the folder ``path``."""
+    if path.exists() and not path.is_dir():
+        raise InputError(option, str(path), "exists and is not a folder")
+    existing = next((p for p in [path, *path.parents] if p.exists()), Path("."))
+    if not existing.is_dir() or not os.access(existing, os.W_OK | os.X_OK):
+        raise InputError(option, str(path), f"cannot be created: {existing} is not a writable folder")
+    return path
 
 
 def _run(args: argparse.Namespace) -> int:
@@ -22,8 +37,10 @@ def _run(args: argparse.Namespace) -> int:
                  "experiment.stop_time": args.stop_time}
     sc = scenario.load(args.scenario, overrides, args.fmu_dir)
     scenario.check_initialization(sc)
-    out = Path(args.out) if args.out else Path("results") / sc.name
-    return _finish(sc, simulate(sc, progress=not args.quiet, storage=args.storage), out, args, "simulation")
+    out = _output_folder("--out", Path(args.out) if args.out else Path("results") / sc.name)
+    args.interruption.check()
+    result = simulate(sc, progress=not args.quiet, storage=args.storage, interruption=args.interruption)
+    return _finish(sc, result, out, args, "simulation")
 
 
 def _finish(sc, result, out: Path, args: argparse.Namespace, what: str) -> int:  # noqa: ANN001
@@ -33,9 +50,14 @@ def _finish(sc, result, out: Path, args: argparse.Namespace, what: str) -> int: 
     files = write_outputs(sc, result, out, plots=not args.no_plots)
     if not args.quiet:
         _print_summary(result.summary, files)
-    if result.info.error:
-        print(f"hsi-cosim: {what} failed: {result.info.error}; partial results in {out}", file=sys.stderr)
+    info = result.info
+    if info.error:
+        print(f"hsi-cosim: {what} failed: {info.error}; partial results in {out}", file=sys.stderr)
         return 1
+    if info.interrupted:
+        print(f"hsi-cosim: {what} interrupted by {info.interrupted} at t = {info.time:.6g} s; partial results "
+              f"in {out}", file=sys.stderr)
+        return args.interruption.exit_status
     return 0
 
 
@@ -54,7 +76,7 @@ def _print_summary(s: dict, files: list[Path]) -> None:
                          f"(r_o = {o['r_o']:g}, R_o = {o['R_o']:g})"))
         rows.append(("min inter-robot distance",
                      f"{s['min_inter_robot_distance']:.3f} (r = {s['collision_radius']:g})"))
-        for name, ok in s["paper_checks"].items():
+        for name, ok in s.get("paper_checks", {}).items():
             rows.append((f"check {name}", "pass" if ok else "FAIL"))
     width = max(len(k) for k, _ in rows)
     for k, v in rows:
@@ -67,15 +89,16 @@ def _reference(args: argparse.Namespace) -> int:
     from hsi_cosim.studies.run import reference
 
     sc = scenario.load(args.scenario, {"experiment.stop_time": args.stop_time}, args.fmu_dir)
-    out = Path(args.out) if args.out else Path("results") / f"{sc.name}_reference"
-    return _finish(sc, reference(sc, args.step), out, args, "reference")
+    out = _output_folder("--out", Path(args.out) if args.out else Path("results") / f"{sc.name}_reference")
+    args.interruption.check()
+    return _finish(sc, reference(sc, args.step, args.interruption), out, args, "reference")
 
 
 def _convergence(args: argparse.Namespace) -> int:
     from hsi_cosim import scenario
     from hsi_cosim.studies import convergence
 
-    steps = [float(s) for s in args.steps.split(",")]
+    steps = args.steps
     stop = {"experiment.stop_time": args.stop_time}
     base = scenario.load(args.scenario, stop, args.fmu_dir)  # bad input fails here, first
     interval = convergence.common_interval([*steps, args.reference_step], base.output_interval)
@@ -84,11 +107,14 @@ def _convergence(args: argparse.Namespace) -> int:
         overrides = {**stop, "experiment.step": h, "experiment.output_interval": interval}
         return scenario.load(args.scenario, overrides, args.fmu_dir)
 
-    try:
-        rows, _ = convergence.study(load, steps, args.reference_step)
-    except ValueError as exc:
-        raise InputError(args.scenario, "experiment", str(exc)) from None
-    out = Path(args.out) if args.out else Path("results") / "convergence"
+    for h in steps:
+        load(h)  # every step must give a valid scenario, before anything runs
+    out = _output_folder("--out", Path(args.out) if args.out else Path("results") / "convergence")
+    rows, _ = convergence.study(load, steps, args.reference_step, args.interruption)
+    if args.interruption.requested:
+        print(f"hsi-cosim: convergence study interrupted by {args.interruption.name}; nothing written",
+              file=sys.stderr)
+        return args.interruption.exit_status
     files = convergence.write(rows, out)
     print(convergence.table(rows))
     best = convergence.largest_accurate_step(rows)
@@ -100,7 +126,7 @@ def _convergence(args: argparse.Namespace) -> int:
 def _sweep(args: argparse.Namespace) -> int:
     from hsi_cosim.studies.sweep import run_sweep
 
-    out = Path(args.out) if args.out else Path("results") / Path(args.sweep).stem
+    out = _output_folder("--out", Path(args.out) if args.out else Path("results") / Path(args.sweep).stem)
     rows, meta = run_sweep(Path(args.sweep), out, args.scheduler, args.workers, args.fmu_dir, not args.quiet)
     print(f"{meta['cases']} cases on {meta['workers']} workers in {meta['wall_time_s']:.1f} s: "
           f"{meta['settled']} settled, {meta['failed']} failed; wrote {out}")
@@ -156,13 +182,58 @@ def _info(args: argparse.Namespace) -> int:
 def _output_options(p: argparse.ArgumentParser, default_out: str) -> None:
     """The options that run and reference share."""
     p.add_argument("--out", help=f"output folder (default: {default_out})")
-    p.add_argument("--stop-time", type=float, help="stop time [s]")
+    p.add_argument("--stop-time", type=_time, help="stop time [s]")
     p.add_argument("--no-plots", action="store_true", help="skip the figures")
     p.add_argument("--quiet", action="store_true", help="no progress bar and no summary table")
 
 
+class _UsageError(Exception):
+    """A command line argparse refused; its message names the option."""
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> None:  # one line, exit 2 (argparse would print the usage too)
+        raise _UsageError(message)
+
+
+def _seconds(text: str) -> float:
+    """A finite duration > 0 s."""
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"expected a finite number of seconds > 0, got {text!r}")
+    return value
+
+
+def _time(text: str) -> float:
+    """A finite time in s."""
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"expected a finite time in seconds, got {text!r}")
+    return value
+
+
+def _steps(text: str) -> list[float]:
+    """Comma-separated durations > 0 s."""
+    try:
+        return [_seconds(part) for part in text.split(",")]
+    except argparse.ArgumentTypeError:
+        raise argparse.ArgumentTypeError(f"expected comma-separated numbers of seconds > 0, got {text!r}") from None
+
+
+def _count(text: str) -> int:
+    if not text.isdigit() or int(text) < 1:
+        raise argparse.ArgumentTypeError(f"expected a whole number >= 1, got {text!r}")
+    return int(text)
+
+
 def parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="hsi-cosim", description="FMI co-simulation of bilateral human-swarm "
+    p = _Parser(prog="hsi-cosim", description="FMI co-simulation of bilateral human-swarm "
                                 "interaction with constant time delay (Liu).")
     p.add_argument("--fmu-dir", help="folder of built FMUs (default: $HSI_COSIM_FMU_DIR or ~/.cache/hsi-cosim/fmus)")
     sub = p.add_subparsers(dest="command", required=True)
@@ -170,25 +241,26 @@ def parser() -> argparse.ArgumentParser:
     r.add_argument("scenario")
     _output_options(r, "results/<scenario name>")
     r.add_argument("--algorithm", choices=["gauss-seidel", "jacobi"])
-    r.add_argument("--step", type=float, help="communication step [s]")
+    r.add_argument("--step", type=_seconds, help="communication step [s]")
     r.add_argument("--storage", action="store_true", help="compute the storage function V(t) of eq. (14)")
     r.set_defaults(func=_run)
     ref = sub.add_parser("reference", help="the same scenario as one monolithic delay ODE (no FMI), RK4")
     ref.add_argument("scenario")
     _output_options(ref, "results/<scenario name>_reference")
-    ref.add_argument("--step", type=float, default=0.001, help="RK4 step [s] (default: %(default)s)")
+    ref.add_argument("--step", type=_seconds, default=0.001, help="RK4 step [s] (default: %(default)s)")
     ref.set_defaults(func=_reference)
     c = sub.add_parser("convergence", help="co-simulation error against the reference per communication step")
     c.add_argument("scenario")
-    c.add_argument("--steps", default="0.02,0.01,0.005,0.002,0.001", help="communication steps [s]")
-    c.add_argument("--reference-step", type=float, default=0.001, help="RK4 step of the reference [s]")
-    c.add_argument("--stop-time", type=float, help="stop time [s]")
+    c.add_argument("--steps", type=_steps, default=[0.02, 0.01, 0.005, 0.002, 0.001],
+                   help="communication steps [s], comma-separated")
+    c.add_argument("--reference-step", type=_seconds, default=0.001, help="RK4 step of the reference [s]")
+    c.add_argument("--stop-time", type=_time, help="stop time [s]")
     c.add_argument("--out", help="output folder (default: results/convergence)")
     c.set_defaults(func=_convergence)
     sw = sub.add_parser("sweep", help="a grid or list of runs on Dask")
     sw.add_argument("sweep")
     sw.add_argument("--scheduler", help="address of an existing Dask scheduler, e.g. tcp://host:8786")
-    sw.add_argument("--workers", type=int, help="local worker processes (default: the number of cores)")
+    sw.add_argument("--workers", type=_count, help="local worker processes (default: the number of cores)")
     sw.add_argument("--out", help="output folder (default: results/<sweep name>)")
     sw.add_argument("--quiet", action="store_true")
     sw.set_defaults(func=_sweep)
@@ -213,15 +285,25 @@ def parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = parser().parse_args(argv)
     try:
-        return args.func(args)
-    except InputError as exc:
+        args = parser().parse_args(argv)
+    except _UsageError as exc:
         print(f"hsi-cosim: error: {exc}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
-        print("hsi-cosim: interrupted", file=sys.stderr)
-        return 130
+    with signals_caught() as args.interruption:
+        try:
+            if args.fmu_dir:
+                _output_folder("--fmu-dir", Path(args.fmu_dir))
+            return args.func(args)
+        except InputError as exc:
+            print(f"hsi-cosim: error: {exc}", file=sys.stderr)
+            return 2
+        except Interrupted as exc:
+            print(f"hsi-cosim: {exc} before the run; nothing written", file=sys.stderr)
+            return 128 + exc.signum
+        except BrokenPipeError:  # e.g. `hsi-cosim info SwarmPlant | head -5`
+            sys.stdout = open(os.devnull, "w")  # noqa: SIM115 - nothing more reaches the closed pipe
+            return 0
 
 
 def entry() -> None:

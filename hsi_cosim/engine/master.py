@@ -35,6 +35,7 @@ import numpy as np
 
 from hsi_cosim.engine.fmu import FmuInstance, FmuInterface, ValueBuffers, interface, open_instance
 from hsi_cosim.engine.graph import Connection, evaluation_order
+from hsi_cosim.engine.interrupt import Interruption
 from hsi_cosim.engine.signals import Signal
 from hsi_cosim.errors import SimulationError
 
@@ -81,10 +82,11 @@ class RunInfo:
     time: float = 0.0
     wall_time_s: float = 0.0
     error: SimulationError | None = None
+    interrupted: str | None = None  # the signal that stopped the run early
 
     @property
     def partial(self) -> bool:
-        return self.error is not None
+        return self.error is not None or self.interrupted is not None
 
 
 @dataclass(frozen=True)
@@ -238,8 +240,13 @@ class CoSimulation:
             inst.exit_initialization()
 
     # ---- the time loop ------------------------------------------------------------------
-    def run(self, observers: list[Observer] = ()) -> RunInfo:
-        """Initialize, step to the stop time, terminate. Failures end up in RunInfo.error."""
+    def run(self, observers: list[Observer] = (), interruption: Interruption | None = None) -> RunInfo:
+        """Initialize, step to the stop time, terminate. Failures end up in RunInfo.error.
+
+        A signal recorded in ``interruption`` stops the run at the next communication point
+        (RunInfo.interrupted); everything observed until then is kept.
+        """
+        stop = interruption or Interruption()
         exp, info = self.experiment, self.run_info
         wall0 = _time.perf_counter()
         t = exp.start_time
@@ -257,6 +264,9 @@ class CoSimulation:
             for obs in observers:
                 obs.on_step(t, self.y)
             for k in range(steps):
+                if stop.requested:
+                    info.interrupted = stop.name
+                    break
                 algorithm.exchange_before()
                 for inst in insts:
                     inst.do_step(t, h)

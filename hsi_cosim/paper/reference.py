@@ -23,6 +23,7 @@ import numpy as np
 from components import phantom_omni as omni
 from components import swarm
 from components.tasks import J_r, distances, f_r
+from hsi_cosim.engine.interrupt import Interruption
 from hsi_cosim.engine.master import Experiment, RunInfo
 from hsi_cosim.engine.observers import SampledSeries
 from hsi_cosim.engine.signals import Signal
@@ -110,13 +111,15 @@ class ReferenceSystem:
 
 
 def simulate_reference(system: PaperSystem, experiment: Experiment, h: float, columns: list[Signal],
-                       output_interval: float, minimum: list[Signal] = ()
+                       output_interval: float, minimum: list[Signal] = (), interruption: Interruption | None = None
                        ) -> tuple[RunInfo, np.ndarray, np.ndarray, np.ndarray]:
     """Integrate the reference with RK4 step h from experiment.start_time to experiment.stop_time;
     record ``columns`` by the rule of SampledSeries at output_interval.
 
-    Returns (info, times, values, minima of the ``minimum`` signals over every step).
+    Returns (info, times, values, minima of the ``minimum`` signals over every step). A signal
+    recorded in ``interruption`` stops the integration at the next step (info.interrupted).
     """
+    stop = interruption or Interruption()
     ref = ReferenceSystem.of(system)
     t0, steps = experiment.start_time, int(round((experiment.stop_time - experiment.start_time) / h))
     series = SampledSeries.for_interval(output_interval, h)
@@ -139,6 +142,9 @@ def simulate_reference(system: PaperSystem, experiment: Experiment, h: float, co
             minima = np.minimum(minima, [sig[key][i] for key, i in min_layout])
             series.offer(k, t, np.array([sig[key][i] for key, i in layout]))
             if k == steps:
+                break
+            if stop.requested:
+                info.interrupted = stop.name
                 break
             if k:
                 hist_l.append(t, sig[arm, "X_l"], sig[arm, "dX_l"])

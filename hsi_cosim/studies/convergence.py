@@ -9,11 +9,13 @@ log(e_i / e_(i+1)) / log(h_i / h_(i+1)) between successive steps.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from hsi_cosim.engine.interrupt import Interruption
 from hsi_cosim.engine.signals import Signal
 from hsi_cosim.scenario.loader import Scenario
 from hsi_cosim.studies.run import RunResult, reference, simulate
@@ -61,15 +63,22 @@ def differences(run: RunResult, ref: RunResult, signals: list[Signal]) -> np.nda
     return a[:n] - b[:n]
 
 
-def study(load: callable, steps: list[float], reference_step: float) -> tuple[list[Row], RunResult]:
-    """Co-simulate at each step (``load(step)`` returns the Scenario) and compare with one reference."""
+def study(load: Callable[[float], Scenario], steps: list[float], reference_step: float,
+          interruption: Interruption | None = None) -> tuple[list[Row], RunResult]:
+    """Co-simulate at each step (``load(step)`` returns the Scenario) and compare with one reference.
+
+    After a signal recorded in ``interruption``, the rows of the steps completed so far.
+    """
+    stop = interruption or Interruption()
     steps = sorted(steps, reverse=True)
     base: Scenario = load(steps[-1])
-    ref = reference(base, reference_step)
+    ref = reference(base, reference_step, stop)
     rows: list[Row] = []
     previous: dict[str, tuple[float, float]] = {}
     for h in steps:
-        run = simulate(load(h))
+        run = simulate(load(h), interruption=stop)
+        if stop.requested:
+            break
         signals = compared_signals(run, base.analysis)
         d = differences(run, ref, signals)
         span = ref.values[:, [ref.signals.index(c) for c in signals]]

@@ -7,6 +7,7 @@ from typing import Any
 
 import numpy as np
 
+from hsi_cosim.engine.interrupt import Interruption
 from hsi_cosim.engine.master import CoSimulation, Observer, RunInfo
 from hsi_cosim.engine.observers import Progress, Recorder
 from hsi_cosim.engine.results import write_csv, write_json
@@ -50,20 +51,27 @@ def _header(sc: Scenario, info: RunInfo, algorithm: str) -> dict[str, Any]:
         "wall_time_s": info.wall_time_s,
         "real_time_factor": simulated / info.wall_time_s if info.wall_time_s > 0 else None,
         "partial": info.partial,
+        "interrupted": info.interrupted is not None,
+        "interrupt_signal": info.interrupted,
         "error": str(info.error) if info.error else None,
     }
 
 
 def _metrics(summary: dict[str, Any], system: PaperSystem | None, times: np.ndarray, signals: list[Signal],
              values: np.ndarray, minima: np.ndarray, stop_time: float) -> None:
+    """The paper's metrics; its checks only for a complete run with the human's schedule they are made for."""
     if system is not None and len(times):
         summary.update(analysis.summary_metrics(system, times, signals, values, minima, stop_time))
-        summary["paper_checks"] = analysis.paper_checks(summary)
+        if system.segments and not summary["partial"]:
+            summary["paper_checks"] = analysis.paper_checks(summary)
 
 
 def simulate(sc: Scenario, progress: bool = False, extra_observers: list[Observer] = (),
-             storage: bool = False) -> RunResult:
-    """Run a scenario and compute its summary (no files); storage=True adds V and W of eq. (14)/(19)."""
+             storage: bool = False, interruption: Interruption | None = None) -> RunResult:
+    """Run a scenario and compute its summary (no files); storage=True adds V and W of eq. (14)/(19).
+
+    A signal recorded in ``interruption`` ends the run early with what was computed (partial).
+    """
     vecs = _vectors(sc)
     system = PaperSystem.from_scenario(sc)
     record = list(sc.record)
@@ -83,7 +91,7 @@ def simulate(sc: Scenario, progress: bool = False, extra_observers: list[Observe
     observers: list[Observer] = [recorder, *([extremes] if extremes else []), *extra_observers]
     if progress:
         observers.append(Progress())
-    info = sim.run(observers)
+    info = sim.run(observers, interruption)
     times, values = recorder.data()
     signals = list(recorder.signals)
     if storage_obs is not None:
@@ -114,7 +122,7 @@ def write_outputs(sc: Scenario, result: RunResult, out: Path, plots: bool = True
     return files
 
 
-def reference(sc: Scenario, h: float) -> RunResult:
+def reference(sc: Scenario, h: float, interruption: Interruption | None = None) -> RunResult:
     """The monolithic reference of a human-swarm scenario, with the same columns and summary as simulate()."""
     from hsi_cosim.paper.reference import available, simulate_reference
 
@@ -123,7 +131,7 @@ def reference(sc: Scenario, h: float) -> RunResult:
     record = list(sc.record) + [s for s in analysis.recorded(system, vecs) if s not in sc.record]
     signals = available(system, record)
     info, times, values, minima = simulate_reference(system, sc.experiment, h, signals, sc.output_interval,
-                                                     analysis.minimum_signals(system, vecs))
+                                                     analysis.minimum_signals(system, vecs), interruption)
     summary = _header(sc, info, "monolithic RK4")
     summary["communication_step_s"] = None
     summary["reference_step_s"] = h

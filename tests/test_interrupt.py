@@ -1,0 +1,59 @@
+"""An interrupted run keeps its results: a real SIGINT or SIGTERM sent to `hsi-cosim run` in a subprocess."""
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+from conftest import SCENARIOS
+from hsi_cosim.cli import main
+
+
+def start_run(tmp_path, fmu_dir, *extra: str) -> tuple[subprocess.Popen, object]:
+    env = dict(os.environ, TMPDIR=str(tmp_path / "tmp"))
+    (tmp_path / "tmp").mkdir()
+    err = open(tmp_path / "stderr", "w+")  # noqa: SIM115 - read while the run goes on
+    proc = subprocess.Popen([sys.executable, "-m", "hsi_cosim.cli", "--fmu-dir", str(fmu_dir), "run",
+                             str(SCENARIOS / "paper.json"), "--out", str(tmp_path / "out"), *extra],
+                            stdout=subprocess.DEVNULL, stderr=err, env=env)
+    return proc, err
+
+
+def wait_for_progress(proc: subprocess.Popen, path, timeout: float = 120.0) -> None:
+    """Until the progress bar shows that the time loop runs (tqdm shows it after 1 s of running)."""
+    deadline = time.monotonic() + timeout
+    while "%|" not in path.read_text():
+        assert proc.poll() is None, path.read_text()
+        assert time.monotonic() < deadline, "the run never started"
+        time.sleep(0.1)
+
+
+@pytest.mark.parametrize("sig,status", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+def test_a_signal_ends_the_run_as_a_partial_run(tmp_path, fmu_dir, sig, status):
+    proc, err = start_run(tmp_path, fmu_dir, "--storage")
+    wait_for_progress(proc, tmp_path / "stderr")
+    proc.send_signal(sig)
+    assert proc.wait(timeout=120) == status
+    text = (tmp_path / "stderr").read_text()
+    lines = [line for line in text.replace("\r", "\n").splitlines() if "hsi-cosim" in line]
+    assert len(lines) == 1 and lines[0].startswith(f"hsi-cosim: simulation interrupted by {sig.name} at t = ")
+    assert "Traceback" not in text and "Error" not in text
+    summary = json.loads((tmp_path / "out" / "summary.json").read_text())
+    assert summary["partial"] and summary["interrupted"] and summary["interrupt_signal"] == sig.name
+    assert 0 < summary["time_reached"] < 140 and summary["error"] is None and "paper_checks" not in summary
+    rows = (tmp_path / "out" / "results.csv").read_text().splitlines()
+    assert rows[0].endswith('"storage.V","storage.W"')
+    assert float(rows[-1].split(",")[0]) == pytest.approx(summary["time_reached"])  # kept up to the last point
+    assert list((tmp_path / "tmp").iterdir()) == []  # the extracted FMUs are removed
+
+
+def test_an_existing_file_as_out_is_refused_before_the_run(tmp_path, fmu_dir, capsys):
+    target = tmp_path / "results.txt"
+    target.write_text("precious")
+    assert main(["--fmu-dir", str(fmu_dir), "run", str(SCENARIOS / "paper.json"), "--out", str(target)]) == 2
+    err = capsys.readouterr().err
+    assert err == f"hsi-cosim: error: --out: {target}: exists and is not a folder\n"
+    assert target.read_text() == "precious"
