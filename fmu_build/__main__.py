@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from pathlib import Path
 
 from fmu_build.build import DEFAULT_FMU_DIR, build_all, build_script
 
@@ -19,9 +20,12 @@ def main(argv: list[str] | None = None) -> int:
                         help="also build an FMU of one's own from this script (a class deriving from HsiSlave)")
     args = parser.parse_args(argv)
     try:
+        for script in args.script:  # every argument checked before anything is built
+            if not Path(script).is_file() or not script.endswith(".py"):
+                raise ValueError(f"--script {script}: expected an existing Python file (.py)")
         paths = build_all(args.out, args.robots, args.dims, args.obstacles, args.width, force=args.force)
         paths += [build_script(script, args.out, force=args.force) for script in args.script]
-    except ValueError as exc:
+    except (ValueError, OSError) as exc:
         print(f"fmu_build: {exc}", file=sys.stderr)
         return 2
     for path in paths:

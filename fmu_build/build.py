@@ -116,6 +116,8 @@ def build_script(script: Path | str, out_dir: Path | str, force: bool = False) -
     Like the built-in FMUs, it carries its script and ``components`` under private names.
     """
     script = Path(script).resolve()
+    if not script.is_file() or script.suffix != ".py":
+        raise ValueError(f"--script {script}: expected an existing Python file (.py)")
     info = {"type": script.stem, "structure": {}, "source_hash": source_hash() + _file_hash(script)}
     return _build(script, Path(out_dir) / f"{script.stem}.fmu", info, force, COMPONENTS_DIR)
 
@@ -179,8 +181,5 @@ def build_all(out_dir: Path | str = DEFAULT_FMU_DIR, robots: int = 8, dims: int 
               width: int = 6, force: bool = False) -> list[Path]:
     """Build every FMU type for one swarm size."""
     sizes = {"robots": robots, "dims": dims, "obstacles": obstacles, "width": width}
-    paths = []
-    for fmu_type in FMU_TYPES:
-        keys = resolve_structure(fmu_type)
-        paths.append(build_fmu(fmu_type, out_dir, {k: sizes[k] for k in keys}, force=force))
-    return paths
+    structures = {t: resolve_structure(t, {k: sizes[k] for k in resolve_structure(t)}) for t in FMU_TYPES}
+    return [build_fmu(t, out_dir, structure, force=force) for t, structure in structures.items()]  # all checked first

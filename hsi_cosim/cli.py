@@ -130,6 +130,10 @@ def _sweep(args: argparse.Namespace) -> int:
     rows, meta = run_sweep(Path(args.sweep), out, args.scheduler, args.workers, args.fmu_dir, not args.quiet)
     print(f"{meta['cases']} cases on {meta['workers']} workers in {meta['wall_time_s']:.1f} s: "
           f"{meta['settled']} settled, {meta['failed']} failed; wrote {out}")
+    if meta["failed"] == meta["cases"]:
+        print(f"hsi-cosim: every case of the sweep failed ({meta['failed']} of {meta['cases']}); see "
+              f"{out / 'sweep.csv'}", file=sys.stderr)
+        return 1
     return 0
 
 

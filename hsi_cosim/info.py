@@ -3,7 +3,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from hsi_cosim.engine.fmu import interface
+from hsi_cosim.engine.fmu import archive_problem, interface
 from hsi_cosim.engine.signals import split_element
 from hsi_cosim.errors import InputError
 
@@ -16,6 +16,9 @@ def resolve(fmu: str, fmu_dir: str | None = None) -> str:
         return str(build_fmu(fmu, fmu_dir or DEFAULT_FMU_DIR))
     if not Path(fmu).is_file():
         raise InputError(fmu, "", f"no such FMU file, and not a built-in type ({', '.join(FMU_TYPES)})")
+    problem = archive_problem(fmu)
+    if problem:
+        raise InputError(fmu, "", problem)
     return fmu
 
 

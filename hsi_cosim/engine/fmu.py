@@ -10,9 +10,10 @@ from __future__ import annotations
 import atexit
 import ctypes
 import shutil
+import zipfile
 from dataclasses import dataclass
 from functools import cache
-from pathlib import Path
+from pathlib import Path, PurePosixPath
 
 import numpy as np
 from fmpy import calloc, extract, free, read_model_description
@@ -72,6 +73,31 @@ class FmuInterface:
     def model_identifier(self) -> str | None:
         cs = self.model_description.coSimulation
         return cs.modelIdentifier if cs is not None else None
+
+
+def unsafe_member(names: list[str]) -> str | None:
+    """A zip member path that would land outside the extraction folder, described; or None."""
+    for name in names:
+        parts = PurePosixPath(name.replace("\\", "/")).parts
+        if name.startswith(("/", "\\")) or ".." in parts or (parts and ":" in parts[0]):
+            return f"unsafe member path {name!r} in the archive (absolute, or leaving its folder)"
+    return None
+
+
+def archive_problem(path: str | Path) -> str | None:
+    """Why a file cannot be used as an FMU archive (not a zip, an unsafe member path, no
+    modelDescription.xml), or None. Checked before anything is extracted."""
+    try:
+        with zipfile.ZipFile(path) as zf:
+            names = zf.namelist()
+    except (OSError, zipfile.BadZipFile) as exc:
+        return f"not an FMU (a zip archive): {exc}"
+    unsafe = unsafe_member(names)
+    if unsafe:
+        return unsafe
+    if "modelDescription.xml" not in names:
+        return "not an FMU: no modelDescription.xml in the archive"
+    return None
 
 
 def interface(path: str | Path) -> FmuInterface:

@@ -29,11 +29,12 @@ from typing import Any
 
 import jsonschema
 
-from hsi_cosim.engine.fmu import interface, open_instance
+from hsi_cosim.engine.fmu import archive_problem, interface, open_instance
 from hsi_cosim.engine.graph import AlgebraicLoopError, Connection, evaluation_order
 from hsi_cosim.engine.master import Experiment, InstanceSetup
 from hsi_cosim.engine.signals import Signal, select
 from hsi_cosim.errors import InputError, SimulationError
+from hsi_cosim.scenario.jsonfile import read_json
 from hsi_cosim.scenario.overrides import apply as apply_overrides
 from hsi_cosim.scenario.ssp_read import is_ssp
 from hsi_cosim.scenario.ssp_read import load as load_ssp
@@ -80,6 +81,11 @@ class Scenario:
         return int(self.setup(instance).interface.variables[name].start)
 
 
+def _brief(value: Any) -> str:
+    text = json.dumps(value) if not isinstance(value, (bytes, bytearray)) else repr(value)
+    return text if len(text) <= 40 else text[:37] + "..."
+
+
 def _schema_error(source: str, error: jsonschema.ValidationError) -> InputError:
     path = ".".join(str(p) for p in error.absolute_path)
     message = error.message
@@ -99,24 +105,23 @@ def load(path: str | Path, overrides: dict[str, Any] | None = None, fmu_dir: str
     if is_ssp(path):
         raw, base = load_ssp(path)
         return from_dict(raw, source, base, overrides, fmu_dir)
-    try:
-        raw = json.loads(Path(path).read_text())
-    except FileNotFoundError:
-        raise InputError(source, "", "no such file") from None
-    except json.JSONDecodeError as exc:
-        raise InputError(source, f"line {exc.lineno} column {exc.colno}", f"invalid JSON: {exc.msg}") from None
-    return from_dict(raw, source, Path(path).resolve().parent, overrides, fmu_dir)
+    return from_dict(read_json(path, source), source, Path(path).resolve().parent, overrides, fmu_dir)
 
 
 def from_dict(raw: dict[str, Any], source: str, base_dir: Path, overrides: dict[str, Any] | None = None,
               fmu_dir: str | Path | None = None) -> Scenario:
     """Validate and resolve a scenario given as a dict (see :func:`load`)."""
+    if not isinstance(raw, dict):
+        raise InputError(source, "", f"expected a JSON object (a scenario), got {type(raw).__name__} {_brief(raw)}")
     raw = copy.deepcopy(raw)
     if overrides:
         apply_overrides(raw, overrides, source)
     errors = sorted(jsonschema.Draft202012Validator(_SCHEMA).iter_errors(raw), key=lambda e: list(e.absolute_path))
     if errors:
         raise _schema_error(source, errors[0])
+    if raw["name"] in (".", "..") or not raw["name"].strip("."):
+        raise InputError(source, "name", f"must be a plain file name (it names the results folder), got "
+                         f"{raw['name']!r}")
     experiment, interval = _experiment(source, raw["experiment"])
     instances, types = [], {}
     for name, spec in raw["instances"].items():
@@ -139,9 +144,10 @@ def from_dict(raw: dict[str, Any], source: str, base_dir: Path, overrides: dict[
 
 
 def _experiment(source: str, spec: dict[str, Any]) -> tuple[Experiment, float]:
+    for key in ("start_time", "stop_time", "step", "output_interval"):
+        if key in spec and not math.isfinite(spec[key]):
+            raise InputError(source, f"experiment.{key}", f"must be a finite number, got {spec[key]!r}")
     t0, t1, h = float(spec.get("start_time", 0.0)), float(spec["stop_time"]), float(spec["step"])
-    if not all(map(math.isfinite, (t0, t1, h))):
-        raise InputError(source, "experiment", "start_time, stop_time and step must be finite")
     if t1 <= t0:
         raise InputError(source, "experiment.stop_time", f"must be after start_time = {t0:g}, got {t1:g}")
     n = (t1 - t0) / h
@@ -174,6 +180,9 @@ def _resolve_fmu(source: str, base_dir: Path, name: str, spec: dict[str, Any],
     if not fmu.endswith(".fmu") or not path.is_file():
         raise InputError(source, f"{where}.fmu", f"expected a built-in FMU type ({', '.join(FMU_TYPES)}) or an "
                          f"existing .fmu file, got {fmu!r}")
+    problem = archive_problem(path)
+    if problem:
+        raise InputError(source, f"{where}.fmu", f"{path}: {problem}")
     try:
         md = interface(path).model_description
     except Exception as exc:  # noqa: BLE001 - any unreadable FMU is bad input

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import atexit
 import json
+import math
 import shutil
 import tempfile
 import zipfile
@@ -16,6 +17,7 @@ from pathlib import Path
 from typing import Any
 from xml.etree import ElementTree as ET
 
+from hsi_cosim.engine.fmu import unsafe_member
 from hsi_cosim.errors import InputError
 
 NS = {
@@ -37,14 +39,56 @@ def _unpack(path: Path) -> Path:
     """The folder holding SystemStructure.ssd: the path itself, or an extracted archive (removed at exit)."""
     if path.is_dir():
         return path
-    folder = Path(tempfile.mkdtemp(prefix="hsi_ssp_"))
-    atexit.register(shutil.rmtree, folder, True)
     try:
         with zipfile.ZipFile(path) as zf:
+            unsafe = unsafe_member(zf.namelist())
+            if unsafe:
+                raise InputError(str(path), "", unsafe)
+            folder = Path(tempfile.mkdtemp(prefix="hsi_ssp_"))
+            atexit.register(shutil.rmtree, folder, True)
             zf.extractall(folder)
     except (OSError, zipfile.BadZipFile) as exc:
         raise InputError(str(path), "", f"not an SSP archive: {exc}") from None
     return folder
+
+
+def _xml(source: str, folder: Path, name: str) -> ET.Element:
+    try:
+        return ET.parse(folder / name).getroot()
+    except FileNotFoundError:
+        raise InputError(source, name, "no such file in the SSP") from None
+    except (OSError, ET.ParseError) as exc:
+        raise InputError(source, name, f"cannot read: {exc}") from None
+
+
+def _number(source: str, where: str, text: str | None) -> float:
+    try:
+        value = float(text)
+    except (TypeError, ValueError):
+        raise InputError(source, where, f"expected a number, got {text!r}") from None
+    if not math.isfinite(value):
+        raise InputError(source, where, f"expected a finite number, got {text!r}")
+    return value
+
+
+def _parameters(source: str, folder: Path, comp: ET.Element, where: str) -> dict[str, Any]:
+    params: dict[str, Any] = {}
+    for binding in comp.findall("ssd:ParameterBindings/ssd:ParameterBinding", NS):
+        if binding.get("source"):
+            pset = _xml(source, folder, binding.get("source"))
+        else:
+            pset = binding.find("ssd:ParameterValues/ssv:ParameterSet", NS)
+        prefix = binding.get("prefix") or ""
+        for p in pset.findall("ssv:Parameters/ssv:Parameter", NS) if pset is not None else []:
+            value_node = next(iter(p), None)
+            name = p.get("name") or ""
+            if value_node is None or not name:
+                continue
+            kind = value_node.tag.split("}")[1]
+            raw = value_node.get("value")
+            key = name[len(prefix):] if name.startswith(prefix) else name
+            params[key] = raw if kind == "String" else _number(source, f"{where}.parameters.{key}", raw)
+    return params
 
 
 def load(path: Path | str) -> tuple[dict[str, Any], Path]:
@@ -54,49 +98,35 @@ def load(path: Path | str) -> tuple[dict[str, Any], Path]:
     if not path.exists():
         raise InputError(source, "", "no such file")
     folder = _unpack(path)
-    ssd = folder / "SystemStructure.ssd"
-    try:
-        root = ET.parse(ssd).getroot()
-    except (OSError, ET.ParseError) as exc:
-        raise InputError(source, "SystemStructure.ssd", f"cannot read: {exc}") from None
+    root = _xml(source, folder, "SystemStructure.ssd")
     system = root.find("ssd:System", NS)
     if system is None:
         raise InputError(source, "SystemStructure.ssd", "no ssd:System element")
     instances: dict[str, Any] = {}
-    for comp in system.findall("ssd:Elements/ssd:Component", NS):
+    for k, comp in enumerate(system.findall("ssd:Elements/ssd:Component", NS)):
         name, src = comp.get("name"), comp.get("source")
-        params: dict[str, Any] = {}
-        for binding in comp.findall("ssd:ParameterBindings/ssd:ParameterBinding", NS):
-            if binding.get("source"):
-                pset = ET.parse(folder / binding.get("source")).getroot()
-            else:
-                pset = binding.find("ssd:ParameterValues/ssv:ParameterSet", NS)
-            for p in pset.findall("ssv:Parameters/ssv:Parameter", NS) if pset is not None else []:
-                prefix = binding.get("prefix") or ""
-                value_node = next(iter(p), None)
-                if value_node is None:
-                    continue
-                kind = value_node.tag.split("}")[1]
-                raw = value_node.get("value")
-                params[p.get("name")[len(prefix):]] = raw if kind == "String" else float(raw)
-        instances[name] = {"fmu": str((folder / src).resolve()), "parameters": params}
+        where = f"SystemStructure.ssd: Component {name or k}"
+        if not name or not src:
+            raise InputError(source, where, "a Component needs a name and a source (the FMU in the SSP)")
+        instances[name] = {"fmu": str((folder / src).resolve()), "parameters": _parameters(source, folder, comp, where)}
     connections = [[f"{c.get('startElement')}.{c.get('startConnector')}",
                     f"{c.get('endElement')}.{c.get('endConnector')}"]
                    for c in system.findall("ssd:Connections/ssd:Connection", NS)]
     experiment: dict[str, Any] = {}
     settings: dict[str, Any] = {}
     default = root.find("ssd:DefaultExperiment", NS)
+    where = "SystemStructure.ssd: DefaultExperiment"
     if default is not None:
-        experiment["start_time"] = float(default.get("startTime", 0.0))
+        experiment["start_time"] = _number(source, f"{where}.startTime", default.get("startTime", "0"))
         if default.get("stopTime") is not None:
-            experiment["stop_time"] = float(default.get("stopTime"))
+            experiment["stop_time"] = _number(source, f"{where}.stopTime", default.get("stopTime"))
         for ann in default.findall("ssd:Annotations/ssc:Annotation", NS):
             fixed = ann.find("osp:Algorithm/osp:FixedStepAlgorithm", NS)
             if ann.get("type") == "com.opensimulationplatform" and fixed is not None:
-                experiment["step"] = float(fixed.get("baseStepSize"))
+                experiment["step"] = _number(source, f"{where}: baseStepSize", fixed.get("baseStepSize"))
             node = ann.find("hsi:Settings", NS)
             if ann.get("type") == ANNOTATION and node is not None and node.text:
-                settings = json.loads(node.text)
+                settings = _settings(source, node.text)
     if "algorithm" in settings:
         experiment["algorithm"] = settings["algorithm"]
     if "output_interval" in settings:
@@ -109,3 +139,14 @@ def load(path: Path | str) -> tuple[dict[str, Any], Path]:
         if settings.get(key):
             scenario[key] = settings[key]
     return scenario, folder
+
+
+def _settings(source: str, text: str) -> dict[str, Any]:
+    where = f"SystemStructure.ssd: annotation {ANNOTATION}"
+    try:
+        settings = json.loads(text)
+    except (json.JSONDecodeError, RecursionError) as exc:
+        raise InputError(source, where, f"invalid JSON: {exc}") from None
+    if not isinstance(settings, dict):
+        raise InputError(source, where, "expected a JSON object of settings")
+    return settings

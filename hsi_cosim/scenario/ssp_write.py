@@ -53,6 +53,7 @@ def export(sc: Scenario, target: Path, fmt: str = "ssp") -> Path:
         raise InputError(sc.source, "experiment.algorithm", "OSP's fixedStep algorithm is Jacobi; export a "
                          "Gauss-Seidel scenario with --algorithm jacobi, or as SSP (which keeps the algorithm)")
     target = Path(target)
+    _check_target(target, fmt)
     with tempfile.TemporaryDirectory(prefix="hsi_ssp_") as tmp:
         root = Path(tmp) / "system"
         (root / "resources").mkdir(parents=True)
@@ -75,9 +76,19 @@ def export(sc: Scenario, target: Path, fmt: str = "ssp") -> Path:
             if target.exists():
                 shutil.rmtree(target)
             shutil.copytree(root, target)
-        else:
-            raise InputError(sc.source, "", f"unknown export format {fmt!r}: expected ssp or osp")
     return target
+
+
+def _check_target(target: Path, fmt: str) -> None:
+    """Refuse, before anything is written, a target that cannot take the export."""
+    if fmt not in ("ssp", "osp"):
+        raise InputError(str(target), "", f"unknown export format {fmt!r}: expected ssp or osp")
+    if not target.parent.is_dir():
+        raise InputError("-o", str(target), f"the folder {target.parent} does not exist")
+    if fmt == "ssp" and target.is_dir():
+        raise InputError("-o", str(target), "is a folder; an SSP export is one .ssp file")
+    if fmt == "osp" and target.exists() and not (target / "OspSystemStructure.xml").is_file():
+        raise InputError("-o", str(target), "exists and is not an earlier OSP export; choose a new folder")
 
 
 def _write_ssd(sc: Scenario, sources: dict[str, str], path: Path) -> None:

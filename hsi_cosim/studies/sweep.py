@@ -16,6 +16,8 @@ import copy
 import hashlib
 import itertools
 import json
+import os
+import stat
 import tempfile
 import time
 from pathlib import Path
@@ -24,6 +26,7 @@ from typing import Any
 import jsonschema
 
 from hsi_cosim.errors import InputError
+from hsi_cosim.scenario.jsonfile import read_json
 from hsi_cosim.scenario.overrides import apply as apply_overrides
 
 SWEEP_SCHEMA = {
@@ -47,10 +50,9 @@ METRICS = ("final_tracking_error", "peak_tracking_error", "settled", "min_obstac
 def load_cases(path: Path) -> tuple[dict[str, Any], dict[str, Any], list[dict[str, Any]]]:
     """(sweep spec, base scenario dict, cases); raises InputError."""
     source = str(path)
-    try:
-        spec = json.loads(path.read_text())
-    except (OSError, json.JSONDecodeError) as exc:
-        raise InputError(source, "", f"cannot read the sweep file: {exc}") from None
+    spec = read_json(path)
+    if not isinstance(spec, dict):
+        raise InputError(source, "", f"expected a JSON object (a sweep), got {type(spec).__name__}")
     errors = list(jsonschema.Draft202012Validator(SWEEP_SCHEMA).iter_errors(spec))
     if errors:
         e = errors[0]
@@ -58,10 +60,9 @@ def load_cases(path: Path) -> tuple[dict[str, Any], dict[str, Any], list[dict[st
     if ("grid" in spec) == ("cases" in spec):
         raise InputError(source, "", "give either 'grid' or 'cases'")
     base_path = (path.parent / spec["base"]).resolve()
-    try:
-        base = json.loads(base_path.read_text())
-    except (OSError, json.JSONDecodeError) as exc:
-        raise InputError(source, "base", f"cannot read {base_path}: {exc}") from None
+    base = read_json(base_path, f"{source}: base {base_path}")
+    if not isinstance(base, dict):
+        raise InputError(source, "base", f"{base_path} is not a scenario (a JSON object)")
     if "grid" in spec:
         keys = list(spec["grid"])
         cases = [dict(zip(keys, values)) for values in itertools.product(*spec["grid"].values())]
@@ -84,13 +85,41 @@ def prepare(base: dict[str, Any], cases: list[dict[str, Any]], fmu_dir: str | No
         sc = from_dict(raw, base["source"], Path(base["dir"]), None, fmu_dir)
         for setup in sc.instances:
             data = Path(setup.path).read_bytes()
-            name = f"{hashlib.sha256(data).hexdigest()[:16]}_{Path(setup.path).name}"
+            name = blob_name(data, Path(setup.path).name)
             blobs[name] = data
             spec = raw["instances"][setup.name]
             spec["fmu"] = name
             spec.pop("structure", None)
         prepared.append(raw)
     return prepared, blobs
+
+
+def blob_name(data: bytes, filename: str) -> str:
+    """The content address of an FMU: its SHA-256, then its file name."""
+    return f"{hashlib.sha256(data).hexdigest()}_{filename}"
+
+
+def fmu_cache(blobs: dict[str, bytes]) -> Path:
+    """Worker side: the FMUs written into a folder only this user can write, each verified by its hash.
+
+    A file already there is used only if its content hashes to its name; anything else is replaced.
+    """
+    folder = Path(tempfile.gettempdir()) / f"hsi-cosim-sweep-fmus-{os.getuid()}"
+    folder.mkdir(mode=0o700, exist_ok=True)
+    info = folder.lstat()
+    if stat.S_ISLNK(info.st_mode) or info.st_uid != os.getuid() or info.st_mode & 0o022:
+        raise PermissionError(f"{folder} is not a folder of this user's alone; remove it")
+    for name, data in blobs.items():
+        target = folder / name
+        digest = name.split("_", 1)[0]
+        if target.is_file() and hashlib.sha256(target.read_bytes()).hexdigest() == digest:
+            continue
+        if hashlib.sha256(data).hexdigest() != digest:
+            raise ValueError(f"FMU {name}: its content does not match its name")
+        partial = folder / f".{name}.{os.getpid()}.partial"
+        partial.write_bytes(data)
+        partial.replace(target)
+    return folder
 
 
 def run_case(raw: dict[str, Any], blobs: dict[str, bytes], settle: float) -> dict[str, Any]:
@@ -101,14 +130,7 @@ def run_case(raw: dict[str, Any], blobs: dict[str, bytes], settle: float) -> dic
     from hsi_cosim.scenario.loader import from_dict
     from hsi_cosim.studies.run import simulate
 
-    folder = Path(tempfile.gettempdir()) / "hsi-cosim-sweep-fmus"
-    folder.mkdir(exist_ok=True)
-    for name, data in blobs.items():
-        target = folder / name
-        if not target.exists():
-            partial = folder / f".{name}.{id(data)}.partial"
-            partial.write_bytes(data)
-            partial.replace(target)
+    folder = fmu_cache(blobs)
     out: dict[str, Any] = dict.fromkeys(METRICS)
     t0 = time.perf_counter()
     try:
@@ -161,7 +183,7 @@ def run_sweep(path: Path, out: Path, scheduler: str | None = None, workers: int 
     rows = [dict(case, **res) for case, res in zip(cases, results)]
     meta = {"sweep": spec["name"], "cases": len(cases), "workers": n_workers, "wall_time_s": wall,
             "failed": sum(1 for r in rows if r["error"]), "settled": sum(1 for r in rows if r["settled"])}
-    write(rows, list(cases[0]), spec, meta, out)
+    write(rows, list(dict.fromkeys(k for case in cases for k in case)), spec, meta, out)
     return rows, meta
 
 
@@ -170,7 +192,7 @@ def write(rows: list[dict[str, Any]], keys: list[str], spec: dict[str, Any], met
 
     out.mkdir(parents=True, exist_ok=True)
     with open(out / "sweep.csv", "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=[*keys, *METRICS])
+        w = csv.DictWriter(f, fieldnames=[*keys, *METRICS], restval="")
         w.writeheader()
         w.writerows(rows)
     (out / "sweep.json").write_text(json.dumps(meta, indent=2) + "\n")
