@@ -8,12 +8,14 @@ from fmu_build.build import (
     DEFAULT_FMU_DIR,
     FMU_TYPES,
     STRUCTURE_KEYS,
+    available_memory,
     build_all,
     build_fmu,
     build_script,
+    estimated_memory,
     fmu_filename,
     resolve_structure,
 )
 
-__all__ = ["DEFAULT_FMU_DIR", "FMU_TYPES", "STRUCTURE_KEYS", "build_all", "build_fmu", "build_script", "fmu_filename",
-           "resolve_structure"]
+__all__ = ["DEFAULT_FMU_DIR", "FMU_TYPES", "STRUCTURE_KEYS", "available_memory", "build_all", "build_fmu",
+           "build_script", "estimated_memory", "fmu_filename", "resolve_structure"]

@@ -59,6 +59,30 @@ def resolve_structure(fmu_type: str, structure: dict[str, int] | None = None) ->
     return defaults
 
 
+def estimated_memory(fmu_type: str, structure: dict[str, int] | None = None) -> int:
+    """Bytes that building and running one FMU of this type and structure needs, roughly (an upper estimate).
+
+    Measured on the SwarmController (512 and 2048 robots): about 30 bytes per ModelStructure
+    dependency entry while building and reading the modelDescription, about 16 kB per scalar
+    variable, and for a swarm law some dozen n x n x (r + 1) arrays of doubles.
+    """
+    full = resolve_structure(fmu_type, structure)
+    variables, entries = _slave_class(fmu_type).description_size(full)
+    n, r = full.get("robots", 0), full.get("dims", 0)
+    return 30 * entries + 16_000 * variables + 8 * 12 * n * n * (r + 1)
+
+
+def available_memory() -> int:
+    """Bytes of memory available to a new process now (MemAvailable), or the physical memory."""
+    try:
+        for line in Path("/proc/meminfo").read_text().splitlines():
+            if line.startswith("MemAvailable:"):
+                return int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    return os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+
+
 def fmu_filename(fmu_type: str, structure: dict[str, int] | None = None) -> str:
     """E.g. SwarmController_n8_r2_o3.fmu."""
     full = resolve_structure(fmu_type, structure)

@@ -14,9 +14,13 @@ import math
 import os
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from hsi_cosim.engine.interrupt import Interrupted, signals_caught
 from hsi_cosim.errors import InputError
+
+if TYPE_CHECKING:
+    from hsi_cosim.scenario.loader import Scenario
 
 
 def _output_folder(option: str, path: Path) -> Path:
@@ -29,14 +33,23 @@ def _output_folder(option: str, path: Path) -> Path:
     return path
 
 
+def _checked(sc: Scenario) -> Scenario:
+    """A scenario that also passed every FMU's initialization and the paper system's start checks."""
+    from hsi_cosim import scenario
+    from hsi_cosim.paper.system import check_start
+
+    scenario.check_initialization(sc)
+    check_start(sc)
+    return sc
+
+
 def _run(args: argparse.Namespace) -> int:
     from hsi_cosim import scenario
     from hsi_cosim.studies.run import simulate
 
     overrides = {"experiment.algorithm": args.algorithm, "experiment.step": args.step,
                  "experiment.stop_time": args.stop_time}
-    sc = scenario.load(args.scenario, overrides, args.fmu_dir)
-    scenario.check_initialization(sc)
+    sc = _checked(scenario.load(args.scenario, overrides, args.fmu_dir))
     out = _output_folder("--out", Path(args.out) if args.out else Path("results") / sc.name)
     args.interruption.check()
     result = simulate(sc, progress=not args.quiet, storage=args.storage, interruption=args.interruption)
@@ -88,7 +101,7 @@ def _reference(args: argparse.Namespace) -> int:
     from hsi_cosim import scenario
     from hsi_cosim.studies.run import reference
 
-    sc = scenario.load(args.scenario, {"experiment.stop_time": args.stop_time}, args.fmu_dir)
+    sc = _checked(scenario.load(args.scenario, {"experiment.stop_time": args.stop_time}, args.fmu_dir))
     out = _output_folder("--out", Path(args.out) if args.out else Path("results") / f"{sc.name}_reference")
     args.interruption.check()
     return _finish(sc, reference(sc, args.step, args.interruption), out, args, "reference")
@@ -151,8 +164,7 @@ def _export(args: argparse.Namespace) -> int:
 def _validate(args: argparse.Namespace) -> int:
     from hsi_cosim import scenario
 
-    sc = scenario.load(args.scenario, None, args.fmu_dir)
-    scenario.check_initialization(sc)
+    sc = _checked(scenario.load(args.scenario, None, args.fmu_dir))
     print(f"{args.scenario}: valid ({len(sc.instances)} instances, {len(sc.connections)} scalar connections, "
           f"{sc.experiment.steps} steps of {sc.experiment.step:g} s)")
     return 0

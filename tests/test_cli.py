@@ -86,13 +86,16 @@ def test_info_lists_variables_units_and_feedthrough(fmu_dir, capsys):
 
 
 def test_failed_run_exits_1_and_writes_partial_results(tmp_path, fmu_dir, capsys):
-    raw = mutate(set_param("master_arm", "q_l_0", [0.0, 0.0, -1.5707963267948966]))  # singular J_l
+    raw = mutate(set_param("swarm_ctrl", "k_t", 50.0))  # far too stiff for 5 ms steps: diverges at once
     raw["experiment"]["stop_time"] = 1.0
-    path = tmp_path / "singular.json"
+    path = tmp_path / "stiff.json"
     path.write_text(json.dumps(raw))
     out = tmp_path / "out"
     assert main(["--fmu-dir", str(fmu_dir), "run", str(path), "--out", str(out), "--quiet"]) == 1
     err = capsys.readouterr().err
-    assert "instance 'master_ctrl' failed at t = 0 s" in err and "singular" in err
+    assert err.count("\n") == 1 and "instance 'swarm_ctrl' failed at t = 0.05 s" in err and "non-finite" in err
+    assert "warnings before it: RuntimeWarning: overflow" in err  # numpy's warning is part of the cause
     summary = json.loads((out / "summary.json").read_text())
-    assert summary["partial"] is True and "singular" in summary["error"]
+    assert summary["partial"] is True and "non-finite" in summary["error"] and "paper_checks" not in summary
+    assert summary["warnings"] and summary["time_reached"] == pytest.approx(0.045)
+    assert (out / "fig3_task_functions.png").stat().st_size > 5000  # the figures of a partial run are drawn

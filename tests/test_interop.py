@@ -173,6 +173,7 @@ def test_swapping_the_human_for_a_recorded_force_reproduces_the_run(fmu_dir, tmp
     b = original.values[:, [original.columns.index(c) for c in cols]]
     # Recorded at every step, the open-loop replay reproduces the closed-loop run (CSV keeps 12 digits).
     assert np.max(np.abs(a - b)) < 1e-6
+    assert "paper_checks" not in replay.summary  # no human schedule: the paper's checks do not apply
 
 
 def test_the_console_script_runs_an_ssp_archive_and_exits_cleanly(fmu_dir, tmp_path):

@@ -279,6 +279,23 @@ class HsiSlave(_PythonFmuSlave):
         return root
 
     @classmethod
+    def description_size(cls, structure: dict[str, int]) -> tuple[int, int]:
+        """(scalar variables, dependency entries of ModelStructure) of the modelDescription for a structure.
+
+        The entries grow with (outputs x inputs): FMI 2 lists dependencies per scalar, so a large
+        swarm's description is large before any simulation runs.
+        """
+        vars_ = cls.interface(structure)
+        size = {v.name: len(v.elements) for v in vars_}
+        params = sum(n for v in vars_ if v.causality == "parameter" for n in [size[v.name]])
+        entries = 0
+        for v in vars_:
+            if v.causality in ("output", "calculatedParameter"):
+                init = v.depends if v.init_depends is None else v.init_depends
+                entries += size[v.name] * (sum(size[d] for d in v.depends) + params + sum(size[d] for d in init))
+        return sum(size.values()), entries
+
+    @classmethod
     def interface_doc(cls, structure: dict[str, int] | None = None) -> str:
         """The interface table of the class docstring, generated from ``interface``."""
         st = dict(cls.STRUCTURE, **(structure or {}))

@@ -28,7 +28,9 @@ progress and compute metrics.
 from __future__ import annotations
 
 import time as _time
+import warnings
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import ClassVar, Protocol
 
 import numpy as np
@@ -83,6 +85,7 @@ class RunInfo:
     wall_time_s: float = 0.0
     error: SimulationError | None = None
     interrupted: str | None = None  # the signal that stopped the run early
+    warnings: list[str] = field(default_factory=list)  # Python warnings raised during the run (FMU code included)
 
     @property
     def partial(self) -> bool:
@@ -247,6 +250,17 @@ class CoSimulation:
         (RunInfo.interrupted); everything observed until then is kept.
         """
         stop = interruption or Interruption()
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("default")  # each distinct warning once, instead of printed amid the run
+            info = self._run(observers, stop)
+        info.warnings = [f"{w.category.__name__}: {w.message} ({Path(w.filename).name}:{w.lineno})" for w in caught]
+        if info.error is not None and info.warnings:  # e.g. numpy's overflow that led to the failure
+            e = info.error
+            info.error = SimulationError(e.instance, e.time, f"{e.cause}; warnings before it: "
+                                                             f"{'; '.join(info.warnings[:3])}")
+        return info
+
+    def _run(self, observers: list[Observer], stop: Interruption) -> RunInfo:
         exp, info = self.experiment, self.run_info
         wall0 = _time.perf_counter()
         t = exp.start_time

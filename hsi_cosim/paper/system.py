@@ -164,3 +164,39 @@ class PaperSystem:
     def theta_r(self) -> np.ndarray:
         """The swarm's true parameters Theta_r = [m per coordinate, c per coordinate]."""
         return swarm.theta_r(self.plant.m, self.plant.c, self.dims)
+
+
+def check_start(sc: Scenario) -> None:
+    """Refuse a start the paper's system cannot leave sensibly (InputError naming the parameter).
+
+    A robot inside an obstacle's r_o (where the avoidance gradient is zero by the paper's
+    definition) or at its centre; two robots at one point (their avoidance gradient is zero by
+    symmetry, so they stay together) or closer than the collision radius; a master-arm pose where
+    J_l is singular (the law (7) inverts it).
+    """
+    system = PaperSystem.from_scenario(sc)
+    if system is None:
+        return
+    roles, law = system.roles, system.swarm_law
+    if system.plant is not None:
+        where = f"instances.{roles['swarm']}.parameters.q_r_0"
+        P = system.plant.q_r_0.reshape(-1, system.dims)
+        for j, (centre, r_o) in enumerate(zip(system.centres, system.r_o)):
+            d = np.linalg.norm(P - centre, axis=1)
+            i = int(np.argmin(d))
+            if d[i] <= r_o:
+                raise InputError(sc.source, where, f"robot {i + 1} starts at {P[i].tolist()}, {d[i]:.4g} m from the "
+                                 f"centre of obstacle {j + 1} {centre.tolist()}, within its r_o = {r_o:g} m")
+        D = np.linalg.norm(P[:, None, :] - P[None, :, :], axis=2) + np.diag(np.full(len(P), np.inf))
+        i, k = np.unravel_index(int(np.argmin(D)), D.shape)
+        if D[i, k] <= law.autonomous.r_c:
+            what = "start at the same point" if D[i, k] == 0.0 else f"start {D[i, k]:.4g} m apart"
+            raise InputError(sc.source, where, f"robots {min(i, k) + 1} and {max(i, k) + 1} {what} "
+                             f"{P[i].tolist()}, within the collision radius r_c = {law.autonomous.r_c:g} m")
+    if system.arm is not None and system.master_law is not None:
+        ml, q = system.master_law, system.arm.q_l_0
+        det = omni.det_J_l(q, ml.l1, ml.l2)
+        if abs(det) < ml.singular_tol * ml.l1 * ml.l2 * (ml.l1 + ml.l2):
+            raise InputError(sc.source, f"instances.{roles['master_arm']}.parameters.q_l_0",
+                             f"{q.tolist()} is a singular pose of J_l (det J_l = {det:.3g}); the master law (7) "
+                             "inverts J_l")

@@ -40,7 +40,8 @@ from hsi_cosim.scenario.ssp_read import is_ssp
 from hsi_cosim.scenario.ssp_read import load as load_ssp
 
 _SCHEMA = json.loads((Path(__file__).parent / "schema.json").read_text())
-_REFUSED = re.compile(r"parameter (?P<name>[\w\[\]]+): (?P<why>[^'\"\\]+)")
+# pythonfmu reports the exception's repr: ParameterError("parameter NAME: WHY") in either quotes
+_REFUSED = re.compile(r"ParameterError\((?P<q>[\"'])parameter (?P<name>[\w\[\]]+): (?P<why>.*?)(?<!\\)(?P=q)\)")
 
 
 @dataclass
@@ -123,6 +124,7 @@ def from_dict(raw: dict[str, Any], source: str, base_dir: Path, overrides: dict[
         raise InputError(source, "name", f"must be a plain file name (it names the results folder), got "
                          f"{raw['name']!r}")
     experiment, interval = _experiment(source, raw["experiment"])
+    _check_memory(source, raw["instances"])
     instances, types = [], {}
     for name, spec in raw["instances"].items():
         fmu_path, fmu_type = _resolve_fmu(source, base_dir, name, spec, fmu_dir)
@@ -160,6 +162,26 @@ def _experiment(source: str, spec: dict[str, Any]) -> tuple[Experiment, float]:
         raise InputError(source, "experiment.output_interval",
                          f"must be a whole multiple of the step {h:g} s, got {interval:g}")
     return Experiment(t0, t1, h, spec.get("algorithm", "gauss-seidel")), interval
+
+
+def _check_memory(source: str, instances: dict[str, Any]) -> None:
+    """Refuse, before anything is built, structures whose FMUs this machine cannot hold."""
+    from fmu_build import FMU_TYPES, available_memory, estimated_memory
+
+    need: dict[str, int] = {}
+    for name, spec in instances.items():
+        if spec["fmu"] in FMU_TYPES:
+            try:
+                need[name] = estimated_memory(spec["fmu"], spec.get("structure"))
+            except ValueError as exc:
+                raise InputError(source, f"instances.{name}.structure", str(exc)) from None
+    have = available_memory()
+    if sum(need.values()) > have:
+        largest = max(need, key=need.get)
+        raise InputError(source, f"instances.{largest}.structure",
+                         f"{instances[largest].get('structure')} and the other instances need about "
+                         f"{sum(need.values()) / 1e9:.3g} GB to build and run; this machine has {have / 1e9:.3g} GB "
+                         "available")
 
 
 def _resolve_fmu(source: str, base_dir: Path, name: str, spec: dict[str, Any],
@@ -295,8 +317,9 @@ def check_initialization(scenario: Scenario) -> None:
             match = _REFUSED.search(exc.cause)
             if match:
                 name = match["name"].split("[")[0]
+                why = match["why"].replace("\\'", "'").replace('\\"', '"').strip()
                 raise InputError(scenario.source, f"instances.{setup.name}.parameters.{name}",
-                                 f"refused by the FMU: {match['why'].strip()}") from None
+                                 f"refused by the FMU: {why}") from None
             raise InputError(scenario.source, f"instances.{setup.name}", exc.cause) from None
         finally:
             inst.close()

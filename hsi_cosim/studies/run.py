@@ -54,6 +54,7 @@ def _header(sc: Scenario, info: RunInfo, algorithm: str) -> dict[str, Any]:
         "interrupted": info.interrupted is not None,
         "interrupt_signal": info.interrupted,
         "error": str(info.error) if info.error else None,
+        "warnings": info.warnings,
     }
 
 
@@ -118,7 +119,13 @@ def write_outputs(sc: Scenario, result: RunResult, out: Path, plots: bool = True
     if plots and result.system and len(result.times) > 1:
         from hsi_cosim.paper.figures import paper_figures
 
-        files += paper_figures(result.system, result.times, result.signals, result.values, out)
+        info = result.info
+        partial = None
+        if info.error:
+            partial = f"{info.error.instance} failed at t = {info.error.time:.6g} s"
+        elif info.interrupted:
+            partial = f"interrupted by {info.interrupted} at t = {info.time:.6g} s"
+        files += paper_figures(result.system, result.times, result.signals, result.values, out, partial)
     return files
 
 

@@ -76,13 +76,16 @@ def load_cases(path: Path) -> tuple[dict[str, Any], dict[str, Any], list[dict[st
 
 def prepare(base: dict[str, Any], cases: list[dict[str, Any]], fmu_dir: str | None) -> tuple[list[dict], dict]:
     """Validate every case here (building its FMUs); return the case scenarios with FMU file names, and the FMUs."""
-    from hsi_cosim.scenario.loader import from_dict
+    from hsi_cosim.paper.system import check_start
+    from hsi_cosim.scenario.loader import check_initialization, from_dict
 
     blobs: dict[str, bytes] = {}
     prepared = []
     for case in cases:
         raw = apply_overrides(copy.deepcopy(base["raw"]), case, base["source"])
         sc = from_dict(raw, base["source"], Path(base["dir"]), None, fmu_dir)
+        check_initialization(sc)
+        check_start(sc)
         for setup in sc.instances:
             data = Path(setup.path).read_bytes()
             name = blob_name(data, Path(setup.path).name)
@@ -112,10 +115,10 @@ def fmu_cache(blobs: dict[str, bytes]) -> Path:
     for name, data in blobs.items():
         target = folder / name
         digest = name.split("_", 1)[0]
-        if target.is_file() and hashlib.sha256(target.read_bytes()).hexdigest() == digest:
-            continue
         if hashlib.sha256(data).hexdigest() != digest:
             raise ValueError(f"FMU {name}: its content does not match its name")
+        if target.is_file() and hashlib.sha256(target.read_bytes()).hexdigest() == digest:
+            continue
         partial = folder / f".{name}.{os.getpid()}.partial"
         partial.write_bytes(data)
         partial.replace(target)

@@ -1,0 +1,195 @@
+"""Every bad input is answered: exit 2, one line naming the file or option and what was expected, nothing written.
+
+Table-driven: each case writes its input into a fresh folder and runs the command in-process.
+"""
+import json
+import subprocess
+import sys
+import tempfile
+import zipfile
+from pathlib import Path
+
+import pytest
+
+from conftest import SCENARIOS
+from hsi_cosim.cli import main
+
+PAPER = json.loads((SCENARIOS / "paper.json").read_text())
+
+
+def paper(change=None) -> str:
+    raw = json.loads(json.dumps(PAPER))
+    if change:
+        change(raw)
+    return json.dumps(raw)
+
+
+def write(name: str, content: str | bytes):
+    def make(d: Path) -> Path:
+        path = d / name
+        path.write_bytes(content if isinstance(content, bytes) else content.encode())
+        return path
+    return make
+
+
+def ssp_with(ssd_change=None, extra: dict[str, str] | None = None):
+    """An SSP folder of the paper system exported by hsi-cosim, with its .ssd text changed."""
+    def make(d: Path) -> Path:
+        from hsi_cosim import scenario
+        from hsi_cosim.scenario import ssp_write
+
+        archive = ssp_write.export(scenario.load(SCENARIOS / "paper.json", None, d.parent / "fmus"), d / "p.ssp")
+        folder = d / "system"
+        with zipfile.ZipFile(archive) as zf:
+            zf.extractall(folder)
+        archive.unlink()
+        ssd = folder / "SystemStructure.ssd"
+        if ssd_change:
+            ssd.write_text(ssd_change(ssd.read_text()))
+        for name, text in (extra or {}).items():
+            (folder / name).write_text(text)
+        return folder
+    return make
+
+
+def fmu_with_absolute_member(d: Path) -> Path:
+    from fmu_build import build_fmu
+
+    good = build_fmu("DelayLine", d.parent / "fmus")
+    bad = d / "evil.fmu"
+    with zipfile.ZipFile(good) as src, zipfile.ZipFile(bad, "w") as dst:
+        for item in src.infolist():
+            dst.writestr(item, src.read(item))
+        dst.writestr("/tmp/hsi-cosim-evil.txt", "x")
+    (d / "s.json").write_text(paper(lambda r: r["instances"].__setitem__("delay_l2r", {"fmu": "evil.fmu"})))
+    return d / "s.json"
+
+
+def deep(d: Path) -> Path:
+    path = d / "deep.json"
+    path.write_text("[" * 100_000 + "]" * 100_000)
+    return path
+
+
+def folder(d: Path) -> Path:
+    (d / "a_folder").mkdir()
+    return d / "a_folder"
+
+
+def set_param(inst, name, value):
+    return lambda raw: raw["instances"][inst]["parameters"].__setitem__(name, value)
+
+
+def set_q_r(pairs):
+    def change(raw):
+        q = raw["instances"]["swarm"]["parameters"]["q_r_0"]
+        for i, xy in pairs.items():
+            q[2 * i:2 * i + 2] = xy
+    return change
+
+
+NO_ANALYSIS = paper(lambda r: r.pop("analysis"))
+RUN = ["run", "{file}", "--out", "{out}", "--quiet"]
+CASES = [  # label, input, command (in-process argv), expected text of the one line
+    ("top-level array", write("s.json", "[1, 2]"), RUN, "expected a JSON object (a scenario), got list"),
+    ("deep nesting", deep, RUN, "JSON nested too deeply to read"),
+    ("binary bytes", write("s.json", bytes(range(256))), RUN, "not a text file (UTF-8 JSON expected)"),
+    ("a folder", folder, RUN, "is a folder, expected a JSON file"),
+    ("absolute member path", fmu_with_absolute_member, RUN, "unsafe member path '/tmp/hsi-cosim-evil.txt'"),
+    ("ssv:Real not a number", ssp_with(lambda t: t.replace('name="T"><ssv:Real value="0.29999999999999999"',
+                                                           'name="T"><ssv:Real value="abc"')),
+     RUN, "Component delay_l2r.parameters.T: expected a number, got 'abc'"),
+    ("settings annotation", ssp_with(lambda t: t.replace('<hsi:Settings>{', '<hsi:Settings>{{')),
+     RUN, "annotation org.hsi-cosim: invalid JSON"),
+    ("missing .ssv", ssp_with(lambda t: t.replace("<ssd:ParameterBinding>", '<ssd:ParameterBinding source="x.ssv">',
+                                                  1)), RUN, "x.ssv: no such file in the SSP"),
+    ("component without source", ssp_with(lambda t: t.replace(' source="resources/HumanOperator.fmu"', "")),
+     RUN, "Component human: a Component needs a name and a source"),
+    ("NaN in JSON", write("s.json", paper().replace('"output_interval": 0.05', '"output_interval": NaN')),
+     RUN, "NaN is not a JSON number"),
+    ("--step nan", write("s.json", paper()), [*RUN, "--step", "nan"],
+     "argument --step: expected a finite number of seconds > 0, got 'nan'"),
+    ("--step negative", write("s.json", paper()), [*RUN, "--step", "-0.005"],
+     "argument --step: expected a finite number of seconds > 0, got '-0.005'"),
+    ("--steps abc", write("s.json", paper()), ["convergence", "{file}", "--steps", "abc", "--out", "{out}"],
+     "argument --steps: expected comma-separated numbers of seconds > 0, got 'abc'"),
+    ("--steps 0", write("s.json", paper()), ["convergence", "{file}", "--steps", "0.01,0", "--out", "{out}"],
+     "argument --steps: expected comma-separated numbers of seconds > 0, got '0.01,0'"),
+    ("reference --step 0", write("s.json", paper()), ["reference", "{file}", "--step", "0", "--out", "{out}"],
+     "argument --step: expected a finite number of seconds > 0, got '0'"),
+    ("reference --step -1", write("s.json", paper()), ["reference", "{file}", "--step", "-1", "--out", "{out}"],
+     "argument --step: expected a finite number of seconds > 0, got '-1'"),
+    ("reference without roles", write("s.json", NO_ANALYSIS), ["reference", "{file}", "--out", "{out}"],
+     "analysis: the reference needs the roles human, master_arm, master_controller, swarm_controller, swarm"),
+    ("export into a missing folder", write("s.json", paper()), ["export-ssp", "{file}", "-o", "{out}/x.ssp"],
+     "x.ssp: the folder"),
+    ("export onto a folder", write("s.json", paper()), ["export-ssp", "{file}", "-o", "{dir}"],
+     "is a folder; an SSP export is one .ssp file"),
+    ("info on a file that is not a zip", write("x.fmu", "not a zip"), ["info", "{file}"],
+     "x.fmu: not an FMU (a zip archive)"),
+    ("--fmu-dir that cannot be created", write("s.json", paper()),
+     ["--fmu-dir", "{file}/fmus", "validate", "{file}"], "--fmu-dir: "),
+    ("a key twice", write("s.json", paper().replace('"K": 1.0,', '"K": 1.0, "K": 2.0,')), RUN,
+     "the key 'K' is given twice in one object"),
+    ("name ..", write("s.json", paper(lambda r: r.__setitem__("name", ".."))), RUN,
+     "name: must be a plain file name"),
+    ("name a/b", write("s.json", paper(lambda r: r.__setitem__("name", "a/b"))), RUN,
+     "name: 'a/b' does not match"),
+    ("100000 robots", write("s.json", paper(lambda r: r["instances"]["swarm_ctrl"]["structure"].__setitem__(
+        "robots", 100_000))), RUN, "GB to build and run; this machine has"),
+    ("robot inside r_o", write("s.json", paper(set_q_r({2: [110, 30]}))), RUN,
+     "q_r_0: robot 3 starts at [110.0, 30.0], 10 m from the centre of obstacle 1"),
+    ("robot at an obstacle's centre", write("s.json", paper(set_q_r({0: [75, -2]}))), ["validate", "{file}"],
+     "robot 1 starts at [75.0, -2.0], 0 m from the centre of obstacle 2"),
+    ("two robots at one point", write("s.json", paper(set_q_r({1: [40, 14]}))), ["validate", "{file}"],
+     "q_r_0: robots 1 and 2 start at the same point [40.0, 14.0]"),
+    ("singular start pose", write("s.json", paper(set_param("master_arm", "q_l_0", [0.0, 0.0, -1.5707963267948966]))),
+     RUN, "q_l_0: [0.0, 0.0, -1.5707963267948966] is a singular pose of J_l"),
+    ("schedule refused", write("s.json", paper(set_param("human", "schedule", "20 8 2"))), RUN,
+     "schedule: refused by the FMU: segment '20 8 2' is not 'start_time: x, y, z'"),
+]
+
+
+@pytest.mark.parametrize("label,make,argv,message", CASES, ids=[c[0] for c in CASES])
+def test_bad_input_exits_2_with_one_line(tmp_path, fmu_dir, capsys, monkeypatch, label, make, argv, message):
+    work = tmp_path / "case"
+    work.mkdir()
+    (tmp_path / "fmus").symlink_to(fmu_dir)  # the cases that build FMUs reuse the session's
+    temp = tmp_path / "tmp"
+    temp.mkdir()
+    monkeypatch.setattr(tempfile, "tempdir", str(temp))
+    monkeypatch.chdir(work)
+    path = make(work)
+    capsys.readouterr()
+    out = work / "out"
+    args = [a.format(file=path, out=out, dir=work) for a in argv]
+    if args[0] != "--fmu-dir":
+        args = ["--fmu-dir", str(fmu_dir), *args]
+    code = main(args)
+    err = capsys.readouterr().err
+    assert code == 2, err
+    assert err.count("\n") == 1 and err.startswith("hsi-cosim: error: ") and "Traceback" not in err, err
+    assert message in err, err
+    assert not out.exists() and not (work / "results").exists()
+    from hsi_cosim.engine import fmu
+
+    kept = {Path(d).name for d in fmu._EXTRACTED.values()}  # extracted once per process, removed at its exit
+    assert [p.name for p in temp.iterdir() if p.name not in kept] == [], "a temporary folder was left behind"
+
+
+def test_info_into_a_closed_pipe_is_quiet(fmu_dir):
+    done = subprocess.run(f"{sys.executable} -m hsi_cosim.cli --fmu-dir {fmu_dir} info SwarmPlant | head -2",
+                          shell=True, capture_output=True, text=True, timeout=120)
+    assert len(done.stdout.splitlines()) == 2 and done.stderr == "", done.stderr
+
+
+@pytest.mark.parametrize("args,message", [
+    (["--script", "missing.py"], "fmu_build: --script missing.py: expected an existing Python file (.py)"),
+    (["--robots", "0"], "fmu_build: structural parameter 'robots' must be a positive integer, got 0"),
+])
+def test_fmu_build_checks_its_arguments_before_building(tmp_path, args, message):
+    out = tmp_path / "fmus"
+    done = subprocess.run([sys.executable, "-m", "fmu_build", "--out", str(out), *args], capture_output=True,
+                          text=True, timeout=120, cwd=tmp_path)
+    assert done.returncode == 2 and done.stderr.strip() == message
+    assert not out.exists()  # nothing was built before the refusal
