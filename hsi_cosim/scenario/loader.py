@@ -191,10 +191,14 @@ def _resolve_fmu(source: str, base_dir: Path, name: str, spec: dict[str, Any],
     fmu = spec["fmu"]
     where = f"instances.{name}"
     if fmu in FMU_TYPES:
+        folder = Path(fmu_dir or DEFAULT_FMU_DIR)
         try:
-            return str(build_fmu(fmu, fmu_dir or DEFAULT_FMU_DIR, spec.get("structure"))), fmu
+            return str(build_fmu(fmu, folder, spec.get("structure"))), fmu
         except ValueError as exc:
             raise InputError(source, f"{where}.structure", str(exc)) from None
+        except OSError as exc:
+            raise InputError("--fmu-dir (or $HSI_COSIM_FMU_DIR)", str(folder),
+                             f"cannot hold the built FMUs: {exc.strerror or exc}") from None
     if "structure" in spec:
         raise InputError(source, f"{where}.structure", f"only built-in FMU types ({', '.join(FMU_TYPES)}) take "
                          "a structure; an FMU file has its structure fixed")
