@@ -84,10 +84,15 @@ class ZohSwarm:
         self.g2 = np.repeat([G[1] for _, G in mats], rep)
         self._h = h
 
-    def step(self, q: np.ndarray, dq: np.ndarray, u: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray]:
-        """Advance (q_r, dq_r) over h with u = u_r + u_e held constant."""
+    def coefficients(self, h: float) -> tuple[np.ndarray, ...]:
+        """(p11, p12, p21, p22, g1, g2) per coordinate for the step h (discretized on a change of h)."""
         if self._h is None or abs(h - self._h) > 1e-15 * max(1.0, h):
             self._discretize(h)
+        return self.p11, self.p12, self.p21, self.p22, self.g1, self.g2
+
+    def step(self, q: np.ndarray, dq: np.ndarray, u: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray]:
+        """Advance (q_r, dq_r) over h with u = u_r + u_e held constant."""
+        self.coefficients(h)
         q_next = self.p11 * q + self.p12 * dq + self.g1 * u
         dq_next = self.p21 * q + self.p22 * dq + self.g2 * u
         return q_next, dq_next

@@ -1,11 +1,14 @@
 """FMU source: the master arm of Fig. 2, a 3-DOF Phantom Omni, eqs. (1)-(2)."""
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from components import phantom_omni as omni
+from components.compiled import KERNELS
 from components.fmus.slave_base import HsiSlave as Fmi2Slave  # the pythonfmu loader finds "class X(Fmi2Slave):"
-from components.fmus.slave_base import Var, positive, require
+from components.fmus.slave_base import Var, all_finite, positive, require
 from components.integrators import rk4_integrate
 
 _PHYSICAL = [
@@ -73,6 +76,9 @@ class MasterArm(Fmi2Slave):
         x = self.x
         if x is None:  # Initialization Mode: the state is the start value
             x = np.concatenate([self.q_l_0, self.dq_l_0])
+        if KERNELS is not None:
+            KERNELS.arm_outputs(x, self.l1, self.l2, self.q_l, self.dq_l, self.X_l, self.dX_l)
+            return
         q, dq = x[:3], x[3:]
         self.q_l[:] = q
         self.dq_l[:] = dq
@@ -82,11 +88,13 @@ class MasterArm(Fmi2Slave):
     def advance(self, t: float, h: float) -> None:
         th, l1, l2 = self.Theta_l, self.l1, self.l2
         u, F = self.u_l.copy(), self.F_l.copy()
+        if KERNELS is not None:
+            x = KERNELS.arm_rk4(self.x, u, F, th, l1, l2, h, max(1, math.ceil(h / self.h_max - 1e-9)))
+        else:
+            def rhs(_t: float, x: np.ndarray) -> np.ndarray:
+                return omni.state_derivative(x, u, F, th, l1, l2)  # (1) with tau = u_l + J_l^T F_l
 
-        def rhs(_t: float, x: np.ndarray) -> np.ndarray:
-            return omni.state_derivative(x, u, F, th, l1, l2)  # (1) with tau = u_l + J_l^T F_l
-
-        x = rk4_integrate(rhs, t, self.x, h, self.h_max)
-        if not np.all(np.isfinite(x)):
+            x = rk4_integrate(rhs, t, self.x, h, self.h_max)
+        if not all_finite(x):
             raise FloatingPointError(f"non-finite arm state {x.tolist()}")
         self.x = x

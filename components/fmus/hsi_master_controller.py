@@ -4,9 +4,10 @@ from __future__ import annotations
 import numpy as np
 
 from components import phantom_omni as omni
-from components.controllers import MasterLaw
+from components.compiled import KERNELS
+from components.controllers import MasterLaw, SingularJacobianError
 from components.fmus.slave_base import HsiSlave as Fmi2Slave  # the pythonfmu loader finds "class X(Fmi2Slave):"
-from components.fmus.slave_base import Var, positive
+from components.fmus.slave_base import Var, all_finite, positive
 
 _INPUTS = ("q_l", "dq_l", "X_r_delayed", "dX_r_delayed")
 
@@ -55,16 +56,28 @@ class MasterController(Fmi2Slave):
         self.law = MasterLaw(self.alpha, self.k_t, self.k_s, self.k_p, self.k_d,
                              self.Gamma_l.copy(), self.l1, self.l2)
         self.Theta_hat_l[:] = self.Theta_hat_l_0
+        self.dtheta = np.zeros_like(self.Theta_hat_l)
 
     def compute_outputs(self) -> None:
+        if KERNELS is not None:
+            law = self.law
+            det = KERNELS.master_law(self.q_l, self.dq_l, self.X_r_delayed, self.dX_r_delayed, self.Theta_hat_l,
+                                     law.alpha, law.k_t, law.k_s, law.k_p, law.k_d, law.Gamma, law.l1, law.l2,
+                                     self.u_l, self.e_l, self.s_l, self.p_l, self.dtheta)
+            if abs(det) < law.singular_tol * law.l1 * law.l2 * (law.l1 + law.l2):  # as MasterLaw.evaluate
+                where = np.array2string(self.q_l, precision=4)
+                raise SingularJacobianError(f"master arm Jacobian J_l is singular at q_l = {where}")
+            if not all_finite(self.u_l):
+                raise FloatingPointError(f"non-finite u_l {self.u_l.tolist()} at t={self.time:.9g}")
+            return
         out = self.law.evaluate(self.q_l, self.dq_l, self.X_r_delayed, self.dX_r_delayed, self.Theta_hat_l)
-        if not np.all(np.isfinite(out.u)):
+        if not all_finite(out.u):
             raise FloatingPointError(f"non-finite u_l {out.u.tolist()} at t={self.time:.9g}")
         self.u_l[:] = out.u
         self.e_l[:] = out.e
         self.s_l[:] = out.s
         self.p_l[:] = out.p
-        self.dtheta = out.dtheta
+        self.dtheta[:] = out.dtheta
 
     def advance(self, t: float, h: float) -> None:
         self.Theta_hat_l += h * self.dtheta  # (13), exact for inputs held over the step

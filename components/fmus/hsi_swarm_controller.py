@@ -3,9 +3,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from components.compiled import KERNELS
 from components.controllers import SwarmLaw
 from components.fmus.slave_base import HsiSlave as Fmi2Slave  # the pythonfmu loader finds "class X(Fmi2Slave):"
-from components.fmus.slave_base import ParameterError, Var, positive, require, robot_labels
+from components.fmus.slave_base import ParameterError, Var, all_finite, positive, require, robot_labels
 from components.swarm import default_grid
 from components.tasks import AutonomousTasks, distances, parse_tasks
 
@@ -101,10 +102,22 @@ class SwarmController(Fmi2Slave):
         self.law = SwarmLaw(self.alpha, self.k_t, self.k_s, self.k_p, self.k_d, self.Gamma_r.copy(),
                             tasks, r, autonomous)
         self.Theta_hat_r[:] = self.Theta_hat_r_0
+        self.dtheta = np.zeros_like(self.Theta_hat_r)
+        self._task_codes = np.array([j if kind == "mean" else -1 for kind, j in tasks], dtype=np.int64)
 
     def compute_outputs(self) -> None:
+        if KERNELS is not None:
+            law, auto = self.law, self.law.autonomous
+            self.d_robot_min = KERNELS.swarm_law(
+                self.q_r, self.dq_r, self.X_l_delayed, self.dX_l_delayed, self.Theta_hat_r, law.alpha, law.k_t,
+                law.k_s, law.k_p, law.k_d, law.Gamma, self._task_codes, law.r, auto.w_spread, auto.centres, auto.R_o,
+                auto.r_o, auto.w_o, auto.R_c, auto.r_c, auto.w_c, self.u_r, self.X_r, self.dX_r, self.e_r, self.s_r,
+                self.p_r, self.dtheta, self.d_obstacle_min)
+            if not all_finite(self.u_r):
+                raise FloatingPointError(f"non-finite u_r at t={self.time:.9g}")
+            return
         out = self.law.evaluate(self.q_r, self.dq_r, self.X_l_delayed, self.dX_l_delayed, self.Theta_hat_r)
-        if not np.all(np.isfinite(out.u)):
+        if not all_finite(out.u):
             raise FloatingPointError(f"non-finite u_r at t={self.time:.9g}")
         self.u_r[:] = out.u
         self.X_r[:] = out.X
@@ -112,7 +125,7 @@ class SwarmController(Fmi2Slave):
         self.e_r[:] = out.e
         self.s_r[:] = out.s
         self.p_r[:] = out.p
-        self.dtheta = out.dtheta
+        self.dtheta[:] = out.dtheta
         d_obstacle, self.d_robot_min = distances(out.d2, out.do2)
         self.d_obstacle_min[:] = d_obstacle
 

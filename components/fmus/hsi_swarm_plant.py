@@ -1,11 +1,10 @@
 """FMU source: the swarm of Fig. 2, eqs. (3)-(4)."""
 from __future__ import annotations
 
-import numpy as np
-
 from components import swarm
+from components.compiled import KERNELS
 from components.fmus.slave_base import HsiSlave as Fmi2Slave  # the pythonfmu loader finds "class X(Fmi2Slave):"
-from components.fmus.slave_base import Var, positive, robot_labels
+from components.fmus.slave_base import Var, all_finite, positive, robot_labels
 
 
 class SwarmPlant(Fmi2Slave):
@@ -52,6 +51,9 @@ class SwarmPlant(Fmi2Slave):
         self.dq_r[:] = self.dq
 
     def advance(self, t: float, h: float) -> None:
-        self.q, self.dq = self.zoh.step(self.q, self.dq, self.u_r + self.u_e, h)
-        if not (np.all(np.isfinite(self.q)) and np.all(np.isfinite(self.dq))):
+        if KERNELS is not None:
+            KERNELS.zoh_step(self.q, self.dq, self.u_r, self.u_e, *self.zoh.coefficients(h))
+        else:
+            self.q, self.dq = self.zoh.step(self.q, self.dq, self.u_r + self.u_e, h)
+        if not all_finite(self.q, self.dq):
             raise FloatingPointError("non-finite swarm state")

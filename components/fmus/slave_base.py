@@ -27,6 +27,7 @@ import ctypes
 import datetime
 import functools
 import json
+import math
 import pickle
 import uuid
 from dataclasses import dataclass
@@ -171,6 +172,10 @@ class HsiSlave(_PythonFmuSlave):
                 self._refs[var.type].append((var.name, -1 if var.size is None else k))
         self._vr_base = self._value_references()
         self._inputs = {v.name for v in self._vars if v.causality == "input"}
+        # inputs some output depends on directly (running / in Initialization Mode): only they make outputs stale
+        outputs = [v for v in self._vars if v.causality == "output"]
+        self._feedthrough = {d for v in outputs for d in v.depends}
+        self._feedthrough_init = {d for v in outputs for d in (v.depends if v.init_depends is None else v.init_depends)}
         self._parameters = {v.name for v in self._vars if v.causality == "parameter"}
         self._has_outputs = any(v.causality == "output" for v in self._vars)
         self.time = 0.0
@@ -178,6 +183,7 @@ class HsiSlave(_PythonFmuSlave):
         self._configured = False
         self._stale = True
         self._plans: dict[tuple[int, ...], list[tuple[str, Any, int]]] = {}
+        self._last_plan: dict[str, tuple[list[int], list[tuple[str, Any, int]]]] = {}
 
     # ---- structure ------------------------------------------------------------------
     @classmethod
@@ -380,8 +386,15 @@ class HsiSlave(_PythonFmuSlave):
                 self.compute_outputs()
             self._stale = False
 
-    def _plan(self, vrs: list[int], kind: str) -> list[tuple[str, Any, int]]:
-        """Group a valueReference list into (attribute, indices, count) runs, cached."""
+    def _plan(self, vrs: list[int], kind: str, call: str = "") -> list[tuple[str, Any, int]]:
+        """Group a valueReference list into (attribute, indices, count) runs, cached.
+
+        Indices are a slice for a contiguous run of a vector's elements, an index array otherwise.
+        A host that repeats its last list for a call (as every master does) reuses that plan at once.
+        """
+        last = self._last_plan.get(call)
+        if last is not None and last[0] == vrs:
+            return last[1]
         key = (kind, *vrs)
         plan = self._plans.get(key)
         if plan is None:
@@ -395,9 +408,9 @@ class HsiSlave(_PythonFmuSlave):
                     plan[-1][1].append(k)
                 else:
                     plan.append((name, [k] if k >= 0 else None, 0))
-            plan = [(name, None if ks is None else np.array(ks), 1 if ks is None else len(ks))
-                    for name, ks, _ in plan]
+            plan = [(name, _indices(ks), 1 if ks is None else len(ks)) for name, ks, _ in plan]
             self._plans[key] = plan
+        self._last_plan[call] = (list(vrs), plan)
         return plan
 
     @fmi_call
@@ -405,7 +418,7 @@ class HsiSlave(_PythonFmuSlave):
         if self._has_outputs:
             self._refresh()
         out: list[float] = []
-        for name, ks, _ in self._plan(vrs, "Real"):
+        for name, ks, _ in self._plan(vrs, "Real", "get_real"):
             value = getattr(self, name)
             if ks is None:
                 out.append(float(value))
@@ -416,7 +429,7 @@ class HsiSlave(_PythonFmuSlave):
     @fmi_call
     def set_real(self, vrs: list[int], values: list[float]) -> None:
         pos = 0
-        for name, ks, count in self._plan(vrs, "Real"):
+        for name, ks, count in self._plan(vrs, "Real", "set_real"):
             if ks is None:
                 setattr(self, name, float(values[pos]))
             else:
@@ -425,9 +438,11 @@ class HsiSlave(_PythonFmuSlave):
             pos += count
 
     def _touch(self, name: str) -> None:
-        self._stale = True
         if name in self._parameters:
             self._configured = False
+            self._stale = True
+        elif name in (self._feedthrough_init if self._initializing else self._feedthrough):
+            self._stale = True
 
     @fmi_call
     def get_integer(self, vrs: list[int]) -> list[int]:
@@ -451,7 +466,8 @@ class HsiSlave(_PythonFmuSlave):
     # ---- FMU state -------------------------------------------------------------------
     _NOT_STATE: ClassVar[frozenset[str]] = frozenset(
         {"vars", "log_queue", "resources", "visible", "guid", "instance_name", "structure",
-         "_vars", "_refs", "_vr_base", "_inputs", "_parameters", "_has_outputs", "_plans", "logger"})
+         "_vars", "_refs", "_vr_base", "_inputs", "_parameters", "_has_outputs", "_plans", "_last_plan",
+         "_feedthrough", "_feedthrough_init", "logger"})
 
     @fmi_call
     def _get_fmu_state(self) -> dict[str, Any]:
@@ -483,6 +499,20 @@ class HsiSlave(_PythonFmuSlave):
         """Advance the state from t to t + h with the inputs held."""
 
 
+def _indices(ks: list[int] | None) -> slice | np.ndarray | None:
+    """A slice for consecutive element indices (a view), else an index array; None for a scalar."""
+    if ks is None:
+        return None
+    if ks == list(range(ks[0], ks[0] + len(ks))):
+        return slice(ks[0], ks[0] + len(ks))
+    return np.array(ks)
+
+
+def all_finite(*arrays: np.ndarray) -> bool:
+    """Whether every value is finite: one dot product per array; only a non-finite one looks at each value."""
+    return all(math.isfinite(float(a @ a)) or bool(np.isfinite(a).all()) for a in arrays)
+
+
 def require(condition: bool, name: str, why: str) -> None:
     """Raise ParameterError(name, why) unless condition holds."""
     if not condition:
@@ -493,4 +523,4 @@ def positive(name: str, value: Any) -> None:
     require(bool(np.all(np.asarray(value) > 0.0)), name, f"must be > 0, got {np.asarray(value).tolist()}")
 
 
-__all__ = ["HsiSlave", "ParameterError", "Var", "positive", "require", "robot_labels"]
+__all__ = ["HsiSlave", "ParameterError", "Var", "all_finite", "positive", "require", "robot_labels"]

@@ -201,6 +201,11 @@ class FmuInstance:
     def instantiate(self, start_time: float, stop_time: float | None) -> None:
         self.call("fmi2Instantiate", self.slave.instantiate, False, self._callbacks, True)
         self._instantiated = True
+        # The per-step calls go straight to the library's functions (FMPy has set their argument types),
+        # without FMPy's Python wrapper; the status is checked here as FMPy would (above warning: failure).
+        dll, self._component = self.slave.dll, self.slave.component
+        self._set_real, self._get_real, self._do_step = (getattr(dll, f) for f in ("fmi2SetReal", "fmi2GetReal",
+                                                                                    "fmi2DoStep"))
         self.time = start_time
         self.call("fmi2SetupExperiment", self.slave.setupExperiment, None, start_time, stop_time)
 
@@ -257,27 +262,24 @@ class FmuInstance:
         buf = self._in if which is None else which
         if buf.size:
             buf.view[:] = values
-            try:
-                self.slave.fmi2SetReal(self.slave.component, buf.value_references, buf.size, buf.values)
-            except Exception as exc:  # noqa: BLE001
-                raise self.failure("fmi2SetReal", exc) from None
+            status = self._set_real(self._component, buf.value_references, buf.size, buf.values)
+            if status > 1:
+                raise self.failure("fmi2SetReal", FMICallException("fmi2SetReal", status)) from None
 
     def get_outputs(self) -> np.ndarray:
         """One batched fmi2GetReal of the bound outputs (a view, valid until the next call)."""
         buf = self._out
         if buf.size:
-            try:
-                self.slave.fmi2GetReal(self.slave.component, buf.value_references, buf.size, buf.values)
-            except Exception as exc:  # noqa: BLE001
-                raise self.failure("fmi2GetReal", exc) from None
+            status = self._get_real(self._component, buf.value_references, buf.size, buf.values)
+            if status > 1:
+                raise self.failure("fmi2GetReal", FMICallException("fmi2GetReal", status)) from None
         return buf.view
 
     def do_step(self, t: float, h: float) -> None:
-        try:
-            self.slave.fmi2DoStep(self.slave.component, t, h, 1)
-        except Exception as exc:  # noqa: BLE001
+        status = self._do_step(self._component, t, h, 1)
+        if status > 1:
             self.time = t
-            raise self.failure(f"fmi2DoStep({t:.6g}, {h:.6g})", exc) from None
+            raise self.failure(f"fmi2DoStep({t:.6g}, {h:.6g})", FMICallException("fmi2DoStep", status)) from None
         self.time = t + h
 
 

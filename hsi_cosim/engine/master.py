@@ -27,6 +27,7 @@ progress and compute metrics.
 """
 from __future__ import annotations
 
+import math
 import time as _time
 import warnings
 from dataclasses import dataclass, field
@@ -225,7 +226,9 @@ class CoSimulation:
         return InputTransfer(inst, sources, inst.buffers([c.target.variable for c in conns]))
 
     def _check_finite(self, t: float) -> None:
-        if not np.all(np.isfinite(self.y)):
+        y = self.y
+        # one dot product per step; only a non-finite (or overflowing) sum looks at each value
+        if not math.isfinite(float(y @ y)) and not np.all(np.isfinite(y)):
             bad = [sig for sig, i in self.index.items() if not np.isfinite(self.y[i])]
             raise SimulationError(bad[0].instance, t, f"non-finite output {', '.join(map(str, bad[:4]))}")
 

@@ -1,0 +1,371 @@
+"""Compiled kernels (numba) of the per-step math: the swarm law, the master law, the arm's RK4 step.
+
+Each kernel computes what the numpy reference in ``components.controllers`` and
+``components.phantom_omni`` computes, in scalar loops with no temporary arrays:
+the same equations in the same order, so the two agree to rounding
+(``tests/test_kernels.py``). This module is self-contained (numpy, numba and
+math only): ``components.compiled`` loads it from a stable folder so that
+numba's on-disk cache survives the fresh temporary folder each FMU runs from.
+
+Task lists are encoded as an int array: row -> coordinate j for a centroid
+task (20), -1 for the variance (22).
+"""
+import math
+
+import numpy as np
+from numba import njit
+
+_OPTIONS = {"cache": True, "fastmath": False, "error_model": "numpy", "nogil": True}
+
+
+@njit(**_OPTIONS)
+def _band(u, R, r):
+    """k(u), dk/du of the exact gradient of (24) for u = d^2; 0 outside r < d < R (tasks.avoidance_coefficients)."""
+    R2, r2 = R * R, r * r
+    if u < R2 and u > r2:
+        den = u - r2
+        c = 4.0 * (R2 - r2)
+        return c * (u - R2) / den ** 3, c * (3.0 * R2 - 2.0 * u - r2) / den ** 4
+    return 0.0, 0.0
+
+
+@njit(**_OPTIONS)
+def _inv3(A, out):
+    """out = A^-1 for a 3 x 3 matrix (adjugate over the determinant); returns the determinant."""
+    a, b, c = A[0, 0], A[0, 1], A[0, 2]
+    d, e, f = A[1, 0], A[1, 1], A[1, 2]
+    g, h, i = A[2, 0], A[2, 1], A[2, 2]
+    co0, co1, co2 = e * i - f * h, f * g - d * i, d * h - e * g
+    det = a * co0 + b * co1 + c * co2
+    inv = 1.0 / det
+    out[0, 0], out[0, 1], out[0, 2] = co0 * inv, (c * h - b * i) * inv, (b * f - c * e) * inv
+    out[1, 0], out[1, 1], out[1, 2] = co1 * inv, (a * i - c * g) * inv, (c * d - a * f) * inv
+    out[2, 0], out[2, 1], out[2, 2] = co2 * inv, (b * g - a * h) * inv, (a * e - b * d) * inv
+    return det
+
+
+@njit(**_OPTIONS)
+def swarm_law(q, dq, X_l_d, dX_l_d, th, alpha, k_t, k_s, k_p, k_d, Gamma, tasks, r, w_spread, centres, R_o, r_o,
+              w_o, R_c, r_c, w_c, u, X, dX, e, s, p, dtheta, d_obstacle):
+    """The swarm law of SwarmLaw.evaluate into the output arrays; returns the smallest robot-robot distance.
+
+    q, dq (rn); X_l_d, dX_l_d (m); th, Gamma (2 rn); tasks (m, int); centres (n_o x r); R_o, r_o, w_o (n_o).
+    Outputs: u, s (rn); X, dX, e, p (m); dtheta (2 rn); d_obstacle (n_o).
+    """
+    rn = q.size
+    n = rn // r
+    m = tasks.size
+    # teleoperation tasks (20), (22): X, J, dJ (tasks.teleoperation)
+    mean = np.zeros(r)
+    dmean = np.zeros(r)
+    for i in range(n):
+        for k in range(r):
+            mean[k] += q[i * r + k]
+            dmean[k] += dq[i * r + k]
+    for k in range(r):
+        mean[k] /= n
+        dmean[k] /= n
+    J = np.zeros((m, rn))
+    dJ = np.zeros((m, rn))
+    for row in range(m):
+        j = tasks[row]
+        if j >= 0:
+            X[row] = mean[j]
+            for i in range(n):
+                J[row, i * r + j] = 1.0 / n
+        else:
+            acc = 0.0
+            for c in range(rn):
+                D = q[c] - mean[c % r]
+                acc += D * D
+                J[row, c] = (2.0 / rn) * D
+                dJ[row, c] = (2.0 / rn) * (dq[c] - dmean[c % r])
+            X[row] = acc / rn
+    de = np.empty(m)
+    for row in range(m):
+        acc = 0.0
+        for c in range(rn):
+            acc += J[row, c] * dq[c]
+        dX[row] = acc
+        e[row] = alpha * X_l_d[row] - X[row]
+        de[row] = alpha * dX_l_d[row] - acc
+    # autonomous tasks (23), (24) and collision avoidance: G = grad f_a, dG = its rate (AutonomousTasks.evaluate)
+    G = np.zeros(rn)
+    dG = np.zeros(rn)
+    cs = w_spread * 2.0 / (n * (n - 1))
+    closest = np.inf
+    for i in range(n):
+        for j in range(n):
+            if i == j:
+                continue
+            d2 = 0.0
+            dd = 0.0
+            for k in range(r):
+                df = q[i * r + k] - q[j * r + k]
+                d2 += df * df
+                dd += df * (dq[i * r + k] - dq[j * r + k])
+            if d2 < closest:
+                closest = d2
+            inv_d = 1.0 / math.sqrt(d2) if d2 > 0.0 else 0.0
+            w = -cs * inv_d
+            w_rate = cs * inv_d ** 3 * dd
+            if w_c != 0.0:
+                kc, dkc = _band(d2, R_c, r_c)
+                w += w_c * kc
+                w_rate += w_c * 2.0 * dkc * dd
+            for k in range(r):
+                df = q[i * r + k] - q[j * r + k]
+                G[i * r + k] += w * df
+                dG[i * r + k] += w * (dq[i * r + k] - dq[j * r + k]) + w_rate * df
+    for o in range(R_o.size):
+        nearest = np.inf
+        for i in range(n):
+            do2 = 0.0
+            ddo = 0.0
+            for k in range(r):
+                rel = q[i * r + k] - centres[o, k]
+                do2 += rel * rel
+                ddo += rel * dq[i * r + k]
+            if do2 < nearest:
+                nearest = do2
+            ko, dko = _band(do2, R_o[o], r_o[o])
+            ko *= w_o[o]
+            dko *= w_o[o]
+            for k in range(r):
+                rel = q[i * r + k] - centres[o, k]
+                G[i * r + k] += ko * rel
+                dG[i * r + k] += 2.0 * dko * ddo * rel + ko * dq[i * r + k]
+        d_obstacle[o] = math.sqrt(nearest)
+    # the null-space law (8) and its exact rate (SwarmLaw.evaluate), psi = -G
+    A = np.zeros((m, m))
+    for a in range(m):
+        for b in range(m):
+            acc = 0.0
+            for c in range(rn):
+                acc += J[a, c] * J[b, c]
+            A[a, b] = acc
+    A_inv = np.empty((3, 3))
+    _inv3(A, A_inv)
+    rhs = np.empty(m)
+    for a in range(m):
+        acc = 0.0
+        for c in range(rn):
+            acc += J[a, c] * G[c]  # J psi = -J G
+        rhs[a] = k_t * e[a] + acc
+    z = np.empty(m)
+    for a in range(m):
+        acc = 0.0
+        for b in range(m):
+            acc += A_inv[a, b] * rhs[b]
+        z[a] = acc
+    v = np.empty(rn)
+    dJt_z = np.empty(rn)
+    for c in range(rn):
+        acc = 0.0
+        dacc = 0.0
+        for a in range(m):
+            acc += J[a, c] * z[a]
+            dacc += dJ[a, c] * z[a]
+        v[c] = acc - G[c]
+        dJt_z[c] = dacc
+    # w2 = k_t de - dJ psi - J dpsi - dJ Jt_z - J dJt_z, with Jt_z = v - psi = v + G
+    w2 = np.empty(m)
+    for a in range(m):
+        acc = k_t * de[a]
+        for c in range(rn):
+            acc += dJ[a, c] * G[c] + J[a, c] * dG[c] - dJ[a, c] * (v[c] + G[c]) - J[a, c] * dJt_z[c]
+        w2[a] = acc
+    y = np.empty(m)
+    for a in range(m):
+        acc = 0.0
+        for b in range(m):
+            acc += A_inv[a, b] * w2[b]
+        y[a] = acc
+    for c in range(rn):
+        acc = 0.0
+        for a in range(m):
+            acc += J[a, c] * y[a]
+        a_c = dJt_z[c] + acc - dG[c]
+        s[c] = dq[c] - v[c]
+        u[c] = a_c * th[c] + v[c] * th[rn + c] - k_s * s[c]
+        dtheta[c] = -Gamma[c] * (a_c * s[c])
+        dtheta[rn + c] = -Gamma[rn + c] * (v[c] * s[c])
+    for a in range(m):
+        acc = 0.0
+        for c in range(rn):
+            acc += J[a, c] * s[c]
+        p[a] = acc
+    for c in range(rn):
+        acc = 0.0
+        for a in range(m):
+            acc += J[a, c] * (k_d * de[a] - k_p * p[a])
+        u[c] += acc
+    return math.sqrt(closest)
+
+
+@njit(**_OPTIONS)
+def _arm_kinematics(q, dq, l1, l2, J, dJ):
+    """J_l and dJ_l/dt along dq (phantom_omni.J_l, dJ_l); returns f_l(q) as a tuple."""
+    s1, c1 = math.sin(q[0]), math.cos(q[0])
+    s2, c2 = math.sin(q[1]), math.cos(q[1])
+    s3, c3 = math.sin(q[2]), math.cos(q[2])
+    d1, d2, d3 = dq[0], dq[1], dq[2]
+    reach = l1 * c2 + l2 * s3
+    dreach = -l1 * s2 * d2 + l2 * c3 * d3
+    J[0, 0], J[0, 1], J[0, 2] = -c1 * reach, l1 * s1 * s2, -l2 * s1 * c3
+    J[1, 0], J[1, 1], J[1, 2] = 0.0, l1 * c2, l2 * s3
+    J[2, 0], J[2, 1], J[2, 2] = -s1 * reach, -l1 * c1 * s2, l2 * c1 * c3
+    dJ[0, 0] = s1 * d1 * reach - c1 * dreach
+    dJ[0, 1] = l1 * (c1 * d1 * s2 + s1 * c2 * d2)
+    dJ[0, 2] = -l2 * (c1 * d1 * c3 - s1 * s3 * d3)
+    dJ[1, 0], dJ[1, 1], dJ[1, 2] = 0.0, -l1 * s2 * d2, l2 * c3 * d3
+    dJ[2, 0] = -c1 * d1 * reach - s1 * dreach
+    dJ[2, 1] = -l1 * (-s1 * d1 * s2 + c1 * c2 * d2)
+    dJ[2, 2] = l2 * (-s1 * d1 * c3 - c1 * s3 * d3)
+    return -s1 * reach, l2 - l2 * c3 + l1 * s2, -l1 + c1 * reach
+
+
+@njit(**_OPTIONS)
+def _regressor(q, dq, xi, dxi, Y):
+    """Y_l(q, dq, xi, dxi) (phantom_omni.Y_l) into Y (3 x 8, zeroed here)."""
+    s2, c2 = math.sin(q[1]), math.cos(q[1])
+    s3, c3 = math.sin(q[2]), math.cos(q[2])
+    s32, c32 = math.sin(q[2] - q[1]), math.cos(q[2] - q[1])
+    d1, d2, d3 = dq[0], dq[1], dq[2]
+    x1, x2, x3 = xi[0], xi[1], xi[2]
+    a1, a2, a3 = dxi[0], dxi[1], dxi[2]
+    Y[:, :] = 0.0
+    w12 = d2 * x1 + d1 * x2
+    w13 = d3 * x1 + d1 * x3
+    Y[0, 0] = a1
+    Y[0, 1] = c2 ** 2 * a1 - s2 * c2 * w12
+    Y[0, 2] = s3 ** 2 * a1 + s3 * c3 * w13
+    Y[0, 3] = 2.0 * c2 * s3 * a1 - s2 * s3 * w12 + c2 * c3 * w13
+    Y[1, 1] = s2 * c2 * d1 * x1
+    Y[1, 3] = s32 * a3 + s2 * s3 * d1 * x1 + c32 * d3 * x3
+    Y[1, 4] = a2
+    Y[1, 6] = c2
+    Y[2, 2] = -s3 * c3 * d1 * x1
+    Y[2, 3] = s32 * a2 - c2 * c3 * d1 * x1 - c32 * d2 * x2
+    Y[2, 5] = a3
+    Y[2, 7] = s3
+
+
+@njit(**_OPTIONS)
+def master_law(q, dq, X_r_d, dX_r_d, th, alpha, k_t, k_s, k_p, k_d, Gamma, l1, l2, u, e, s, p, dtheta):
+    """The master law of MasterLaw.evaluate into u, e, s, p, dtheta; returns det J_l (the caller refuses ~0)."""
+    J = np.empty((3, 3))
+    dJ = np.empty((3, 3))
+    J_inv = np.empty((3, 3))
+    Y = np.empty((3, 8))
+    x = _arm_kinematics(q, dq, l1, l2, J, dJ)
+    det = -l1 * l2 * (l1 * math.cos(q[1]) + l2 * math.sin(q[2])) * math.cos(q[1] - q[2])  # phantom_omni.det_J_l
+    if det == 0.0:
+        return det
+    _inv3(J, J_inv)
+    de = np.empty(3)
+    for a in range(3):
+        dX = J[a, 0] * dq[0] + J[a, 1] * dq[1] + J[a, 2] * dq[2]
+        e[a] = X_r_d[a] / alpha - x[a]
+        de[a] = dX_r_d[a] / alpha - dX
+    v = np.empty(3)
+    for a in range(3):
+        v[a] = J_inv[a, 0] * k_t * e[0] + J_inv[a, 1] * k_t * e[1] + J_inv[a, 2] * k_t * e[2]
+    rate = np.empty(3)
+    for a in range(3):
+        rate[a] = k_t * de[a] - (dJ[a, 0] * v[0] + dJ[a, 1] * v[1] + dJ[a, 2] * v[2])
+    acc = np.empty(3)
+    for a in range(3):
+        acc[a] = J_inv[a, 0] * rate[0] + J_inv[a, 1] * rate[1] + J_inv[a, 2] * rate[2]
+    for a in range(3):
+        s[a] = dq[a] - v[a]
+    for a in range(3):
+        p[a] = J[a, 0] * s[0] + J[a, 1] * s[1] + J[a, 2] * s[2]
+    _regressor(q, dq, v, acc, Y)
+    for a in range(3):
+        y = 0.0
+        for b in range(8):
+            y += Y[a, b] * th[b]
+        f = 0.0
+        for b in range(3):
+            f += J[b, a] * (k_d * de[b] - k_p * p[b])
+        u[a] = y - k_s * s[a] + f
+    for b in range(8):
+        dtheta[b] = -Gamma[b] * (Y[0, b] * s[0] + Y[1, b] * s[1] + Y[2, b] * s[2])
+    return det
+
+
+@njit(**_OPTIONS)
+def _arm_rhs(x, u, F, th, l1, l2, out):
+    """phantom_omni.state_derivative into out."""
+    q1, q2, q3, d1, d2, d3 = x[0], x[1], x[2], x[3], x[4], x[5]
+    s1, c1 = math.sin(q1), math.cos(q1)
+    s2, c2 = math.sin(q2), math.cos(q2)
+    s3, c3 = math.sin(q3), math.cos(q3)
+    s32, c32 = math.sin(q3 - q2), math.cos(q3 - q2)
+    reach = l1 * c2 + l2 * s3
+    tau1 = u[0] - reach * (c1 * F[0] + s1 * F[2])
+    tau2 = u[1] + l1 * (s1 * s2 * F[0] + c2 * F[1] - c1 * s2 * F[2])
+    tau3 = u[2] + l2 * (-s1 * c3 * F[0] + s3 * F[1] + c1 * c3 * F[2])
+    a = th[1] * s2 * c2 + th[3] * s2 * s3
+    b = th[2] * s3 * c3 + th[3] * c2 * c3
+    k = th[3] * c32
+    r1 = tau1 - (-2.0 * a * d1 * d2 + 2.0 * b * d1 * d3)
+    r2 = tau2 - (a * d1 * d1 + k * d3 * d3) - th[6] * c2
+    r3 = tau3 - (-b * d1 * d1 - k * d2 * d2) - th[7] * s3
+    m11 = th[0] + th[1] * c2 * c2 + th[2] * s3 * s3 + 2.0 * th[3] * c2 * s3
+    m23 = th[3] * s32
+    det = th[4] * th[5] - m23 * m23
+    out[0], out[1], out[2] = d1, d2, d3
+    out[3] = r1 / m11
+    out[4] = (th[5] * r2 - m23 * r3) / det
+    out[5] = (th[4] * r3 - m23 * r2) / det
+
+
+@njit(**_OPTIONS)
+def arm_rk4(x, u, F, th, l1, l2, h, n):
+    """n classical RK4 sub-steps of h/n of the arm (1) with u_l and F_l held (integrators.rk4_integrate)."""
+    dt = h / n
+    k1, k2, k3, k4, y = np.empty(6), np.empty(6), np.empty(6), np.empty(6), np.empty(6)
+    x = x.copy()
+    for _ in range(n):
+        _arm_rhs(x, u, F, th, l1, l2, k1)
+        for i in range(6):
+            y[i] = x[i] + 0.5 * dt * k1[i]
+        _arm_rhs(y, u, F, th, l1, l2, k2)
+        for i in range(6):
+            y[i] = x[i] + 0.5 * dt * k2[i]
+        _arm_rhs(y, u, F, th, l1, l2, k3)
+        for i in range(6):
+            y[i] = x[i] + dt * k3[i]
+        _arm_rhs(y, u, F, th, l1, l2, k4)
+        for i in range(6):
+            x[i] = x[i] + (dt / 6.0) * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+    return x
+
+
+@njit(**_OPTIONS)
+def arm_outputs(x, l1, l2, q, dq, X, dX):
+    """q_l, dq_l, X_l = f_l(q_l) and dX_l = J_l dq_l from the arm's state x = [q_l, dq_l] (eq. (2))."""
+    for i in range(3):
+        q[i] = x[i]
+        dq[i] = x[3 + i]
+    s1, c1 = math.sin(x[0]), math.cos(x[0])
+    s2, c2 = math.sin(x[1]), math.cos(x[1])
+    s3, c3 = math.sin(x[2]), math.cos(x[2])
+    reach = l1 * c2 + l2 * s3
+    X[0], X[1], X[2] = -s1 * reach, l2 - l2 * c3 + l1 * s2, -l1 + c1 * reach
+    d1, d2, d3 = x[3], x[4], x[5]
+    dX[0] = -c1 * reach * d1 + l1 * s1 * s2 * d2 - l2 * s1 * c3 * d3
+    dX[1] = l1 * c2 * d2 + l2 * s3 * d3
+    dX[2] = -s1 * reach * d1 - l1 * c1 * s2 * d2 + l2 * c1 * c3 * d3
+
+
+@njit(**_OPTIONS)
+def zoh_step(q, dq, u_r, u_e, p11, p12, p21, p22, g1, g2):
+    """The swarm (4) over one step with u_r + u_e held, in place (swarm.ZohSwarm.step)."""
+    for i in range(q.size):
+        u = u_r[i] + u_e[i]
+        qi, dqi = q[i], dq[i]
+        q[i] = p11[i] * qi + p12[i] * dqi + g1[i] * u
+        dq[i] = p21[i] * qi + p22[i] * dqi + g2[i] * u
