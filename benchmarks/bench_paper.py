@@ -1,17 +1,22 @@
-"""Speed of the paper scenario: wall time, real-time factor and the per-step cost split.
+"""Speed of the paper scenario: CPU time and wall time per communication step, split by FMU instance.
 
-    python benchmarks/bench_paper.py [--steps 0.001,0.005] [--stop-time 140]
+    python benchmarks/bench_paper.py [--configs 0.001:gauss-seidel,0.001:jacobi,0.005:gauss-seidel]
+                                     [--stop-time 140] [--scenario scenarios/paper.json]
 
-For each communication step, runs scenarios/paper.json (Gauss-Seidel) and
-prints the wall time, the real-time factor (simulated seconds per wall
-second), the mean cost of one communication step, and how it splits between
-each FMU instance (its fmi2SetReal, fmi2GetReal and fmi2DoStep calls,
-including the FMI call overhead) and the master (everything else: the
-time loop, index gathering, finiteness checks, observers).
+For each configuration (communication step and algorithm) the scenario runs
+once in this process; printed per configuration: the wall time and the CPU
+time of this thread (time.thread_time, which another process's load hardly
+changes), both per step, the real-time factor, and the CPU time of each FMU
+instance's fmi2SetReal, fmi2GetReal and fmi2DoStep calls (FMI overhead
+included), the rest being the master's. The load average at the start is
+printed, with a warning above 0.5: figures taken on a loaded machine are
+inflated 2-3 times. HSI_COSIM_KERNELS=numpy in the environment measures the
+numpy path of the FMUs instead of the compiled one.
 """
 from __future__ import annotations
 
 import argparse
+import os
 import time
 from collections import defaultdict
 from pathlib import Path
@@ -23,7 +28,8 @@ from hsi_cosim.studies.run import simulate
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def timed_run(step: float, stop: float) -> tuple[dict, dict[str, float]]:
+def timed_run(path: Path, step: float, algorithm: str, stop: float) -> tuple[dict, dict[str, float], float]:
+    """(summary, CPU seconds per instance, CPU seconds of the whole run) of one run."""
     spent: dict[str, float] = defaultdict(float)
     originals = {name: getattr(FmuInstance, name) for name in ("set_inputs", "get_outputs", "do_step")}
 
@@ -31,40 +37,53 @@ def timed_run(step: float, stop: float) -> tuple[dict, dict[str, float]]:
         original = originals[name]
 
         def timed(self: FmuInstance, *args):  # noqa: ANN002, ANN202
-            t0 = time.perf_counter()
+            t0 = time.thread_time()
             try:
                 return original(self, *args)
             finally:
-                spent[self.name] += time.perf_counter() - t0
+                spent[self.name] += time.thread_time() - t0
 
         return timed
 
+    sc = scenario.load(path, {"experiment.step": step, "experiment.stop_time": stop,
+                              "experiment.algorithm": algorithm})
     for name in originals:
         setattr(FmuInstance, name, wrap(name))
     try:
-        sc = scenario.load(ROOT / "scenarios" / "paper.json", {"experiment.step": step, "experiment.stop_time": stop})
+        cpu0 = time.thread_time()
         summary = simulate(sc).summary
+        cpu = time.thread_time() - cpu0
     finally:
         for name, original in originals.items():
             setattr(FmuInstance, name, original)
-    return summary, dict(spent)
+    return summary, dict(spent), cpu
 
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--steps", default="0.001,0.005", help="communication steps [s], comma-separated")
+    p.add_argument("--configs", default="0.001:gauss-seidel,0.001:jacobi,0.005:gauss-seidel",
+                   help="step:algorithm pairs, comma-separated")
     p.add_argument("--stop-time", type=float, default=140.0)
+    p.add_argument("--scenario", default=str(ROOT / "scenarios" / "paper.json"))
     args = p.parse_args()
-    for step in [float(s) for s in args.steps.split(",")]:
-        summary, spent = timed_run(step, args.stop_time)
+    load = os.getloadavg()[0]
+    kernels = os.environ.get("HSI_COSIM_KERNELS", "numba (when installed)")
+    print(f"load average at the start: {load:.2f}; FMU kernels: {kernels}")
+    if load > 0.5:
+        print("WARNING: the machine is loaded (load average above 0.5); the figures below are inflated")
+    for config in args.configs.split(","):
+        step_text, algorithm = config.split(":")
+        step = float(step_text)
+        summary, spent, cpu = timed_run(Path(args.scenario), step, algorithm, args.stop_time)
         wall, n = summary["wall_time_s"], summary["steps"]
-        print(f"step {step:g} s: {n} steps, wall {wall:.1f} s, real-time factor {summary['real_time_factor']:.2f}, "
-              f"{1e6 * wall / n:.0f} us per step")
-        fmus = sum(spent.values())
+        print(f"{Path(args.scenario).stem} step {step:g} s, {algorithm}: {n} steps; wall {wall:.1f} s "
+              f"({1e6 * wall / n:.0f} us/step, real-time factor {summary['real_time_factor']:.2f}); "
+              f"CPU {cpu:.1f} s ({1e6 * cpu / n:.0f} us/step, real-time factor {(n * step) / cpu:.2f})")
         for name, t in sorted(spent.items(), key=lambda kv: -kv[1]):
-            print(f"  {name:<12} {1e6 * t / n:7.1f} us/step  {100 * t / wall:5.1f} %")
-        print(f"  {'master':<12} {1e6 * (wall - fmus) / n:7.1f} us/step  {100 * (wall - fmus) / wall:5.1f} %"
-              " (time loop, observers, initialization)")
+            print(f"  {name:<12} {1e6 * t / n:7.1f} us/step CPU  {100 * t / cpu:5.1f} %")
+        rest = cpu - sum(spent.values())
+        print(f"  {'master':<12} {1e6 * rest / n:7.1f} us/step CPU  {100 * rest / cpu:5.1f} % "
+              "(time loop, observers, initialization)")
 
 
 if __name__ == "__main__":

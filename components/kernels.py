@@ -1,4 +1,4 @@
-"""Compiled kernels (numba) of the per-step math: the swarm law, the master law, the arm's RK4 step.
+"""Compiled kernels (numba) of the per-step math: the swarm and master laws, the arm's and the swarm's steps.
 
 Each kernel computes what the numpy reference in ``components.controllers`` and
 ``components.phantom_omni`` computes, in scalar loops with no temporary arrays:
@@ -324,10 +324,9 @@ def _arm_rhs(x, u, F, th, l1, l2, out):
 
 @njit(**_OPTIONS)
 def arm_rk4(x, u, F, th, l1, l2, h, n):
-    """n classical RK4 sub-steps of h/n of the arm (1) with u_l and F_l held (integrators.rk4_integrate)."""
+    """n classical RK4 sub-steps of h/n of the arm (1) with u_l and F_l held (integrators.rk4_integrate), in x."""
     dt = h / n
     k1, k2, k3, k4, y = np.empty(6), np.empty(6), np.empty(6), np.empty(6), np.empty(6)
-    x = x.copy()
     for _ in range(n):
         _arm_rhs(x, u, F, th, l1, l2, k1)
         for i in range(6):
@@ -341,7 +340,6 @@ def arm_rk4(x, u, F, th, l1, l2, h, n):
         _arm_rhs(y, u, F, th, l1, l2, k4)
         for i in range(6):
             x[i] = x[i] + (dt / 6.0) * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
-    return x
 
 
 @njit(**_OPTIONS)

@@ -94,8 +94,7 @@ def test_failed_run_exits_1_and_writes_partial_results(tmp_path, fmu_dir, capsys
     assert main(["--fmu-dir", str(fmu_dir), "run", str(path), "--out", str(out), "--quiet"]) == 1
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "instance 'swarm_ctrl' failed at t = 0.05 s" in err and "non-finite" in err
-    assert "warnings before it: RuntimeWarning: overflow" in err  # numpy's warning is part of the cause
     summary = json.loads((out / "summary.json").read_text())
     assert summary["partial"] is True and "non-finite" in summary["error"] and "paper_checks" not in summary
-    assert summary["warnings"] and summary["time_reached"] == pytest.approx(0.045)
+    assert summary["time_reached"] == pytest.approx(0.045)
     assert (out / "fig3_task_functions.png").stat().st_size > 5000  # the figures of a partial run are drawn

@@ -224,7 +224,9 @@ def test_an_exception_in_do_step_reaches_the_logger(slave):
     with pytest.raises(FMICallException) as err:
         s.step(0.01)
     assert err.value.status == 2  # fmi2Discard
-    assert any("inst: doStep at t=0: ValueError" in m for m in s.messages), s.messages
+    # numpy path: math.sin(inf) raises ValueError; compiled path: the state is checked and found non-finite
+    assert any(m.startswith(("inst: doStep at t=0: ValueError", "inst: doStep at t=0: FloatingPointError: non-finite"))
+               for m in s.messages), s.messages
 
 
 def test_a_singular_pose_is_reported_not_nan(slave):

@@ -69,6 +69,9 @@ def test_failure_names_instance_and_time_and_keeps_results(test_fmus):
     assert info.partial
     assert info.error.instance == "integ" and info.error.time == pytest.approx(0.5)
     assert "deliberate failure at t = 0.5" in info.error.cause
+    # a Python warning raised inside the FMU is part of the cause, not printed amid the run
+    assert "warnings before it: RuntimeWarning: the state is about to fail" in info.error.cause
+    assert info.warnings == ["RuntimeWarning: the state is about to fail (" + info.warnings[0].split("(")[1]]
     assert t[-1] == pytest.approx(0.5) and len(t) == 6
 
 
@@ -128,3 +131,41 @@ def test_results_csv_is_readable_by_fmpy(test_fmus, tmp_path):
     assert traj["integ.y"][-1] == pytest.approx(0.98**100, rel=1e-10)
     summary = json.loads(Path(tmp_path / "out" / "summary.json").read_text())
     assert summary["steps"] == 100 and not summary["partial"] and summary["real_time_factor"] > 0
+
+
+def multirate_system(test_fmus, algorithm, a=2.0, h=0.01, stop=0.2):
+    """The feedback system x' = -a x with the integrator stepping every 2 base steps, the gain every step."""
+    inst = [InstanceSetup("gain", str(test_fmus["hsi_test_gain"]), {"k": -a}),
+            InstanceSetup("integ", str(test_fmus["hsi_test_integrator"]), {"x0": 1.0}, multiple=2)]
+    conns = [conn("integ.y", "gain.u"), conn("gain.y", "integ.u")]
+    observe = [Signal("integ", "y"), Signal("gain", "y")]
+    return CoSimulation(inst, conns, Experiment(0.0, stop, h, algorithm), observe=observe)
+
+
+def test_multirate_gauss_seidel_holds_the_slow_outputs(test_fmus):
+    a, h = 2.0, 0.01
+    info, t, v = run(multirate_system(test_fmus, "gauss-seidel", a, h))
+    assert info.error is None and info.steps == 20
+    x = (1 - a * 2 * h) ** (np.arange(len(t)) // 2)  # explicit Euler with 2 h, held between its points
+    assert np.allclose(v[:, 0], x, rtol=1e-12)
+    assert np.allclose(v[:, 1], -a * v[:, 0], rtol=1e-12)  # the fast gain sees the held x at every point
+
+
+def test_multirate_jacobi_is_jacobi_at_the_slow_step(test_fmus):
+    a, h = 2.0, 0.01
+    info, t, v = run(multirate_system(test_fmus, "jacobi", a, h))
+    x = [1.0, 1.0 - a * 2 * h]
+    while len(x) < 11:
+        x.append(x[-1] - a * 2 * h * x[-2])  # x_(j+1) = x_j - a (2h) x_(j-1) on the slow points
+    assert np.allclose(v[::2, 0], x, rtol=1e-12)
+    assert np.allclose(v[1::2, 0], v[:-1:2, 0], rtol=0)  # held between them
+    assert np.allclose(v[1:, 1], -a * v[:-1, 0], rtol=1e-12)  # the gain lags one base step, as in Jacobi
+
+
+def test_a_step_multiple_must_divide_the_run(test_fmus, tmp_path):
+    bad = small_scenario(test_fmus)
+    bad["instances"]["integ"]["step_multiple"] = 3  # 100 steps are not a whole number of 3
+    with pytest.raises(InputError, match="instances.integ.step_multiple: the run's 100 base steps"):
+        scenario.load(write(tmp_path, bad))
+    bad["instances"]["integ"]["step_multiple"] = 4
+    assert [s.multiple for s in scenario.load(write(tmp_path, bad)).instances] == [1, 4]

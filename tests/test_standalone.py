@@ -24,6 +24,12 @@ for path in [a for a in sys.argv[1:] if not a.startswith("--")]:
     r = fmpy.simulate_fmu(path, stop_time=0.05, output_interval=0.01)
     name = r.dtype.names[1]
     print(path.rsplit("/", 1)[-1], len(r), name, repr(float(r[name][-1])))
+# pythonfmu 0.7.0's exit-time finalizer (finalizePythonInterpreter, in each FMU's library) reads freed memory
+# during a Python host's normal exit and can abort it after all work is done (docs/fmus.md): leave as
+# hsi-cosim does, without the interpreter's teardown.
+sys.stdout.flush()
+import os
+os._exit(0)
 '''
 
 

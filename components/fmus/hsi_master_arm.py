@@ -89,7 +89,8 @@ class MasterArm(Fmi2Slave):
         th, l1, l2 = self.Theta_l, self.l1, self.l2
         u, F = self.u_l.copy(), self.F_l.copy()
         if KERNELS is not None:
-            x = KERNELS.arm_rk4(self.x, u, F, th, l1, l2, h, max(1, math.ceil(h / self.h_max - 1e-9)))
+            x = self.x.copy()
+            KERNELS.arm_rk4(x, u, F, th, l1, l2, h, max(1, math.ceil(h / self.h_max - 1e-9)))
         else:
             def rhs(_t: float, x: np.ndarray) -> np.ndarray:
                 return omni.state_derivative(x, u, F, th, l1, l2)  # (1) with tau = u_l + J_l^T F_l

@@ -19,6 +19,13 @@ are read, then all inputs are set from them and every instance steps. An
 output with direct feedthrough read at t_k was therefore computed from the
 inputs of t_(k-1): each feedthrough hop adds one step of latency.
 
+Multi-rate. Each instance has a step that is a whole multiple m of the base
+step h (InstanceSetup.multiple; libcosim calls it decimation). Its
+communication points are the base points t_k with m dividing k: there it
+exchanges (as above, among the instances communicating at t_k) and steps by
+m h; between them its outputs are held at their last values, and its inputs
+are not set. With every m = 1 this is the single-rate algorithm above.
+
 Initialization. All instances are instantiated, parameters and start values
 set, and Initialization Mode entered; the outputs are then propagated once in
 the order given by the InitialUnknowns dependencies, and Initialization Mode
@@ -50,6 +57,7 @@ class InstanceSetup:
     name: str
     path: str
     start_values: dict[str, float | str] = field(default_factory=dict)
+    multiple: int = 1  # its communication step, in base steps (libcosim: decimation)
 
     @property
     def interface(self) -> FmuInterface:
@@ -116,20 +124,35 @@ class OutputTransfer:
         y[self.targets] = self.instance.get_outputs()
 
 
+def phases(sim: CoSimulation) -> int:
+    """The period, in base steps, after which every instance's communication points repeat (lcm of multiples)."""
+    return math.lcm(*(s.multiple for s in sim.setups.values()))
+
+
 class Algorithm:
-    """How variables are transferred around the doStep of every instance; see the module docstring."""
+    """How variables are transferred around the doStep of the instances; see the module docstring.
+
+    Point k is t_k = t0 + k h on the base step h. An instance whose step multiple m divides k
+    communicates there; the schedules of the points 0 .. lcm(m) - 1 are planned once.
+    """
 
     name: ClassVar[str]
 
     def __init__(self, sim: CoSimulation, order: list[str]) -> None:
         self.y = sim.y
+        self.period = phases(sim)
+        self.multiple = {n: sim.setups[n].multiple for n in order}
         self.outputs = [OutputTransfer(sim.instances[n], sim.output_slice[n]) for n in order]
 
-    def exchange_before(self) -> None:
-        """Before every instance steps from t_k."""
+    def at(self, k: int, n: str) -> bool:
+        """Whether instance n communicates at point k."""
+        return k % self.multiple[n] == 0
 
-    def exchange_after(self) -> None:
-        """After every instance has reached t_(k+1), and once at t0: y holds the outputs at that point."""
+    def exchange_before(self, k: int) -> None:
+        """Before the instances that communicate at point k step from t_k."""
+
+    def exchange_after(self, k: int) -> None:
+        """At point k (k = 0 once at t0; k + 1 after the steps from t_k): y holds the outputs there."""
 
 
 class GaussSeidel(Algorithm):
@@ -140,41 +163,45 @@ class GaussSeidel(Algorithm):
     def __init__(self, sim: CoSimulation, order: list[str]) -> None:
         super().__init__(sim, order)
         pos = {n: i for i, n in enumerate(order)}
-        self.passes: list[tuple[InputTransfer | None, OutputTransfer]] = []
-        self.late: list[InputTransfer] = []
+        passes: list[tuple[str, InputTransfer | None, OutputTransfer]] = []
+        late: list[tuple[str, InputTransfer]] = []
         for n, out in zip(order, self.outputs):
             conns = [c for c in sim.connections if c.dst == n]
-            self.passes.append((sim.transfer(n, [c for c in conns if pos[c.src] < pos[n]]), out))
-            late = sim.transfer(n, [c for c in conns if pos[c.src] >= pos[n]])
-            if late:
-                self.late.append(late)
+            passes.append((n, sim.transfer(n, [c for c in conns if pos[c.src] < pos[n]]), out))
+            transfer = sim.transfer(n, [c for c in conns if pos[c.src] >= pos[n]])
+            if transfer:
+                late.append((n, transfer))
+        self.schedule = [([(e, o) for n, e, o in passes if self.at(k, n)], [t for n, t in late if self.at(k, n)])
+                         for k in range(self.period)]
 
-    def exchange_after(self) -> None:
+    def exchange_after(self, k: int) -> None:
         y = self.y
-        for early, out in self.passes:
+        passes, late = self.schedule[k % self.period]
+        for early, out in passes:
             if early:
                 early.apply(y)
             out.apply(y)
-        for late in self.late:
-            late.apply(y)
+        for transfer in late:
+            transfer.apply(y)
 
 
 class Jacobi(Algorithm):
-    """Every input from the outputs read at t_k, then every instance steps; then every output at t_(k+1)."""
+    """Every input from the outputs held at t_k, then the instances step; then the outputs at t_(k+1)."""
 
     name = "jacobi"
 
     def __init__(self, sim: CoSimulation, order: list[str]) -> None:
         super().__init__(sim, order)
-        transfers = [sim.transfer(n, [c for c in sim.connections if c.dst == n]) for n in order]
-        self.inputs = [t for t in transfers if t]
+        transfers = [(n, sim.transfer(n, [c for c in sim.connections if c.dst == n])) for n in order]
+        self.inputs = [[t for n, t in transfers if t and self.at(k, n)] for k in range(self.period)]
+        self.reads = [[o for n, o in zip(order, self.outputs) if self.at(k, n)] for k in range(self.period)]
 
-    def exchange_before(self) -> None:
-        for transfer in self.inputs:
+    def exchange_before(self, k: int) -> None:
+        for transfer in self.inputs[k % self.period]:
             transfer.apply(self.y)
 
-    def exchange_after(self) -> None:
-        for out in self.outputs:
+    def exchange_after(self, k: int) -> None:
+        for out in self.reads[k % self.period]:
             out.apply(self.y)
 
 
@@ -241,7 +268,7 @@ class CoSimulation:
             inst.set_start_values(setup.start_values)
         for inst in self.instances.values():
             inst.enter_initialization()
-        GaussSeidel(self, self.initial_order).exchange_after()  # outputs in InitialUnknowns order
+        GaussSeidel(self, self.initial_order).exchange_after(0)  # outputs in InitialUnknowns order
         for inst in self.instances.values():
             inst.exit_initialization()
 
@@ -273,10 +300,12 @@ class CoSimulation:
             for obs in observers:
                 obs.on_start(self)
                 started.append(obs)
-            insts = list(self.instances.values())
+            period = phases(self)
+            stepping = [[(inst, self.setups[n].multiple * exp.step) for n, inst in self.instances.items()
+                         if k % self.setups[n].multiple == 0] for k in range(period)]
             h, t0, steps = exp.step, exp.start_time, exp.steps
             algorithm = ALGORITHMS[exp.algorithm](self, self.order)
-            algorithm.exchange_after()  # the outputs at t0
+            algorithm.exchange_after(0)  # the outputs at t0
             self._check_finite(t)
             for obs in observers:
                 obs.on_step(t, self.y)
@@ -284,11 +313,11 @@ class CoSimulation:
                 if stop.requested:
                     info.interrupted = stop.name
                     break
-                algorithm.exchange_before()
-                for inst in insts:
-                    inst.do_step(t, h)
+                algorithm.exchange_before(k)
+                for inst, step in stepping[k % period]:
+                    inst.do_step(t, step)
                 t = t0 + (k + 1) * h
-                algorithm.exchange_after()
+                algorithm.exchange_after(k + 1)
                 self._check_finite(t)
                 info.steps, info.time = k + 1, t
                 for obs in observers:

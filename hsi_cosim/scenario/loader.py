@@ -129,7 +129,8 @@ def from_dict(raw: dict[str, Any], source: str, base_dir: Path, overrides: dict[
     for name, spec in raw["instances"].items():
         fmu_path, fmu_type = _resolve_fmu(source, base_dir, name, spec, fmu_dir)
         types[name] = fmu_type
-        instances.append(InstanceSetup(name, fmu_path, _parameters(source, name, fmu_path, spec.get("parameters", {}))))
+        instances.append(InstanceSetup(name, fmu_path, _parameters(source, name, fmu_path, spec.get("parameters", {})),
+                                       _multiple(source, name, spec, experiment)))
     fmus = {s.name: s.interface for s in instances}
     connections = _connections(source, raw["connections"], fmus)
     record = _record(source, raw.get("record", []), fmus)
@@ -162,6 +163,15 @@ def _experiment(source: str, spec: dict[str, Any]) -> tuple[Experiment, float]:
         raise InputError(source, "experiment.output_interval",
                          f"must be a whole multiple of the step {h:g} s, got {interval:g}")
     return Experiment(t0, t1, h, spec.get("algorithm", "gauss-seidel")), interval
+
+
+def _multiple(source: str, name: str, spec: dict[str, Any], experiment: Experiment) -> int:
+    """The instance's communication step in base steps; the run must end on one of its points."""
+    m = spec.get("step_multiple", 1)
+    if experiment.steps % m:
+        raise InputError(source, f"instances.{name}.step_multiple", f"the run's {experiment.steps} base steps of "
+                         f"{experiment.step:g} s are not a whole number of this instance's steps of {m} base steps")
+    return m
 
 
 def _check_memory(source: str, instances: dict[str, Any]) -> None:

@@ -138,6 +138,10 @@ def load(path: Path | str) -> tuple[dict[str, Any], Path]:
     for key in ("record", "analysis", "description"):
         if settings.get(key):
             scenario[key] = settings[key]
+    multiples = settings.get("step_multiples") or {}
+    for name, m in (multiples.items() if isinstance(multiples, dict) else []):
+        if name in instances:
+            instances[name]["step_multiple"] = m
     return scenario, folder
 
 

@@ -44,6 +44,7 @@ def _settings(sc: Scenario) -> dict[str, Any]:
     exp = sc.experiment
     return {"algorithm": exp.algorithm, "step": exp.step, "output_interval": sc.output_interval,
             "record": [str(s) for s in sc.record], "analysis": sc.analysis,
+            "step_multiples": {s.name: s.multiple for s in sc.instances if s.multiple != 1},
             "description": sc.description}
 
 
@@ -141,6 +142,8 @@ def _write_osp(sc: Scenario, sources: dict[str, str], path: Path) -> None:
     for setup in sc.instances:
         vars_ = setup.interface.variables
         sim = ET.SubElement(sims, f"{{{OSP_NS}}}Simulator", name=setup.name, source=sources[setup.name])
+        if setup.multiple != 1:  # libcosim's decimation: the simulator's own step
+            sim.set("stepSize", repr(setup.multiple * exp.step))
         if setup.start_values:
             init = ET.SubElement(sim, f"{{{OSP_NS}}}InitialValues")
             for name, value in setup.start_values.items():

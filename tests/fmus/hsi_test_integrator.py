@@ -1,4 +1,6 @@
 """Test FMU: dx/dt = u, y = x (no direct feedthrough), exact for u held over a step."""
+import warnings
+
 from components.fmus.slave_base import HsiSlave as Fmi2Slave
 from components.fmus.slave_base import Var
 
@@ -22,5 +24,6 @@ class TestIntegrator(Fmi2Slave):
 
     def advance(self, t: float, h: float) -> None:
         if t >= self.fail_at:
+            warnings.warn("the state is about to fail", RuntimeWarning, stacklevel=1)
             raise RuntimeError(f"deliberate failure at t = {t:g}")
         self.x += h * self.u
