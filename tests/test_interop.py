@@ -79,6 +79,21 @@ def test_libcosim_runs_the_export_and_agrees_with_our_jacobi_run(fmu_dir, tmp_pa
     assert np.max(np.abs(theirs - ours[1:])) < 1e-9
 
 
+def test_libcosim_runs_the_multirate_osp_export_and_agrees(fmu_dir, tmp_path):
+    """paper_multirate.json as OSP: the slow simulators get stepSize = 5 ms (libcosim's decimation)."""
+    from libcosimpy.CosimExecution import CosimExecution
+
+    overrides = {"experiment.algorithm": "jacobi", "experiment.stop_time": 1.0}
+    sc = scenario.load(SCENARIOS / "paper_multirate.json", overrides, fmu_dir)
+    sc.output_interval = sc.experiment.step
+    r = simulate(sc)
+    ours = r.values[:, [r.columns.index(f"{i}.{v}") for i, v in SIGNALS]]
+    folder = ssp_write.export(sc, tmp_path / "multirate_osp", "osp")
+    assert (folder / "OspSystemStructure.xml").read_text().count('stepSize="0.005"') == 4
+    theirs = run_libcosim(CosimExecution.from_osp_config_file(str(folder / "OspSystemStructure.xml")), 1000)
+    assert np.max(np.abs(theirs - ours[1:])) < 1e-9  # as single-rate: libcosim's row k is our point k + 1
+
+
 def test_osp_refuses_what_it_cannot_express(fmu_dir, tmp_path):
     sc = scenario.load(SCENARIOS / "paper.json", None, fmu_dir)
     with pytest.raises(InputError, match="experiment.algorithm: OSP's fixedStep algorithm is Jacobi"):

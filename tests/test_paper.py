@@ -56,3 +56,21 @@ def test_other_scenarios_run(tmp_path, fmu_dir, name):
     s = json.loads((out / "summary.json").read_text())
     assert not s["partial"] and s["min_inter_robot_distance"] > s["collision_radius"]
     assert all(o["min_distance"] > o["r_o"] for o in s["min_obstacle_distance"])
+
+
+def test_the_multirate_paper_run_agrees_with_the_single_rate_run(fmu_dir):
+    """paper_multirate.json (haptic side at 1 ms, swarm side and channels at 5 ms) against paper.json at 1 ms."""
+    from hsi_cosim import scenario
+    from hsi_cosim.studies.run import simulate
+
+    stop = {"experiment.stop_time": 30.0}
+    sc = scenario.load(SCENARIOS / "paper_multirate.json", stop, fmu_dir)
+    assert [s.multiple for s in sc.instances] == [1, 1, 1, 5, 5, 5, 5]
+    multi = simulate(sc)
+    single = simulate(scenario.load(SCENARIOS / "paper.json", {**stop, "experiment.step": 0.001}, fmu_dir))
+    assert np.array_equal(multi.times, single.times)
+    for k, sig in enumerate(single.signals):
+        if sig.base in ("X_l", "X_r"):
+            a, b = multi.values[:, multi.signals.index(sig)], single.values[:, k]
+            assert np.max(np.abs(a - b)) < 0.005 * np.ptp(b), sig  # within 0.5 % of the signal's range
+
