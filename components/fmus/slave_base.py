@@ -27,7 +27,6 @@ import ctypes
 import datetime
 import functools
 import json
-import math
 import pickle
 import uuid
 from dataclasses import dataclass
@@ -509,8 +508,8 @@ def _indices(ks: list[int] | None) -> slice | np.ndarray | None:
 
 
 def all_finite(*arrays: np.ndarray) -> bool:
-    """Whether every value is finite: one dot product per array; only a non-finite one looks at each value."""
-    return all(math.isfinite(float(a @ a)) or bool(np.isfinite(a).all()) for a in arrays)
+    """Whether every value is finite (the array methods, about 1 us here; np.all() costs twice that)."""
+    return all(np.isfinite(a).all() for a in arrays)
 
 
 def require(condition: bool, name: str, why: str) -> None:
