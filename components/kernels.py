@@ -30,6 +30,16 @@ def _band(u, R, r):
 
 
 @njit(**_OPTIONS)
+def _mv(A, x, out):
+    """out = A x."""
+    for a in range(A.shape[0]):
+        acc = 0.0
+        for b in range(A.shape[1]):
+            acc += A[a, b] * x[b]
+        out[a] = acc
+
+
+@njit(**_OPTIONS)
 def _inv3(A, out):
     """out = A^-1 for a 3 x 3 matrix (adjugate over the determinant); returns the determinant."""
     a, b, c = A[0, 0], A[0, 1], A[0, 2]
@@ -147,17 +157,11 @@ def swarm_law(q, dq, X_l_d, dX_l_d, th, alpha, k_t, k_s, k_p, k_d, Gamma, tasks,
     A_inv = np.empty((3, 3))
     _inv3(A, A_inv)
     rhs = np.empty(m)
+    _mv(J, G, rhs)  # J psi = -J G
     for a in range(m):
-        acc = 0.0
-        for c in range(rn):
-            acc += J[a, c] * G[c]  # J psi = -J G
-        rhs[a] = k_t * e[a] + acc
+        rhs[a] += k_t * e[a]
     z = np.empty(m)
-    for a in range(m):
-        acc = 0.0
-        for b in range(m):
-            acc += A_inv[a, b] * rhs[b]
-        z[a] = acc
+    _mv(A_inv, rhs, z)
     v = np.empty(rn)
     dJt_z = np.empty(rn)
     for c in range(rn):
@@ -176,11 +180,7 @@ def swarm_law(q, dq, X_l_d, dX_l_d, th, alpha, k_t, k_s, k_p, k_d, Gamma, tasks,
             acc += dJ[a, c] * G[c] + J[a, c] * dG[c] - dJ[a, c] * (v[c] + G[c]) - J[a, c] * dJt_z[c]
         w2[a] = acc
     y = np.empty(m)
-    for a in range(m):
-        acc = 0.0
-        for b in range(m):
-            acc += A_inv[a, b] * w2[b]
-        y[a] = acc
+    _mv(A_inv, w2, y)
     for c in range(rn):
         acc = 0.0
         for a in range(m):
@@ -190,11 +190,7 @@ def swarm_law(q, dq, X_l_d, dX_l_d, th, alpha, k_t, k_s, k_p, k_d, Gamma, tasks,
         u[c] = a_c * th[c] + v[c] * th[rn + c] - k_s * s[c]
         dtheta[c] = -Gamma[c] * (a_c * s[c])
         dtheta[rn + c] = -Gamma[rn + c] * (v[c] * s[c])
-    for a in range(m):
-        acc = 0.0
-        for c in range(rn):
-            acc += J[a, c] * s[c]
-        p[a] = acc
+    _mv(J, s, p)
     for c in range(rn):
         acc = 0.0
         for a in range(m):

@@ -21,6 +21,7 @@ from hsi_cosim.errors import InputError
 
 if TYPE_CHECKING:
     from hsi_cosim.scenario.loader import Scenario
+    from hsi_cosim.studies.run import RunResult
 
 
 def _output_folder(option: str, path: Path) -> Path:
@@ -56,7 +57,7 @@ def _run(args: argparse.Namespace) -> int:
     return _finish(sc, result, out, args, "simulation")
 
 
-def _finish(sc, result, out: Path, args: argparse.Namespace, what: str) -> int:  # noqa: ANN001
+def _finish(sc: Scenario, result: RunResult, out: Path, args: argparse.Namespace, what: str) -> int:
     """Write a run's files, print its summary, and give the exit status."""
     from hsi_cosim.studies.run import write_outputs
 
