@@ -183,3 +183,13 @@ def test_reference_and_storage_from_the_command_line(fmu_dir, tmp_path):
                  "--out", str(run), "--quiet"]) == 0
     assert (run / "fig_storage.png").stat().st_size > 5000
     assert "storage.V" in (run / "results.csv").read_text().splitlines()[0]
+
+
+def test_convergence_of_a_multirate_scenario_varies_the_base_step(fmu_dir, tmp_path, capsys):
+    """The step multiples stay: at base step h the swarm side steps by 5 h."""
+    out = tmp_path / "conv"
+    assert main(["--fmu-dir", str(fmu_dir), "convergence", str(SCENARIOS / "paper_multirate.json"), "--steps",
+                 "0.002,0.001", "--stop-time", "0.5", "--out", str(out)]) == 0
+    rows = list(csv.DictReader(open(out / "convergence.csv")))
+    assert sorted({r["step_s"] for r in rows}) == ["0.001", "0.002"] and len(rows) == 12
+    assert all(float(r["relative_max"]) < 0.05 for r in rows)
