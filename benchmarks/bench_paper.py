@@ -4,11 +4,12 @@
                                      [--stop-time 140] [--scenario scenarios/paper.json]
 
 For each configuration (communication step and algorithm) the scenario runs
-once in this process; printed per configuration: the wall time and the CPU
+twice in this process. The first, plain run gives the wall time and the CPU
 time of this thread (time.thread_time, which another process's load hardly
-changes), both per step, the real-time factor, and the CPU time of each FMU
-instance's fmi2SetReal, fmi2GetReal and fmi2DoStep calls (FMI overhead
-included), the rest being the master's. The load average at the start is
+changes), both per step, and the real-time factors. The second run times each
+FMU instance's fmi2SetReal, fmi2GetReal and fmi2DoStep calls (FMI overhead
+included; the rest is the master's); its timers add about 20 us per step, so
+its split is given in shares as well. The load average at the start is
 printed, with a warning above 0.5: figures taken on a loaded machine are
 inflated 2-3 times. HSI_COSIM_KERNELS=numpy in the environment measures the
 numpy path of the FMUs instead of the compiled one.
@@ -29,8 +30,15 @@ from hsi_cosim.studies.run import simulate
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def timed_run(path: Path, step: float, algorithm: str, stop: float) -> tuple[dict, dict[str, float], float]:
-    """(summary, CPU seconds per instance, CPU seconds of the whole run) of one run."""
+def plain_run(sc: scenario.Scenario) -> tuple[dict, float]:
+    """(summary, CPU seconds of this thread) of one run without per-call timers."""
+    cpu0 = time.thread_time()
+    summary = simulate(sc).summary
+    return summary, time.thread_time() - cpu0
+
+
+def timed_run(sc: scenario.Scenario) -> tuple[dict[str, float], float]:
+    """(CPU seconds per instance, CPU seconds of the whole run) of one run with per-call timers."""
     spent: dict[str, float] = defaultdict(float)
     originals = {name: getattr(FmuInstance, name) for name in ("set_inputs", "get_outputs", "do_step")}
 
@@ -46,18 +54,14 @@ def timed_run(path: Path, step: float, algorithm: str, stop: float) -> tuple[dic
 
         return timed
 
-    sc = scenario.load(path, {"experiment.step": step, "experiment.stop_time": stop,
-                              "experiment.algorithm": algorithm})
     for name in originals:
         setattr(FmuInstance, name, wrap(name))
     try:
-        cpu0 = time.thread_time()
-        summary = simulate(sc).summary
-        cpu = time.thread_time() - cpu0
+        _, cpu = plain_run(sc)
     finally:
         for name, original in originals.items():
             setattr(FmuInstance, name, original)
-    return summary, dict(spent), cpu
+    return dict(spent), cpu
 
 
 def main() -> None:
@@ -75,11 +79,16 @@ def main() -> None:
     for config in args.configs.split(","):
         step_text, algorithm = config.split(":")
         step = float(step_text)
-        summary, spent, cpu = timed_run(Path(args.scenario), step, algorithm, args.stop_time)
+        sc = scenario.load(Path(args.scenario), {"experiment.step": step, "experiment.stop_time": args.stop_time,
+                                                 "experiment.algorithm": algorithm})
+        summary, cpu = plain_run(sc)
         wall, n = summary["wall_time_s"], summary["steps"]
+        simulated = summary["time_reached"] - summary["start_time"]
         print(f"{Path(args.scenario).stem} step {step:g} s, {algorithm}: {n} steps; wall {wall:.1f} s "
               f"({1e6 * wall / n:.0f} us/step, real-time factor {summary['real_time_factor']:.2f}); "
-              f"CPU {cpu:.1f} s ({1e6 * cpu / n:.0f} us/step, real-time factor {(n * step) / cpu:.2f})")
+              f"CPU {cpu:.1f} s ({1e6 * cpu / n:.0f} us/step, real-time factor {simulated / cpu:.2f})")
+        spent, cpu = timed_run(sc)
+        print(f"  split (a run with per-call timers, CPU {1e6 * cpu / n:.0f} us/step):")
         for name, t in sorted(spent.items(), key=lambda kv: -kv[1]):
             print(f"  {name:<12} {1e6 * t / n:7.1f} us/step CPU  {100 * t / cpu:5.1f} %")
         rest = cpu - sum(spent.values())
