@@ -21,7 +21,6 @@ from components.tasks import AutonomousTasks, parse_tasks
 from hsi_cosim.errors import InputError
 from hsi_cosim.scenario.loader import Scenario
 
-ROLES = ("human", "master_arm", "master_controller", "swarm_controller", "swarm", "delay_l2r", "delay_r2l")
 REQUIRED = ("master_arm", "swarm_controller", "swarm")  # what the metrics and figures need
 MODELS = {"human": "HumanOperator", "master_arm": "MasterArm", "master_controller": "MasterController",
           "swarm_controller": "SwarmController", "swarm": "SwarmPlant"}  # the FMU type each role's model is
