@@ -292,7 +292,7 @@ class HsiSlave(_PythonFmuSlave):
         """
         vars_ = cls.interface(structure)
         size = {v.name: len(v.elements) for v in vars_}
-        params = sum(n for v in vars_ if v.causality == "parameter" for n in [size[v.name]])
+        params = sum(size[v.name] for v in vars_ if v.causality == "parameter")
         entries = 0
         for v in vars_:
             if v.causality in ("output", "calculatedParameter"):
