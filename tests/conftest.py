@@ -1,6 +1,9 @@
 """Shared fixtures: FMUs built once per test session into a temporary folder."""
 from __future__ import annotations
 
+import atexit
+import os
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -12,6 +15,25 @@ from fmu_build import build_all, build_script, fmu_filename
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIOS = ROOT / "scenarios"
+
+
+_EXIT: dict[str, int] = {}
+
+
+def pytest_sessionfinish(session: pytest.Session, exitstatus: int) -> None:
+    _EXIT["status"] = int(exitstatus)
+
+
+@pytest.hookimpl(trylast=True)
+def pytest_unconfigure(config: pytest.Config) -> None:
+    """Leave as the hsi-cosim command does, after every report: run the exit handlers (the extracted FMUs
+    are removed), then skip the interpreter's teardown, in which pythonfmu 0.7.0's finalizer can abort a
+    process whose work is done (docs/fmus.md)."""
+    if "status" in _EXIT:
+        atexit._run_exitfuncs()
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(_EXIT["status"])
 
 
 @pytest.fixture(scope="session")
