@@ -3,9 +3,8 @@ from __future__ import annotations
 
 import argparse
 import sys
-from pathlib import Path
 
-from fmu_build.build import DEFAULT_FMU_DIR, build_all, build_script
+from fmu_build.build import DEFAULT_FMU_DIR, build_all, build_script, check_script
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -21,8 +20,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         for script in args.script:  # every argument checked before anything is built
-            if not Path(script).is_file() or not script.endswith(".py"):
-                raise ValueError(f"--script {script}: expected an existing Python file (.py)")
+            check_script(script)
         paths = build_all(args.out, args.robots, args.dims, args.obstacles, args.width, force=args.force)
         paths += [build_script(script, args.out, force=args.force) for script in args.script]
     except (ValueError, OSError) as exc:

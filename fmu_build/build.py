@@ -139,11 +139,17 @@ def build_script(script: Path | str, out_dir: Path | str, force: bool = False) -
 
     Like the built-in FMUs, it carries its script and ``components`` under private names.
     """
-    script = Path(script).resolve()
-    if not script.is_file() or script.suffix != ".py":
-        raise ValueError(f"--script {script}: expected an existing Python file (.py)")
+    script = check_script(script).resolve()
     info = {"type": script.stem, "structure": {}, "source_hash": source_hash() + _file_hash(script)}
     return _build(script, Path(out_dir) / f"{script.stem}.fmu", info, force, COMPONENTS_DIR)
+
+
+def check_script(script: Path | str) -> Path:
+    """The script as a Path; raises ValueError unless it is an existing Python file."""
+    path = Path(script)
+    if not path.is_file() or path.suffix != ".py":
+        raise ValueError(f"--script {script}: expected an existing Python file (.py)")
+    return path
 
 
 def _file_hash(path: Path) -> str:

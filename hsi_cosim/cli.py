@@ -213,12 +213,17 @@ class _Parser(argparse.ArgumentParser):
         raise _UsageError(message)
 
 
+def _float(text: str) -> float:
+    """The number in text, NaN if there is none (refused by the callers as not finite)."""
+    try:
+        return float(text)
+    except ValueError:
+        return math.nan
+
+
 def _seconds(text: str) -> float:
     """A finite duration > 0 s."""
-    try:
-        value = float(text)
-    except ValueError:
-        value = math.nan
+    value = _float(text)
     if not (math.isfinite(value) and value > 0):
         raise argparse.ArgumentTypeError(f"expected a finite number of seconds > 0, got {text!r}")
     return value
@@ -226,10 +231,7 @@ def _seconds(text: str) -> float:
 
 def _time(text: str) -> float:
     """A finite time in s."""
-    try:
-        value = float(text)
-    except ValueError:
-        value = math.nan
+    value = _float(text)
     if not math.isfinite(value):
         raise argparse.ArgumentTypeError(f"expected a finite time in seconds, got {text!r}")
     return value

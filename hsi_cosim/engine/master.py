@@ -124,11 +124,6 @@ class OutputTransfer:
         y[self.targets] = self.instance.get_outputs()
 
 
-def phases(sim: CoSimulation) -> int:
-    """The period, in base steps, after which every instance's communication points repeat (lcm of multiples)."""
-    return math.lcm(*(s.multiple for s in sim.setups.values()))
-
-
 class Algorithm:
     """How variables are transferred around the doStep of the instances; see the module docstring.
 
@@ -140,8 +135,8 @@ class Algorithm:
 
     def __init__(self, sim: CoSimulation, order: list[str]) -> None:
         self.y = sim.y
-        self.period = phases(sim)
         self.multiple = {n: sim.setups[n].multiple for n in order}
+        self.period = math.lcm(*self.multiple.values())  # after it, every instance's points repeat
         self.outputs = [OutputTransfer(sim.instances[n], sim.output_slice[n]) for n in order]
 
     def at(self, k: int, n: str) -> bool:
@@ -299,11 +294,11 @@ class CoSimulation:
             for obs in observers:
                 obs.on_start(self)
                 started.append(obs)
-            period = phases(self)
-            stepping = [[(inst, self.setups[n].multiple * exp.step) for n, inst in self.instances.items()
-                         if k % self.setups[n].multiple == 0] for k in range(period)]
             h, t0, steps = exp.step, exp.start_time, exp.steps
             algorithm = ALGORITHMS[exp.algorithm](self, self.order)
+            period = algorithm.period
+            stepping = [[(inst, algorithm.multiple[n] * h) for n, inst in self.instances.items() if algorithm.at(k, n)]
+                        for k in range(period)]
             algorithm.exchange_after(0)  # the outputs at t0
             self._check_finite(t)
             for obs in observers:
