@@ -40,7 +40,7 @@ def plain_run(sc: scenario.Scenario) -> tuple[dict, float]:
 def timed_run(sc: scenario.Scenario) -> tuple[dict[str, float], float]:
     """(CPU seconds per instance, CPU seconds of the whole run) of one run with per-call timers."""
     spent: dict[str, float] = defaultdict(float)
-    originals = {name: getattr(FmuInstance, name) for name in ("set_inputs", "get_outputs", "do_step")}
+    originals = {name: getattr(FmuInstance, name) for name in ("send", "get_outputs", "do_step")}
 
     def wrap(name: str):  # noqa: ANN202
         original = originals[name]

@@ -13,7 +13,11 @@ import numpy as np
 
 
 class DelayBuffer:
-    """History of a vector signal for constant-delay lookups."""
+    """History of a vector signal for constant-delay lookups.
+
+    The samples are rows of one preallocated array (doubled when full, compacted by prune),
+    so a step copies a row instead of allocating one.
+    """
 
     def __init__(self, T: float, width: int) -> None:
         if not np.isfinite(T) or T < 0.0:
@@ -21,27 +25,31 @@ class DelayBuffer:
         self.T = float(T)
         self.width = width
         self.times: list[float] = []
-        self.values: list[np.ndarray] = []
+        self._rows = np.zeros((64, width))  # self._rows[:len(self.times)] are the samples
         self._read = 0  # index of the newest sample not after the last query
 
     def reset(self, t0: float, u0: np.ndarray) -> None:
         """Start the history at t0 with value u0 (also used for all tau < t0)."""
         self.times = [float(t0)]
-        self.values = [np.array(u0, dtype=float)]
+        self._rows[0] = u0
         self._read = 0
 
     def push(self, t: float, u: np.ndarray) -> None:
         """Append the sample u(t); a repeated time overwrites the newest sample."""
-        if self.times and t <= self.times[-1] + 1e-12 * max(1.0, abs(t)):
-            if t < self.times[-1] - 1e-12 * max(1.0, abs(t)):
-                raise ValueError(f"sample time {t} is before the newest sample {self.times[-1]}")
-            self.values[-1] = np.array(u, dtype=float)
+        times = self.times
+        n = len(times)
+        if n and t <= times[-1] + 1e-12 * max(1.0, abs(t)):
+            if t < times[-1] - 1e-12 * max(1.0, abs(t)):
+                raise ValueError(f"sample time {t} is before the newest sample {times[-1]}")
+            self._rows[n - 1] = u
             return
-        self.times.append(float(t))
-        self.values.append(np.array(u, dtype=float))
+        if n == len(self._rows):
+            self._rows = np.concatenate([self._rows, np.zeros_like(self._rows)])
+        self._rows[n] = u
+        times.append(float(t))
 
-    def value(self, tau: float) -> np.ndarray:
-        """u(tau) from the history (see the module docstring)."""
+    def value(self, tau: float, out: np.ndarray | None = None) -> np.ndarray:
+        """u(tau) from the history (see the module docstring), written into ``out`` if given."""
         times = self.times
         tol = 1e-9 * max(1.0, abs(tau))
         i = min(self._read, len(times) - 1)
@@ -50,15 +58,20 @@ class DelayBuffer:
         while i + 1 < len(times) and times[i + 1] <= tau + tol:
             i += 1
         self._read = i
+        if out is None:
+            out = np.empty(self.width)
         if abs(times[i] - tau) <= tol or tau < times[i] or i + 1 == len(times):
-            return self.values[i].copy()
-        w = (tau - times[i]) / (times[i + 1] - times[i])
-        return (1.0 - w) * self.values[i] + w * self.values[i + 1]
+            out[:] = self._rows[i]
+        else:
+            w = (tau - times[i]) / (times[i + 1] - times[i])
+            out[:] = (1.0 - w) * self._rows[i] + w * self._rows[i + 1]
+        return out
 
     def prune(self) -> None:
         """Forget the samples before the newest one not after the last query (queries only move forward)."""
         keep = self._read
-        if keep > 1024:  # amortize the list copy
+        if keep > 1024:  # amortize the copy
+            n = len(self.times)
+            self._rows[:n - keep] = self._rows[keep:n]
             del self.times[:keep]
-            del self.values[:keep]
             self._read = 0

@@ -61,8 +61,8 @@ def changed_components(tmp_path: Path, old: str, new: str) -> Path:
 
 def test_two_builds_of_one_type_each_run_their_own_code(fmu_dir, tmp_path):
     ours = build_fmu("DelayLine", fmu_dir)
-    offset = changed_components(tmp_path, "            return self.values[i].copy()",
-                                "            return self.values[i] + 1000.0")
+    offset = changed_components(tmp_path, "            out[:] = self._rows[i]\n",
+                                "            out[:] = self._rows[i] + 1000.0\n")
     theirs = build_fmu("DelayLine", tmp_path / "fmus", components_dir=offset)
     done = host("--without-project", ours, theirs, ours)
     assert done.returncode == 0, done.stderr[-2000:]

@@ -43,5 +43,5 @@ class DelayLine(Fmi2Slave):
 
     def advance(self, t: float, h: float) -> None:
         self.buffer.push(t, self.u)
-        self.y[:] = self.buffer.value(t + h - self.T)
+        self.buffer.value(t + h - self.T, out=self.y)
         self.buffer.prune()

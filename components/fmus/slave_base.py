@@ -27,6 +27,7 @@ import ctypes
 import datetime
 import functools
 import json
+import math
 import pickle
 import uuid
 from dataclasses import dataclass
@@ -135,12 +136,37 @@ def fmi_call(method):  # noqa: ANN001, ANN201 - decorator
         try:
             return method(self, *args)
         except Exception:
-            if _DOUBLE_RELEASE_ON_ERROR:
-                for obj in (type(self), self, self.log_queue):
-                    ctypes.pythonapi.Py_IncRef(ctypes.py_object(obj))
+            _balance_release(self)
             raise
 
     return wrapper
+
+
+def _balance_release(slave: Any) -> None:
+    """Before an exception leaves an FMI call: the extra references of _DOUBLE_RELEASE_ON_ERROR."""
+    if _DOUBLE_RELEASE_ON_ERROR:
+        for obj in (type(slave), slave, slave.log_queue):
+            ctypes.pythonapi.Py_IncRef(ctypes.py_object(obj))
+
+
+@dataclass(frozen=True)
+class _Plan:
+    """How a getReal/setReal valueReference list maps onto the FMU's attributes.
+
+    runs: (attribute, indices, count) per run of one variable; indices are a slice for
+    consecutive elements of a vector, an index array otherwise, None for a scalar.
+    flat: the list's vector elements as positions in the vector store (slice or index array;
+    None if there are none); scalars: (position in the list, attribute) of its scalar variables.
+    The flags say whether writing the list changes a parameter, or an input that some output
+    depends on directly while running or in Initialization Mode (only they make outputs stale).
+    """
+
+    runs: list[tuple[str, Any, int]]
+    flat: slice | np.ndarray | None
+    scalars: list[tuple[int, str]]
+    parameters: bool
+    feedthrough: bool
+    feedthrough_init: bool
 
 
 class HsiSlave(_PythonFmuSlave):
@@ -165,12 +191,22 @@ class HsiSlave(_PythonFmuSlave):
         self.structure = self._read_structure(kwargs.get("resources"))
         self._vars = self.interface(self.structure)
         self._refs: dict[str, list[tuple[str, int]]] = {"Real": [], "Integer": [], "String": []}
+        # Every Real vector lives in one contiguous store and its attribute is a view of it, so a
+        # getReal/setReal of vector elements is one numpy operation. Models write vectors in place.
+        vectors = [v for v in self._vars if v.type == "Real" and v.size is not None]
+        self._store = np.zeros(sum(v.size for v in vectors))
+        self._offset: dict[str, int] = {}
+        for var in vectors:
+            first = self._offset[var.name] = sum(v.size for v in vectors[:vectors.index(var)])
+            view = self._store[first:first + var.size]
+            view[:] = var.initial_value()
+            setattr(self, var.name, view)
         for var in self._vars:
-            setattr(self, var.name, var.initial_value())
+            if var.name not in self._offset:
+                setattr(self, var.name, var.initial_value())
             for k in range(len(var.elements)):
                 self._refs[var.type].append((var.name, -1 if var.size is None else k))
         self._vr_base = self._value_references()
-        self._inputs = {v.name for v in self._vars if v.causality == "input"}
         # inputs some output depends on directly (running / in Initialization Mode): only they make outputs stale
         outputs = [v for v in self._vars if v.causality == "output"]
         self._feedthrough = {d for v in outputs for d in v.depends}
@@ -181,8 +217,8 @@ class HsiSlave(_PythonFmuSlave):
         self._initializing = False
         self._configured = False
         self._stale = True
-        self._plans: dict[tuple[int, ...], list[tuple[str, Any, int]]] = {}
-        self._last_plan: dict[str, tuple[list[int], list[tuple[str, Any, int]]]] = {}
+        self._plans: dict[tuple[int, ...], _Plan] = {}
+        self._last_plan: dict[str, tuple[list[int], _Plan]] = {}
 
     # ---- structure ------------------------------------------------------------------
     @classmethod
@@ -343,7 +379,8 @@ class HsiSlave(_PythonFmuSlave):
 
     def do_step(self, current_time: float, step_size: float) -> bool:
         try:
-            self._ensure_configured()
+            if not self._configured:
+                self._ensure_configured()
             if self._stale:
                 self.compute_outputs()
                 self._stale = False
@@ -385,10 +422,9 @@ class HsiSlave(_PythonFmuSlave):
                 self.compute_outputs()
             self._stale = False
 
-    def _plan(self, vrs: list[int], kind: str, call: str = "") -> list[tuple[str, Any, int]]:
-        """Group a valueReference list into (attribute, indices, count) runs, cached.
+    def _plan(self, vrs: list[int], kind: str, call: str = "") -> _Plan:
+        """The cached plan of a valueReference list (see :class:`_Plan`).
 
-        Indices are a slice for a contiguous run of a vector's elements, an index array otherwise.
         A host that repeats its last list for a call (as every master does) reuses that plan at once.
         """
         last = self._last_plan.get(call)
@@ -397,84 +433,106 @@ class HsiSlave(_PythonFmuSlave):
         key = (kind, *vrs)
         plan = self._plans.get(key)
         if plan is None:
-            refs = self._refs[kind]
-            plan = []
-            for vr in vrs:
-                if not 0 <= vr < len(refs):
-                    raise KeyError(f"{self.instance_name}: no {kind} variable with valueReference {vr}")
-                name, k = refs[vr]
-                if plan and plan[-1][0] == name and k >= 0:
-                    plan[-1][1].append(k)
-                else:
-                    plan.append((name, [k] if k >= 0 else None, 0))
-            plan = [(name, _indices(ks), 1 if ks is None else len(ks)) for name, ks, _ in plan]
-            self._plans[key] = plan
+            plan = self._plans[key] = self._make_plan(vrs, kind)
         self._last_plan[call] = (list(vrs), plan)
         return plan
 
-    @fmi_call
+    def _make_plan(self, vrs: list[int], kind: str) -> _Plan:
+        refs = self._refs[kind]
+        runs: list[tuple[str, list[int] | None]] = []
+        for vr in vrs:
+            if not 0 <= vr < len(refs):
+                raise KeyError(f"{self.instance_name}: no {kind} variable with valueReference {vr}")
+            name, k = refs[vr]
+            if runs and runs[-1][0] == name and k >= 0:
+                runs[-1][1].append(k)
+            else:
+                runs.append((name, [k] if k >= 0 else None))
+        names = {name for name, _ in runs}
+        flat, scalars = None, []
+        if kind == "Real":
+            flat = _indices([self._offset[name] + k for name, ks in runs if ks is not None for k in ks] or None)
+            scalars = [(pos, refs[vr][0]) for pos, vr in enumerate(vrs) if refs[vr][1] < 0]
+        return _Plan([(name, _indices(ks), 1 if ks is None else len(ks)) for name, ks in runs], flat, scalars,
+                     bool(names & self._parameters), bool(names & self._feedthrough),
+                     bool(names & self._feedthrough_init))
+
     def get_real(self, vrs: list[int]) -> list[float]:
-        if self._has_outputs:
-            self._refresh()
-        out: list[float] = []
-        for name, ks, _ in self._plan(vrs, "Real", "get_real"):
-            value = getattr(self, name)
-            if ks is None:
-                out.append(float(value))
-            else:
-                out.extend(value[ks].tolist())
-        return out
+        try:
+            if self._stale and self._has_outputs:
+                self._refresh()
+            plan = self._plan(vrs, "Real", "get_real")
+            out: list[float] = [] if plan.flat is None else self._store[plan.flat].tolist()
+            for pos, name in plan.scalars:
+                out.insert(pos, float(getattr(self, name)))
+            return out
+        except Exception:
+            _balance_release(self)
+            raise
 
-    @fmi_call
     def set_real(self, vrs: list[int], values: list[float]) -> None:
-        pos = 0
-        for name, ks, count in self._plan(vrs, "Real", "set_real"):
-            if ks is None:
-                setattr(self, name, float(values[pos]))
+        try:
+            plan = self._plan(vrs, "Real", "set_real")
+            if not plan.scalars:
+                if plan.flat is not None:
+                    self._store[plan.flat] = values
             else:
-                getattr(self, name)[ks] = values[pos:pos + count]
-            self._touch(name)
-            pos += count
+                pos = 0
+                for name, ks, count in plan.runs:
+                    if ks is None:
+                        setattr(self, name, float(values[pos]))
+                    else:
+                        getattr(self, name)[ks] = values[pos:pos + count]
+                    pos += count
+            self._touch(plan)
+        except Exception:
+            _balance_release(self)
+            raise
 
-    def _touch(self, name: str) -> None:
-        if name in self._parameters:
+    def _touch(self, plan: _Plan) -> None:
+        if plan.parameters:
             self._configured = False
             self._stale = True
-        elif name in (self._feedthrough_init if self._initializing else self._feedthrough):
+        elif plan.feedthrough_init if self._initializing else plan.feedthrough:
             self._stale = True
 
     @fmi_call
     def get_integer(self, vrs: list[int]) -> list[int]:
-        return [int(getattr(self, name)) for name, _, _ in self._plan(vrs, "Integer")]
+        return [int(getattr(self, name)) for name, _, _ in self._plan(vrs, "Integer").runs]
 
     @fmi_call
     def set_integer(self, vrs: list[int], values: list[int]) -> None:
-        names = [name for name, _, _ in self._plan(vrs, "Integer")]
+        names = [name for name, _, _ in self._plan(vrs, "Integer").runs]
         raise KeyError(f"{self.instance_name}: {', '.join(names)}: structural constants, fixed when the FMU is built")
 
     @fmi_call
     def get_string(self, vrs: list[int]) -> list[str]:
-        return [str(getattr(self, name)) for name, _, _ in self._plan(vrs, "String")]
+        return [str(getattr(self, name)) for name, _, _ in self._plan(vrs, "String").runs]
 
     @fmi_call
     def set_string(self, vrs: list[int], values: list[str]) -> None:
-        for (name, _, _), value in zip(self._plan(vrs, "String"), values):
+        plan = self._plan(vrs, "String")
+        for (name, _, _), value in zip(plan.runs, values):
             setattr(self, name, str(value))
-            self._touch(name)
+        self._touch(plan)
 
     # ---- FMU state -------------------------------------------------------------------
     _NOT_STATE: ClassVar[frozenset[str]] = frozenset(
         {"vars", "log_queue", "resources", "visible", "guid", "instance_name", "structure",
-         "_vars", "_refs", "_vr_base", "_inputs", "_parameters", "_has_outputs", "_plans", "_last_plan",
-         "_feedthrough", "_feedthrough_init", "logger"})
+         "_vars", "_refs", "_vr_base", "_parameters", "_has_outputs", "_plans", "_last_plan",
+         "_feedthrough", "_feedthrough_init", "logger", "_offset"})
 
     @fmi_call
     def _get_fmu_state(self) -> dict[str, Any]:
-        return copy.deepcopy({k: v for k, v in self.__dict__.items() if k not in self._NOT_STATE})
+        # the vector attributes are views of _store, which the state holds once
+        return copy.deepcopy({k: v for k, v in self.__dict__.items()
+                              if k not in self._NOT_STATE and k not in self._offset})
 
     @fmi_call
     def _set_fmu_state(self, state: dict[str, Any]) -> None:
-        self.__dict__.update(copy.deepcopy(state))
+        state = copy.deepcopy(state)
+        self._store[:] = state.pop("_store")  # in place: the views stay attached
+        self.__dict__.update(state)
 
     @staticmethod
     def _fmu_state_to_bytes(state: dict[str, Any]) -> bytes:
@@ -508,8 +566,16 @@ def _indices(ks: list[int] | None) -> slice | np.ndarray | None:
 
 
 def all_finite(*arrays: np.ndarray) -> bool:
-    """Whether every value is finite (the array methods, about 1 us here; np.all() costs twice that)."""
-    return all(np.isfinite(a).all() for a in arrays)
+    """Whether every value is finite.
+
+    A finite sum means finite elements (a NaN or an infinity makes the sum non-finite). Summed as
+    Python floats it costs 0.3 us for 16 values against 1.0 us for np.isfinite(a).all() and, unlike
+    numpy's sum, warns of no overflow; only when the sum is not finite is each element checked.
+    """
+    for a in arrays:
+        if not (math.isfinite(sum(a.ravel().tolist())) or np.isfinite(a).all()):
+            return False
+    return True
 
 
 def require(condition: bool, name: str, why: str) -> None:

@@ -260,8 +260,12 @@ class FmuInstance:
     def set_inputs(self, values: np.ndarray, which: ValueBuffers | None = None) -> None:
         """One batched fmi2SetReal of the bound inputs (or of the subset ``which``)."""
         buf = self._in if which is None else which
+        buf.view[:] = values
+        self.send(buf)
+
+    def send(self, buf: ValueBuffers) -> None:
+        """One batched fmi2SetReal of the values already in ``buf`` (see buffers)."""
         if buf.size:
-            buf.view[:] = values
             status = self._set_real(self._component, buf.value_references, buf.size, buf.values)
             if status > 1:
                 raise self.failure("fmi2SetReal", FMICallException("fmi2SetReal", status)) from None

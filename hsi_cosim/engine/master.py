@@ -110,7 +110,8 @@ class InputTransfer:
     buffers: ValueBuffers
 
     def apply(self, y: np.ndarray) -> None:
-        self.instance.set_inputs(y[self.sources], self.buffers)
+        y.take(self.sources, out=self.buffers.view, mode="clip")  # the method: np.take costs 4x; clip: unbuffered
+        self.instance.send(self.buffers)
 
 
 @dataclass(frozen=True)

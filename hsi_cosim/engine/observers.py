@@ -23,7 +23,8 @@ class SampledSeries:
         self.every = max(1, every)
         self.times: list[float] = []
         self.rows: list[np.ndarray] = []
-        self._pending: tuple[float, np.ndarray] | None = None
+        self._pending: float | None = None  # the time of the last row offered off the grid, held in _held
+        self._held = np.zeros(0)
 
     @classmethod
     def for_interval(cls, interval: float, step: float) -> SampledSeries:
@@ -36,13 +37,16 @@ class SampledSeries:
             self.rows.append(np.array(row, dtype=float))
             self._pending = None
         else:
-            self._pending = (t, np.array(row, dtype=float))
+            if self._held.shape != np.shape(row):  # copied into one buffer: most points are off the grid
+                self._held = np.zeros(np.shape(row))
+            self._held[...] = row
+            self._pending = t
 
     def close(self) -> None:
         """Keep the last point offered if it was off the grid."""
         if self._pending is not None:
-            self.times.append(self._pending[0])
-            self.rows.append(self._pending[1])
+            self.times.append(self._pending)
+            self.rows.append(self._held.copy())
             self._pending = None
 
     def data(self, width: int) -> tuple[np.ndarray, np.ndarray]:
@@ -61,12 +65,14 @@ class Recorder:
 
     def on_start(self, sim: CoSimulation) -> None:
         self._idx = np.array([sim.index[s] for s in self.signals], dtype=np.intp)
+        self._row = np.zeros(len(self._idx))
         exp = sim.experiment
         self._t0, self._h = exp.start_time, exp.step
         self.series = SampledSeries.for_interval(self.interval, exp.step)
 
     def on_step(self, t: float, y: np.ndarray) -> None:
-        self.series.offer(int(round((t - self._t0) / self._h)), t, y[self._idx])
+        y.take(self._idx, out=self._row, mode="clip")  # into a buffer (see InputTransfer)
+        self.series.offer(int(round((t - self._t0) / self._h)), t, self._row)
 
     def on_finish(self, sim: CoSimulation, error: SimulationError | None) -> None:
         self.series.close()

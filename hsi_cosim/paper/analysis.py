@@ -22,9 +22,10 @@ class Extremes:
 
     def on_start(self, sim: CoSimulation) -> None:
         self._idx = np.array([sim.index[s] for s in self.signals], dtype=np.intp)
+        self._row = np.zeros(len(self._idx))
 
     def on_step(self, t: float, y: np.ndarray) -> None:
-        np.minimum(self.minimum, y[self._idx], out=self.minimum)
+        np.minimum(self.minimum, y.take(self._idx, out=self._row, mode="clip"), out=self.minimum)
 
     def on_finish(self, sim: CoSimulation, error: SimulationError | None) -> None:
         pass
