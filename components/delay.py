@@ -9,6 +9,8 @@ after it (no extrapolation: a delay shorter than one step acts as one step).
 """
 from __future__ import annotations
 
+import bisect
+
 import numpy as np
 
 
@@ -67,9 +69,10 @@ class DelayBuffer:
             out[:] = (1.0 - w) * self._rows[i] + w * self._rows[i + 1]
         return out
 
-    def prune(self) -> None:
-        """Forget the samples before the newest one not after the last query (queries only move forward)."""
-        keep = self._read
+    def prune(self, before: float | None = None) -> None:
+        """Forget the samples before the newest one not after the last query (queries only move forward),
+        or, given ``before``, not after that time (for queries that may go back to it)."""
+        keep = self._read if before is None else max(0, bisect.bisect_right(self.times, before) - 1)
         if keep > 1024:  # amortize the copy
             n = len(self.times)
             self._rows[:n - keep] = self._rows[keep:n]

@@ -6,6 +6,8 @@ motion). A schedule is written "t0: x, y, z; t1: x, y, z; ...".
 """
 from __future__ import annotations
 
+import bisect
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -38,25 +40,53 @@ def format_schedule(segments: list[tuple[float, list[float]]]) -> str:
 
 @dataclass
 class HumanOperator:
-    """Spring-damper human with stiffness K and damping B."""
+    """Spring-damper human with stiffness K and damping B, optionally non-passive.
+
+    F_l = K (X_d(t) - X_l) - B dX_l + B_neg dX_l + F_ext sin(2 pi f_ext t)   (F_ext constant if f_ext = 0)
+
+    B_neg >= 0 is negative damping (it feeds the arm's own motion back as a pushing force)
+    and F_ext a force independent of the arm's motion: both inject energy, so the
+    operator is not passive in the sense of (18) and Corollary 3.2 no longer applies.
+    With B_neg = 0 and F_ext = 0 (the paper's operator) the terms are not evaluated.
+    """
 
     K: float
     B: float
     segments: list[tuple[float, np.ndarray]]
+    B_neg: float = 0.0
+    F_ext: tuple[float, ...] = (0.0, 0.0, 0.0)
+    f_ext: float = 0.0
+
+    def __post_init__(self) -> None:
+        self._starts = [start for start, _ in self.segments]
+        self._targets = [target.tolist() for _, target in self.segments]
+        self._F_ext = [float(x) for x in self.F_ext]
+        self.passive = self.B_neg == 0.0 and not any(self._F_ext)
+
+    def _segment(self, t: float) -> int:
+        """Index of the latest segment started at or before t, -1 during free motion."""
+        return bisect.bisect_right(self._starts, t + 1e-12 * max(1.0, abs(t))) - 1
 
     def target(self, t: float) -> np.ndarray | None:
         """X_d(t), or None during free motion."""
-        current = None
-        for start, target in self.segments:
-            if t + 1e-12 * max(1.0, abs(t)) >= start:
-                current = target
-            else:
-                break
-        return current
+        i = self._segment(t)
+        return None if i < 0 else self.segments[i][1]
 
     def force(self, t: float, X_l: np.ndarray, dX_l: np.ndarray) -> np.ndarray:
         """F_l(t)."""
-        X_d = self.target(t)
-        if X_d is None:
-            return np.zeros_like(X_l)
-        return self.K * (X_d - X_l) - self.B * dX_l
+        out = np.empty(len(X_l))
+        self.force_into(out, t, X_l, dX_l)
+        return out
+
+    def force_into(self, out: np.ndarray, t: float, X_l: np.ndarray, dX_l: np.ndarray) -> None:
+        """F_l(t) written into ``out``, in scalar arithmetic (3 elements: cheaper than numpy's, same rounding)."""
+        K, B, i = self.K, self.B, self._segment(t)
+        x, v = X_l.tolist(), dX_l.tolist()
+        if i < 0:
+            F = [0.0] * len(x)
+        else:
+            F = [K * (xd - xj) - B * vj for xd, xj, vj in zip(self._targets[i], x, v)]
+        if not self.passive:
+            wave = math.sin(2.0 * math.pi * self.f_ext * t) if self.f_ext else 1.0
+            F = [Fj + self.B_neg * vj + Ej * wave for Fj, vj, Ej in zip(F, v, self._F_ext)]
+        out[:] = F

@@ -10,7 +10,6 @@ M_r dxi + C_r xi = Y_r(xi, dxi) theta_r with Y_r = [diag(dxi), diag(xi)].
 from __future__ import annotations
 
 import numpy as np
-from scipy.linalg import expm
 
 
 def default_grid(n: int, r: int) -> np.ndarray:
@@ -50,17 +49,16 @@ def acceleration(dq: np.ndarray, u: np.ndarray, m_coord: np.ndarray, c_coord: np
 
 
 def zoh_matrices(m: float, c: float, h: float) -> tuple[np.ndarray, np.ndarray]:
-    """Exact discretization of m ddq + c dq = u for u held over h.
+    """Exact discretization of m ddq + c dq = u for u held over h (python-control's 'zoh' sampling).
 
-    Returns (Phi, Gam) with [q, dq](t + h) = Phi [q, dq](t) + Gam u, from the
-    matrix exponential of the augmented system [[A, B], [0, 0]] h.
+    Returns (Phi, Gam) with [q, dq](t + h) = Phi [q, dq](t) + Gam u: the state-space
+    model (A, B) = ([[0, 1], [0, -c/m]], [[0], [1/m]]) sampled with a zero-order hold.
     """
-    aug = np.zeros((3, 3))
-    aug[0, 1] = 1.0
-    aug[1, 1] = -c / m
-    aug[1, 2] = 1.0 / m
-    E = expm(aug * h)
-    return E[:2, :2], E[:2, 2]
+    import control  # here, not at module import: it costs 0.85 s, and only the plant's configure needs it
+
+    sampled = control.ss([[0.0, 1.0], [0.0, -c / m]], [[0.0], [1.0 / m]], np.eye(2), np.zeros((2, 1))).sample(
+        h, method="zoh")
+    return np.array(sampled.A), np.array(sampled.B[:, 0])
 
 
 class ZohSwarm:
@@ -73,7 +71,8 @@ class ZohSwarm:
         self._h: float | None = None
 
     def _discretize(self, h: float) -> None:
-        mats = [zoh_matrices(mi, ci, h) for mi, ci in zip(self.m, self.c)]
+        distinct = {(mi, ci): zoh_matrices(mi, ci, h) for mi, ci in set(zip(self.m.tolist(), self.c.tolist()))}
+        mats = [distinct[mi, ci] for mi, ci in zip(self.m.tolist(), self.c.tolist())]
         rep = self.r
         # Per-coordinate coefficients of the 2x2 maps, robot-major like q_r.
         self.p11 = np.repeat([P[0, 0] for P, _ in mats], rep)

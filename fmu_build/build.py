@@ -91,11 +91,11 @@ def fmu_filename(fmu_type: str, structure: dict[str, int] | None = None) -> str:
 
 
 def source_hash(components_dir: Path = COMPONENTS_DIR) -> str:
-    """Hash of every source file that goes into an FMU, and of the pythonfmu version."""
+    """Hash of every file that goes into an FMU (sources and data such as traces), and of the pythonfmu version."""
     import pythonfmu
 
     digest = hashlib.sha256(pythonfmu.__version__.encode())
-    for path in sorted(components_dir.rglob("*.py")):
+    for path in sorted(p for p in components_dir.rglob("*") if p.is_file() and "__pycache__" not in p.parts):
         digest.update(str(path.relative_to(components_dir)).encode())
         digest.update(path.read_bytes())
     return digest.hexdigest()

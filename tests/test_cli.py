@@ -27,7 +27,7 @@ CASES = [
     ("unknown instance", lambda r: r["connections"].append(["ghost.y", "human.X_l"]),
      "connections.17: unknown instance 'ghost'"),
     ("unknown variable", lambda r: r["connections"].__setitem__(0, ["human.F", "master_arm.F_l"]),
-     "connections.0: instance 'human' has no variable 'F'; did you mean F_l?"),
+     "connections.0: instance 'human' has no variable 'F'; did you mean F_l, F_ext?"),
     ("width mismatch", lambda r: r["connections"].__setitem__(6, ["master_arm.X_l", "delay_l2r.u[1:2]"]),
      "connections.6: master_arm.X_l has width 3 but delay_l2r.u[1:2] has width 2"),
     ("negative delay", set_param("delay_l2r", "T", -0.3),

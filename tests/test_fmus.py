@@ -144,14 +144,22 @@ INPUTS = {
     "MasterArm": {"u_l": [0.5, -1, 2], "F_l": [1, 0.5, -0.5]},
     "MasterController": {"q_l": [-0.2, 0.1, 0.2], "dq_l": [0.1, 0, -0.1], "X_r_delayed": [52, 19, 52.5]},
     "DelayLine": {"u": [1, 2, 3, 4, 5, 6]},
+    "NetworkChannel": {"u": [1, 2, 3, 4, 5, 6]},
     "SwarmController": {"q_r": Q_R, "dq_r": 0.1, "X_l_delayed": [5, 2, 4]},
     "SwarmPlant": {"u_r": 0.3},
 }
 
 
+STATE_PARAMETERS = {  # a delay that buffers; for the channel, the random generator too
+    "DelayLine": {"T": 0.02},
+    "NetworkChannel": {"T": 0.02, "jitter": "uniform", "jitter_scale": 0.03, "order": "reorder",
+                       "loss": "bernoulli", "p_loss": 0.3, "seed": 5},
+}
+
+
 @pytest.mark.parametrize("fmu_type", FMU_TYPES)
 def test_state_get_set_restores_everything(slave, fmu_type):
-    s = slave(fmu_type).init(**({"T": 0.02} if fmu_type == "DelayLine" else {}))
+    s = slave(fmu_type).init(**STATE_PARAMETERS.get(fmu_type, {}))
     outputs = [v.name for v in s.md.modelVariables if v.causality == "output"]
     vrs = [s.vr[n] for n in outputs]
 

@@ -94,6 +94,28 @@ def test_libcosim_runs_the_multirate_osp_export_and_agrees(fmu_dir, tmp_path):
     assert np.max(np.abs(theirs - ours[1:])) < 1e-9  # as single-rate: libcosim's row k is our point k + 1
 
 
+@pytest.mark.parametrize("fmt", ["ssp", "osp"])
+def test_libcosim_runs_the_lossy_network_export_and_agrees(fmu_dir, tmp_path, fmt):
+    """NetworkChannel FMUs (jitter, Gilbert-Elliott loss, seeded) in libcosim: the same packets, the same run."""
+    from libcosimpy.CosimExecution import CosimExecution
+
+    overrides = {"experiment.algorithm": "jacobi", "experiment.stop_time": 3.0}
+    sc = scenario.load(SCENARIOS / "lossy_channel.json", overrides, fmu_dir)
+    sc.output_interval = sc.experiment.step
+    r = simulate(sc)
+    ours = r.values[:, [r.columns.index(f"{i}.{v}") for i, v in SIGNALS]]
+    assert r.summary["channels"]["delay_l2r"]["packets_lost"] > 0
+    if fmt == "ssp":
+        folder = tmp_path / "unpacked"
+        zipfile.ZipFile(ssp_write.export(sc, tmp_path / "lossy.ssp")).extractall(folder)
+        execution = CosimExecution.from_ssp_file(str(folder), int(round(sc.experiment.step * 1e9)))
+    else:
+        folder = ssp_write.export(sc, tmp_path / "lossy_osp", "osp")
+        execution = CosimExecution.from_osp_config_file(str(folder / "OspSystemStructure.xml"))
+    theirs = run_libcosim(execution, 600)
+    assert np.max(np.abs(theirs - ours[1:])) < 1e-9
+
+
 def test_osp_refuses_what_it_cannot_express(fmu_dir, tmp_path):
     sc = scenario.load(SCENARIOS / "paper.json", None, fmu_dir)
     with pytest.raises(InputError, match="experiment.algorithm: OSP's fixedStep algorithm is Jacobi"):

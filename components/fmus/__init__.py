@@ -9,6 +9,7 @@ FMU_MODULES = {
     "MasterArm": "hsi_master_arm",
     "MasterController": "hsi_master_controller",
     "DelayLine": "hsi_delay_line",
+    "NetworkChannel": "hsi_network_channel",
     "SwarmController": "hsi_swarm_controller",
     "SwarmPlant": "hsi_swarm_plant",
 }

@@ -12,6 +12,10 @@ PAPER_SCHEDULE = "20: 8, 2, 4; 50: 8, 2, 15; 80: 14, 2, 15; 100: 14, 2, 4"
 class HumanOperator(Fmi2Slave):
     """Spring-damper human: F_l = K (X_d(t) - X_l) - B dX_l; F_l = 0 before the first segment.
 
+    Non-passive when asked (the paper's future work, Sec. VI): + B_neg dX_l (negative
+    damping) + F_ext sin(2 pi f_ext t) (a force independent of the motion; constant
+    for f_ext = 0), at all times. Both default to 0, the paper's passive operator.
+
     Feedthrough: F_l depends directly on X_l and dX_l. Initial output: the force
     at the start time for the inputs given in Initialization Mode.
     """
@@ -26,6 +30,11 @@ class HumanOperator(Fmi2Slave):
             Var("F_l", "output", "Force of the human on the end-effector F_l", "N", 3, depends=("X_l", "dX_l")),
             Var("K", "parameter", "Stiffness of the human's arm", "N/m", start=1.0, min=0.0),
             Var("B", "parameter", "Damping of the human's arm", "N.s/m", start=1.0, min=0.0),
+            Var("B_neg", "parameter", "Negative damping: energy injected as B_neg dX_l", "N.s/m", start=0.0,
+                min=0.0),
+            Var("F_ext", "parameter", "Amplitude of a force independent of the motion, F_ext sin(2 pi f_ext t)",
+                "N", 3, start=0.0),
+            Var("f_ext", "parameter", "Frequency of F_ext (0: a constant force)", "1/s", start=0.0, min=0.0),
             Var("schedule", "parameter", "Target schedule 'start_time: x, y, z; ...' (times in s, "
                 "targets in m, increasing times; free motion before the first)", type="String",
                 start=PAPER_SCHEDULE),
@@ -36,10 +45,10 @@ class HumanOperator(Fmi2Slave):
             segments = parse_schedule(self.schedule)
         except ValueError as exc:
             raise ParameterError("schedule", str(exc)) from None
-        self.model = HumanModel(self.K, self.B, segments)
+        self.model = HumanModel(self.K, self.B, segments, self.B_neg, tuple(self.F_ext.tolist()), self.f_ext)
 
     def compute_outputs(self) -> None:
-        self.F_l[:] = self.model.force(self.time, self.X_l, self.dX_l)
+        self.model.force_into(self.F_l, self.time, self.X_l, self.dX_l)
 
     def advance(self, t: float, h: float) -> None:
         pass  # memoryless

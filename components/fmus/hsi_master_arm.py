@@ -86,10 +86,9 @@ class MasterArm(Fmi2Slave):
         self.dX_l[:] = omni.J_l(q, self.l1, self.l2) @ dq
 
     def advance(self, t: float, h: float) -> None:
-        th, l1, l2 = self.Theta_l, self.l1, self.l2
-        u, F = self.u_l.copy(), self.F_l.copy()
+        th, l1, l2, u, F = self.Theta_l, self.l1, self.l2, self.u_l, self.F_l  # inputs: held over the step
         if KERNELS is not None:
-            x = self.x.copy()
+            x = self.x.copy()  # the state stays as it was if the step fails
             KERNELS.arm_rk4(x, u, F, th, l1, l2, h, max(1, math.ceil(h / self.h_max - 1e-9)))
         else:
             def rhs(_t: float, x: np.ndarray) -> np.ndarray:

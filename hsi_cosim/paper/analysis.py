@@ -31,6 +31,52 @@ class Extremes:
         pass
 
 
+class ChannelStatistics:
+    """Statistics of the NetworkChannel instances over every communication step (summary.json "channels").
+
+    The delay is the age of the value the receiver holds (its effective delay); the
+    counts are the channel's own outputs at the last point reached.
+    """
+
+    OUTPUTS = ("age", "T_nominal", "sent", "lost", "burst_max", "out_of_order")
+
+    def __init__(self, channels: list[str]) -> None:
+        self.channels = list(channels)
+        self.signals = [Signal(c, v) for c in self.channels for v in self.OUTPUTS]
+        k = len(self.channels)
+        self._sum, self._max, self._last = np.zeros(2 * k), np.full(k, -np.inf), np.zeros(len(self.signals))
+        self._steps = 0
+
+    def on_start(self, sim: CoSimulation) -> None:
+        idx = [sim.index[s] for s in self.signals]
+        width = len(self.OUTPUTS)
+        self._delays = np.array([i for j, i in enumerate(idx) if j % width < 2], dtype=np.intp)  # age, T_nominal
+        self._ages = np.array(idx[::width], dtype=np.intp)
+        self._idx = np.array(idx, dtype=np.intp)
+
+    def on_step(self, t: float, y: np.ndarray) -> None:
+        self._sum += y[self._delays]
+        np.maximum(self._max, y[self._ages], out=self._max)
+        self._steps += 1
+        self._y = y
+
+    def on_finish(self, sim: CoSimulation, error: SimulationError | None) -> None:
+        if self._steps:
+            self._last = self._y[self._idx].copy()
+
+    def summary(self) -> dict[str, dict[str, float]]:
+        out: dict[str, dict[str, float]] = {}
+        width = len(self.OUTPUTS)
+        for k, name in enumerate(self.channels):
+            last = dict(zip(self.OUTPUTS, self._last[k * width:(k + 1) * width].tolist()))
+            n = max(self._steps, 1)
+            out[name] = {"mean_delay_s": self._sum[2 * k] / n, "max_delay_s": float(self._max[k]),
+                         "mean_nominal_delay_s": self._sum[2 * k + 1] / n, "packets_sent": last["sent"],
+                         "packets_lost": last["lost"], "loss_fraction": last["lost"] / max(last["sent"], 1.0),
+                         "longest_burst": last["burst_max"], "out_of_order": last["out_of_order"]}
+        return out
+
+
 def vector(vectors: dict[str, dict[str, list[str]]], instance: str, base: str) -> list[Signal]:
     """The signals of the vector ``base`` of ``instance``, given each instance's vectors."""
     return [Signal(instance, e) for e in vectors[instance][base]]

@@ -107,7 +107,8 @@ class PaperSystem:
             theta_l_0 = vec("master_controller", "Theta_hat_l_0")
         if modelled("human"):
             human = HumanOperator(float(par("human", "K")), float(par("human", "B")),
-                                  parse_schedule(par("human", "schedule")))
+                                  parse_schedule(par("human", "schedule")), float(par("human", "B_neg")),
+                                  tuple(vec("human", "F_ext").tolist()), float(par("human", "f_ext")))
         delays = [float(par(role, "T")) if role in roles else 0.0 for role in ("delay_l2r", "delay_r2l")]
         return cls(sc.source, roles, n, r, law, plant, arm, master, theta_l_0,
                    vec("swarm_controller", "Theta_hat_r_0"), human, delays[0], delays[1])

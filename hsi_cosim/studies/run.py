@@ -88,8 +88,12 @@ def simulate(sc: Scenario, progress: bool = False, extra_observers: list[Observe
         storage_obs = StorageObserver(system or PaperSystem.required(sc, what), sc.output_interval)
         observe += storage_obs.signals(vecs)
         extra_observers = [*extra_observers, storage_obs]
+    channels = analysis.ChannelStatistics([n for n, t in sc.fmu_types.items() if t == "NetworkChannel"])
+    observe += channels.signals
     sim = CoSimulation(sc.instances, sc.connections, sc.experiment, observe=observe)
     observers: list[Observer] = [recorder, *([extremes] if extremes else []), *extra_observers]
+    if channels.channels:
+        observers.append(channels)
     if progress:
         observers.append(Progress())
     info = sim.run(observers, interruption)
@@ -101,6 +105,8 @@ def simulate(sc: Scenario, progress: bool = False, extra_observers: list[Observe
     summary = _header(sc, info, sc.experiment.algorithm)
     _metrics(summary, system, times, signals, values, extremes.minimum if extremes else None,
              sc.experiment.stop_time)
+    if channels.channels:
+        summary["channels"] = channels.summary()
     if storage_obs is not None and len(times):
         V, W = values[:, -2], values[:, -1]
         rise = storage_obs.max_rise
