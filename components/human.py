@@ -47,7 +47,9 @@ class HumanOperator:
     B_neg >= 0 is negative damping (it feeds the arm's own motion back as a pushing force)
     and F_ext a force independent of the arm's motion: both inject energy, so the
     operator is not passive in the sense of (18) and Corollary 3.2 no longer applies.
-    With B_neg = 0 and F_ext = 0 (the paper's operator) the terms are not evaluated.
+    Like the spring-damper they act while the human holds the arm (from the first
+    segment on; F_l = 0 in free motion). With B_neg = 0 and F_ext = 0 (the paper's
+    operator) the terms are not evaluated.
     """
 
     K: float
@@ -83,9 +85,9 @@ class HumanOperator:
         K, B, i = self.K, self.B, self._segment(t)
         x, v = X_l.tolist(), dX_l.tolist()
         if i < 0:
-            F = [0.0] * len(x)
-        else:
-            F = [K * (xd - xj) - B * vj for xd, xj, vj in zip(self._targets[i], x, v)]
+            out[:] = 0.0
+            return
+        F = [K * (xd - xj) - B * vj for xd, xj, vj in zip(self._targets[i], x, v)]
         if not self.passive:
             wave = math.sin(2.0 * math.pi * self.f_ext * t) if self.f_ext else 1.0
             F = [Fj + self.B_neg * vj + Ej * wave for Fj, vj, Ej in zip(F, v, self._F_ext)]

@@ -111,6 +111,23 @@ def _reference(args: argparse.Namespace) -> int:
     return _finish(sc, reference(sc, args.step, args.interruption), out, args, "reference")
 
 
+def _linearize(args: argparse.Namespace) -> int:
+    from hsi_cosim import scenario
+    from hsi_cosim.studies import linearized
+
+    sc = _checked(scenario.load(args.scenario, {"experiment.stop_time": args.stop_time}, args.fmu_dir))
+    out = _output_folder("--out", Path(args.out) if args.out else Path("results") / f"{sc.name}_linear")
+    rows, summary = linearized.study(sc, args.delays, args.pade, args.step)
+    files = linearized.write(rows, summary, out)
+    print(f"{len(rows)} cases at t = {', '.join(f'{t:g}' for t in summary['segment_ends_s'])} s: largest Re of "
+          f"the modes the delays move {summary['max_real_delayed']:.3g} 1/s ({summary['unstable_cases']} cases "
+          f"unstable); spectral abscissa per segment end "
+          f"{', '.join(f'{v:.3g}' for v in summary['max_real'].values())} 1/s, the same for every delay to "
+          f"{summary['max_real_spread']:.1g}")
+    print("wrote " + ", ".join(map(str, files)))
+    return 0
+
+
 def _convergence(args: argparse.Namespace) -> int:
     from hsi_cosim import scenario
     from hsi_cosim.studies import convergence
@@ -248,6 +265,17 @@ def _steps(text: str) -> list[float]:
         raise argparse.ArgumentTypeError(f"expected comma-separated numbers of seconds > 0, got {text!r}") from None
 
 
+def _delays(text: str) -> list[float]:
+    """Comma-separated delays >= 0 s."""
+    try:
+        values = [_float(part) for part in text.split(",")]
+    except argparse.ArgumentTypeError:
+        values = []
+    if not values or not all(math.isfinite(v) and v >= 0 for v in values):
+        raise argparse.ArgumentTypeError(f"expected comma-separated delays >= 0 s, got {text!r}")
+    return values
+
+
 def _count(text: str) -> int:
     if not text.isdigit() or int(text) < 1:
         raise argparse.ArgumentTypeError(f"expected a whole number >= 1, got {text!r}")
@@ -279,6 +307,15 @@ def parser() -> argparse.ArgumentParser:
     c.add_argument("--stop-time", type=_time, help="stop time [s]")
     c.add_argument("--out", help="output folder (default: results/convergence)")
     c.set_defaults(func=_convergence)
+    lin = sub.add_parser("linearize", help="the loop linearized at each segment end: eigenvalues over delays")
+    lin.add_argument("scenario")
+    lin.add_argument("--delays", type=_delays, default=[0.0, 0.25, 0.5, 1.0, 2.0, 3.0, 4.0],
+                     help="T_l and T_r values [s], comma-separated (default: 0 to 4 s)")
+    lin.add_argument("--pade", type=_count, default=6, help="order of the Padé approximants (default: %(default)s)")
+    lin.add_argument("--step", type=_seconds, default=0.01, help="RK4 step of the reference [s] (default: %(default)s)")
+    lin.add_argument("--stop-time", type=_time, help="stop time [s]")
+    lin.add_argument("--out", help="output folder (default: results/<scenario name>_linear)")
+    lin.set_defaults(func=_linearize)
     sw = sub.add_parser("sweep", help="a grid or list of runs on Dask")
     sw.add_argument("sweep")
     sw.add_argument("--scheduler", help="address of an existing Dask scheduler, e.g. tcp://host:8786")

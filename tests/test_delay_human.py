@@ -70,3 +70,18 @@ def test_schedule_switches_at_the_segment_starts():
 def test_bad_schedules_are_refused(text):
     with pytest.raises(ValueError):
         parse_schedule(text)
+
+
+def test_a_non_passive_human_adds_negative_damping_and_an_external_force_while_holding():
+    segs = parse_schedule("20: 8, 2, 4")
+    human = HumanOperator(2.0, 0.5, segs, B_neg=1.5, F_ext=(0.0, 0.0, 3.0), f_ext=0.25)
+    X, dX = np.array([1.0, 1.0, 1.0]), np.array([0.1, -0.2, 0.0])
+    assert np.all(human.force(19.0, X, dX) == 0.0)  # free motion: no contact, no injected energy
+    wave = np.sin(2 * np.pi * 0.25 * 21.0)
+    expected = 2.0 * (np.array([8, 2, 4]) - X) - 0.5 * dX + 1.5 * dX + np.array([0.0, 0.0, 3.0]) * wave
+    assert np.allclose(human.force(21.0, X, dX), expected, rtol=1e-15)
+    passive = HumanOperator(2.0, 0.5, segs)
+    assert passive.passive and not human.passive
+    # at the target, the power into the arm: the passive human takes energy out, this one (B_neg > B) puts it in
+    at_target = np.array([8.0, 2.0, 4.0])
+    assert passive.force(21.0, at_target, dX) @ dX < 0 < human.force(21.0, at_target, dX) @ dX

@@ -45,7 +45,7 @@ def test_a_signal_ends_the_run_as_a_partial_run(tmp_path, fmu_dir, sig, status):
     assert summary["partial"] and summary["interrupted"] and summary["interrupt_signal"] == sig.name
     assert 0 < summary["time_reached"] < 140 and summary["error"] is None and "paper_checks" not in summary
     rows = (tmp_path / "out" / "results.csv").read_text().splitlines()
-    assert rows[0].endswith('"storage.V","storage.W"')
+    assert rows[0].endswith('"storage.V","storage.W","storage.E"')
     assert float(rows[-1].split(",")[0]) == pytest.approx(summary["time_reached"])  # kept up to the last point
     assert list((tmp_path / "tmp").iterdir()) == []  # the extracted FMUs are removed
 

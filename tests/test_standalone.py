@@ -37,7 +37,7 @@ def host(*args: str) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-c", HOST, *map(str, args)], capture_output=True, text=True, timeout=300)
 
 
-def test_six_fmu_types_one_after_another_without_the_project(fmu_dir):
+def test_every_fmu_type_one_after_another_without_the_project(fmu_dir):
     paths = build_all(fmu_dir)
     # The DelayLine first: FMPy deletes its folder after the run; the MasterArm must not need it.
     done = host("--without-project", *paths, paths[0])

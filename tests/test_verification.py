@@ -86,7 +86,7 @@ def test_off_grid_stop_keeps_the_storage_columns(fmu_dir, tmp_path):
     assert main(["--fmu-dir", str(fmu_dir), "run", str(SCENARIOS / "paper.json"), "--stop-time", "1.02", "--step",
                  "0.01", "--storage", "--out", str(out), "--quiet"]) == 0
     lines = (out / "results.csv").read_text().splitlines()
-    assert lines[0].endswith('"storage.V","storage.W"')
+    assert lines[0].endswith('"storage.V","storage.W","storage.E"')
     assert [float(x.split(",")[0]) for x in lines[-2:]] == [1.0, 1.02]  # the grid, then the stop time
     assert (out / "fig_storage.png").stat().st_size > 5000
 
@@ -154,7 +154,7 @@ def test_sweep_on_a_local_cluster(tmp_path, fmu_dir):
     assert len({r["final_tracking_error"] for r in rows}) == 4  # the delays change the runs
     meta = json.loads((out / "sweep.json").read_text())
     assert meta["workers"] == 2 and meta["cases"] == 4
-    assert (out / "sweep_heatmap.png").stat().st_size > 5000
+    assert (out / "heatmap_final_tracking_error.png").stat().st_size > 5000
 
 
 def test_a_sweep_case_and_a_run_option_override_alike(tmp_path, fmu_dir):

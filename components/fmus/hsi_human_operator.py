@@ -14,7 +14,8 @@ class HumanOperator(Fmi2Slave):
 
     Non-passive when asked (the paper's future work, Sec. VI): + B_neg dX_l (negative
     damping) + F_ext sin(2 pi f_ext t) (a force independent of the motion; constant
-    for f_ext = 0), at all times. Both default to 0, the paper's passive operator.
+    for f_ext = 0), from the first segment on. Both default to 0, the paper's
+    passive operator.
 
     Feedthrough: F_l depends directly on X_l and dX_l. Initial output: the force
     at the start time for the inputs given in Initialization Mode.

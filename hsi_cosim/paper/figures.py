@@ -148,10 +148,11 @@ def obstacle_distances(system: PaperSystem, t: np.ndarray, cols: list[Signal], v
 
 
 def storage(t: np.ndarray, cols: list[Signal], v: np.ndarray, path: Path, partial: str | None = None) -> Path:
-    """The storage functional V(t) of eq. (14) and W(t) of eq. (19)."""
+    """The storage functional V(t) of eq. (14), W(t) of eq. (19) and the energy E(t) the human supplied."""
     fig, ax = plt.subplots(figsize=(8, 4))
     ax.plot(t, v[:, cols.index(Signal("storage", "V"))], label="V (14)")
-    ax.plot(t, v[:, cols.index(Signal("storage", "W"))], "--", label=r"W = V - $\alpha \int F_l^T p_l$ (19)")
+    ax.plot(t, v[:, cols.index(Signal("storage", "W"))], "--", label=r"W = V - E (19)")
+    ax.plot(t, v[:, cols.index(Signal("storage", "E"))], ":", label=r"E = $\alpha \int_0^t F_l^T p_l$ (supplied)")
     ax.set_xlabel("time [s]")
     ax.set_ylabel("storage [J]")
     ax.grid(alpha=0.3)

@@ -111,14 +111,17 @@ class ReferenceSystem:
 
 
 def simulate_reference(system: PaperSystem, experiment: Experiment, h: float, columns: list[Signal],
-                       output_interval: float, minimum: list[Signal] = (), interruption: Interruption | None = None
+                       output_interval: float, minimum: list[Signal] = (), interruption: Interruption | None = None,
+                       states: dict[float, np.ndarray] | None = None
                        ) -> tuple[RunInfo, np.ndarray, np.ndarray, np.ndarray]:
     """Integrate the reference with RK4 step h from experiment.start_time to experiment.stop_time;
     record ``columns`` by the rule of SampledSeries at output_interval.
 
     Returns (info, times, values, minima of the ``minimum`` signals over every step). A signal
     recorded in ``interruption`` stops the integration at the next step (info.interrupted).
+    ``states``: times whose ODE state (the step point nearest each) is filled in.
     """
+    wanted = {int(round((t - experiment.start_time) / h)): t for t in (states or {})}
     stop = interruption or Interruption()
     ref = ReferenceSystem.of(system)
     t0, steps = experiment.start_time, int(round((experiment.stop_time - experiment.start_time) / h))
@@ -141,6 +144,8 @@ def simulate_reference(system: PaperSystem, experiment: Experiment, h: float, co
             dx1, sig = ref.evaluate(t, x, hist_l, hist_r, h)
             minima = np.minimum(minima, [sig[key][i] for key, i in min_layout])
             series.offer(k, t, np.array([sig[key][i] for key, i in layout]))
+            if k in wanted:
+                states[wanted[k]] = x.copy()
             if k == steps:
                 break
             if stop.requested:

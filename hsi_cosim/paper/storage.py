@@ -1,4 +1,4 @@
-"""The storage functional V(t) of eq. (14), and W(t) = V(t) - alpha int_0^t F_l^T p_l of eq. (19).
+"""The storage functional V(t) of eq. (14), W(t) = V(t) - E(t) of eq. (19), E(t) = alpha int_0^t F_l^T p_l.
 
     V = alpha/2 (s_l^T M_l s_l + Theta~_l^T Gamma_l^-1 Theta~_l + k_t k_d e_l^T e_l)
       + 1/(2 alpha) (s_r^T M_r s_r + Theta~_r^T Gamma_r^-1 Theta~_r + k_t k_d e_r^T e_r)
@@ -7,11 +7,16 @@
 with Theta~ = Theta_hat - Theta (the true parameters, which the simulation
 knows). Theorem 3.1: with F_l = F_r = 0, V is non-increasing. Corollary 3.2:
 with a passive human, W (V plus the supplied energy, constants dropped) is
-non-increasing. The integrals use the trapezoidal rule on the communication
+non-increasing. E is the energy the human has supplied: the passivity condition (18)
+asks it to stay below a constant (alpha c_l^2); a non-passive operator (negative
+damping, a force independent of the motion) makes it grow without bound, and V
+with it, while W still does not rise (the energy balance holds whatever the
+human does). The integrals use the trapezoidal rule on the communication
 points; before t0 |dX|^2 keeps its initial value (the constant history).
 """
 from __future__ import annotations
 
+import bisect
 from dataclasses import dataclass
 
 import numpy as np
@@ -78,15 +83,19 @@ class WindowIntegral:
         return self.cum[-1] - self._cumulative(t - self.T)
 
     def _cumulative(self, tau: float) -> float:
-        if tau <= self.t[0]:
-            return self.g0 * (tau - self.t[0])
-        return float(np.interp(tau, self.t, self.cum))
+        t, cum = self.t, self.cum
+        if tau <= t[0]:
+            return self.g0 * (tau - t[0])
+        j = bisect.bisect_right(t, tau) - 1  # O(log n) per step: np.interp would convert the whole history
+        if j >= len(t) - 1:
+            return cum[-1]
+        return (cum[j + 1] - cum[j]) / (t[j + 1] - t[j]) * (tau - t[j]) + cum[j]  # np.interp's formula
 
 
 class StorageObserver:
     """Computes V and W at every communication step; keeps them by the rule of SampledSeries."""
 
-    COLUMNS = (Signal("storage", "V"), Signal("storage", "W"))
+    COLUMNS = (Signal("storage", "V"), Signal("storage", "W"), Signal("storage", "E"))
 
     def __init__(self, system: PaperSystem, output_interval: float) -> None:
         self.p = StorageParameters.of(system)
@@ -129,14 +138,14 @@ class StorageObserver:
             self.max_rise["V"] = max(self.max_rise["V"], V - self._prev[0])
             self.max_rise["W"] = max(self.max_rise["W"], W - self._prev[1])
         self._prev = (V, W)
-        self.series.offer(self._k, t, np.array([V, W]))
+        self.series.offer(self._k, t, np.array([V, W, p.alpha * self.supplied]))
         self._k += 1
 
     def on_finish(self, sim: CoSimulation, error: SimulationError | None) -> None:
         self.series.close()
 
     def data(self) -> tuple[np.ndarray, np.ndarray]:
-        """(times, [V, W] per row); empty if the run never started."""
+        """(times, [V, W, E] per row); empty if the run never started."""
         if not hasattr(self, "series"):
-            return np.zeros(0), np.zeros((0, 2))
-        return self.series.data(2)
+            return np.zeros(0), np.zeros((0, 3))
+        return self.series.data(3)

@@ -108,10 +108,10 @@ def simulate(sc: Scenario, progress: bool = False, extra_observers: list[Observe
     if channels.channels:
         summary["channels"] = channels.summary()
     if storage_obs is not None and len(times):
-        V, W = values[:, -2], values[:, -1]
+        V, W, E = values[:, -3], values[:, -2], values[:, -1]
         rise = storage_obs.max_rise
-        summary["storage"] = {"V_initial": V[0], "V_final": V[-1], "W_final": W[-1],
-                              "max_rise_V": rise["V"], "max_rise_W": rise["W"],
+        summary["storage"] = {"V_initial": V[0], "V_final": V[-1], "V_max": V.max(), "W_final": W[-1],
+                              "E_final": E[-1], "E_max": E.max(), "max_rise_V": rise["V"], "max_rise_W": rise["W"],
                               "max_rise_V_relative": rise["V"] / V[0], "max_rise_W_relative": rise["W"] / V[0]}
     return RunResult(info, summary, times, signals, values, system)
 

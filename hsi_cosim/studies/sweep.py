@@ -4,7 +4,12 @@ A sweep file names a base scenario, values set in every case ("set") and the
 values to vary, as a grid (every combination) or a list of cases. Keys are
 those of ``hsi_cosim.scenario.overrides`` ("instance.parameter",
 "instance.structure.key" or "experiment.field"), applied as a command-line
-option would be. The FMUs of every case are built
+option would be; a grid key "a.x+b.y" sets both to each of its values (one axis
+for two channels, say). ``"storage": true`` computes the storage functional
+(14)/(19) in every case: its largest value, the largest rise of W in one step
+(W is non-increasing under the paper's assumptions) and the energy the human
+supplied. A case is *bounded* when it reaches the stop time and
+its tracking error never exceeds ``divergence_bound`` (default 100). The FMUs of every case are built
 once, here, and reach the workers as bytes with the tasks (scattered once), so a
 worker needs only the installed hsi-cosim package. Each case runs in a worker
 process (pythonfmu FMUs share one interpreter per process, so threads would
@@ -41,10 +46,27 @@ SWEEP_SCHEMA = {
         "cases": {"type": "array", "items": {"type": "object"}},
         "set": {"type": "object"},
         "settle_tolerance": {"type": "number", "exclusiveMinimum": 0},
+        "divergence_bound": {"type": "number", "exclusiveMinimum": 0},
+        "storage": {"type": "boolean"},
     },
 }
-METRICS = ("final_tracking_error", "peak_tracking_error", "settled", "min_obstacle_clearance",
-           "min_inter_robot_distance", "wall_time_s", "time_reached", "error")
+METRICS = ("bounded", "final_tracking_error", "peak_tracking_error", "settled", "min_obstacle_clearance",
+           "min_inter_robot_distance", "max_storage", "max_W_rise", "supplied_energy", "wall_time_s",
+           "time_reached", "error")
+HEATMAPS = {  # metric -> (colour-bar label, log scale)
+    "final_tracking_error": ("final max |alpha X_l - X_r|", True),
+    "peak_tracking_error": ("largest max |alpha X_l - X_r|", True),
+    "min_obstacle_clearance": ("smallest obstacle distance - r_o", False),
+    "min_inter_robot_distance": ("smallest inter-robot distance", False),
+    "max_storage": ("largest storage functional V (14)", True),
+    "max_W_rise": ("largest rise of W (19) in one step", True),
+    "bounded": ("bounded (1) or diverged (0)", False),
+}
+
+
+def overrides_of(case: dict[str, Any]) -> dict[str, Any]:
+    """The overrides of a case: a key "a.x+b.y" sets each of its parts."""
+    return {part: value for key, value in case.items() for part in key.split("+")}
 
 
 def load_cases(path: Path) -> tuple[dict[str, Any], dict[str, Any], list[dict[str, Any]]]:
@@ -70,7 +92,7 @@ def load_cases(path: Path) -> tuple[dict[str, Any], dict[str, Any], list[dict[st
         cases = spec["cases"]
     apply_overrides(base, spec.get("set", {}), f"{source}: set")  # applied to every case
     for k, case in enumerate(cases):
-        apply_overrides(copy.deepcopy(base), case, f"{source}: case {k}")
+        apply_overrides(copy.deepcopy(base), overrides_of(case), f"{source}: case {k}")
     return spec, {"raw": base, "dir": str(base_path.parent), "source": str(base_path)}, cases
 
 
@@ -82,7 +104,7 @@ def prepare(base: dict[str, Any], cases: list[dict[str, Any]], fmu_dir: str | No
     blobs: dict[str, bytes] = {}
     prepared = []
     for case in cases:
-        raw = apply_overrides(copy.deepcopy(base["raw"]), case, base["source"])
+        raw = apply_overrides(copy.deepcopy(base["raw"]), overrides_of(case), base["source"])
         sc = from_dict(raw, base["source"], Path(base["dir"]), None, fmu_dir)
         check_initialization(sc)
         check_start(sc)
@@ -125,7 +147,8 @@ def fmu_cache(blobs: dict[str, bytes]) -> Path:
     return folder
 
 
-def run_case(raw: dict[str, Any], blobs: dict[str, bytes], settle: float) -> dict[str, Any]:
+def run_case(raw: dict[str, Any], blobs: dict[str, bytes], settle: float, bound: float = 100.0,
+             storage: bool = False) -> dict[str, Any]:
     """Worker side: write the FMUs (once per process), run one case, return its metrics."""
     import numpy as np
 
@@ -137,16 +160,21 @@ def run_case(raw: dict[str, Any], blobs: dict[str, bytes], settle: float) -> dic
     out: dict[str, Any] = dict.fromkeys(METRICS)
     t0 = time.perf_counter()
     try:
-        result = simulate(from_dict(raw, "sweep case", folder))
+        result = simulate(from_dict(raw, "sweep case", folder), storage=storage)
         s = result.summary
         err = np.abs(analysis.tracking_error(result.system, result.signals, result.values))
-        out.update(final_tracking_error=float(err[-1].max()), peak_tracking_error=float(err.max()),
+        peak = float(err.max())
+        out.update(bounded=bool(not s["partial"] and np.isfinite(peak) and peak <= bound),
+                   final_tracking_error=float(err[-1].max()), peak_tracking_error=peak,
                    settled=bool(err[-1].max() < settle and not s["partial"]),
                    min_obstacle_clearance=min(o["min_distance"] - o["r_o"] for o in s["min_obstacle_distance"]),
                    min_inter_robot_distance=s["min_inter_robot_distance"], time_reached=s["time_reached"],
                    error=s["error"])
+        if "storage" in s:
+            st = s["storage"]
+            out.update(max_storage=st["V_max"], max_W_rise=st["max_rise_W"], supplied_energy=st["E_final"])
     except Exception as exc:  # noqa: BLE001 - a failing case is a result, not the end of the sweep
-        out.update(settled=False, error=f"{type(exc).__name__}: {exc}")
+        out.update(bounded=False, settled=False, error=f"{type(exc).__name__}: {exc}")
     out["wall_time_s"] = time.perf_counter() - t0
     return out
 
@@ -162,13 +190,15 @@ def run_sweep(path: Path, out: Path, scheduler: str | None = None, workers: int 
     spec, base, cases = load_cases(path)
     prepared, blobs = prepare(base, cases, fmu_dir)
     settle = float(spec.get("settle_tolerance", 0.05))
+    bound, storage = float(spec.get("divergence_bound", 100.0)), bool(spec.get("storage", False))
     workers = workers or os.cpu_count() or 1
     t0 = time.perf_counter()
     cluster = None if scheduler else LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
                                                    dashboard_address=":0")  # any free port
     with Client(scheduler or cluster) as client:
         blob_future = client.scatter(blobs, broadcast=True)
-        futures = {client.submit(run_case, raw, blob_future, settle, pure=False): k for k, raw in enumerate(prepared)}
+        futures = {client.submit(run_case, raw, blob_future, settle, bound, storage, pure=False): k
+                   for k, raw in enumerate(prepared)}
         results: list[dict[str, Any] | None] = [None] * len(cases)
         bar = tqdm(total=len(cases), unit="case", disable=not progress, leave=False)
         for future in as_completed(futures):
@@ -176,7 +206,8 @@ def run_sweep(path: Path, out: Path, scheduler: str | None = None, workers: int 
             try:
                 results[k] = future.result()
             except Exception as exc:  # noqa: BLE001 - e.g. a worker that died
-                results[k] = dict.fromkeys(METRICS) | {"settled": False, "error": f"{type(exc).__name__}: {exc}"}
+                results[k] = dict.fromkeys(METRICS) | {"bounded": False, "settled": False,
+                                                       "error": f"{type(exc).__name__}: {exc}"}
             bar.update(1)
         bar.close()
         n_workers = len(client.scheduler_info().get("workers", {}))
@@ -185,7 +216,8 @@ def run_sweep(path: Path, out: Path, scheduler: str | None = None, workers: int 
     wall = time.perf_counter() - t0
     rows = [dict(case, **res) for case, res in zip(cases, results)]
     meta = {"sweep": spec["name"], "cases": len(cases), "workers": n_workers, "wall_time_s": wall,
-            "failed": sum(1 for r in rows if r["error"]), "settled": sum(1 for r in rows if r["settled"])}
+            "failed": sum(1 for r in rows if r["error"]), "settled": sum(1 for r in rows if r["settled"]),
+            "bounded": sum(1 for r in rows if r["bounded"])}
     write(rows, list(dict.fromkeys(k for case in cases for k in case)), spec, meta, out)
     return rows, meta
 
@@ -199,38 +231,53 @@ def write(rows: list[dict[str, Any]], keys: list[str], spec: dict[str, Any], met
         w.writeheader()
         w.writerows(rows)
     (out / "sweep.json").write_text(json.dumps(meta, indent=2) + "\n")
-    if "grid" in spec and len(spec["grid"]) == 2:
-        heatmap(rows, list(spec["grid"]), spec["grid"], out / "sweep_heatmap.png")
+    if "grid" in spec and len(spec["grid"]) in (2, 3):
+        for metric in HEATMAPS:
+            if any(r.get(metric) is not None for r in rows):
+                heatmap(rows, spec["grid"], metric, out / f"heatmap_{metric}.png")
 
 
-def heatmap(rows: list[dict[str, Any]], keys: list[str], grid: dict[str, list], path: Path) -> None:
-    """Final tracking error over a 2-D grid (log colour scale); failed cases are marked x."""
+def heatmap(rows: list[dict[str, Any]], grid: dict[str, list], metric: str, path: Path) -> None:
+    """One metric over a 2-D grid (one panel per value of a third key); failed runs are marked x."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     import numpy as np
-    from matplotlib.colors import LogNorm
+    from matplotlib.colors import LogNorm, Normalize
 
+    keys = list(grid)
     xs, ys = grid[keys[0]], grid[keys[1]]
-    Z = np.full((len(ys), len(xs)), np.nan)
+    panels = grid[keys[2]] if len(keys) == 3 else [None]
+    Z = np.full((len(panels), len(ys), len(xs)), np.nan)
     for r in rows:
-        if r["final_tracking_error"] is not None and not r["error"]:
-            Z[ys.index(r[keys[1]]), xs.index(r[keys[0]])] = max(r["final_tracking_error"], 1e-12)
-    fig, ax = plt.subplots(figsize=(6.5, 5))
+        value = r.get(metric)
+        if value is not None and (not r["error"] or metric == "bounded"):
+            k = panels.index(r[keys[2]]) if len(keys) == 3 else 0
+            Z[k, ys.index(r[keys[1]]), xs.index(r[keys[0]])] = float(value)
+    label, log = HEATMAPS[metric]
     finite = Z[np.isfinite(Z)]
-    norm = LogNorm(vmin=finite.min(), vmax=finite.max()) if finite.size and finite.min() < finite.max() else None
-    im = ax.imshow(Z, origin="lower", cmap="viridis", norm=norm)
-    for i in range(len(ys)):
-        for j in range(len(xs)):
-            text = "x" if not np.isfinite(Z[i, j]) else f"{Z[i, j]:.1e}"
-            ax.text(j, i, text, ha="center", va="center", fontsize=7, color="w")
-    ax.set_xticks(range(len(xs)), [str(x) for x in xs])
-    ax.set_yticks(range(len(ys)), [str(y) for y in ys])
-    ax.set_xlabel(keys[0])
-    ax.set_ylabel(keys[1])
-    fig.colorbar(im, ax=ax, label="final max |alpha X_l - X_r|")
-    ax.set_title("Final tracking error (x: failed run)")
-    fig.tight_layout()
+    if log:
+        finite = finite[finite > 0]
+        Z = np.where(Z > 0, Z, np.nan)
+    lo, hi = (finite.min(), finite.max()) if finite.size else (0.0, 1.0)
+    norm = (LogNorm if log and lo < hi else Normalize)(vmin=lo, vmax=hi if hi > lo else lo + 1)
+    fig, axes = plt.subplots(1, len(panels), figsize=(1.2 + 4.2 * len(panels), 4.2), squeeze=False)
+    for k, ax in enumerate(axes[0]):
+        im = ax.imshow(Z[k], origin="lower", cmap="viridis", norm=norm, aspect="auto")
+        for i in range(len(ys)):
+            for j in range(len(xs)):
+                v = Z[k, i, j]
+                ax.text(j, i, "x" if not np.isfinite(v) else f"{v:.2g}", ha="center", va="center", fontsize=7,
+                        color="w")
+        ax.set_xticks(range(len(xs)), [str(x) for x in xs])
+        ax.set_yticks(range(len(ys)), [str(y) for y in ys])
+        ax.set_xlabel(keys[0])
+        if k == 0:
+            ax.set_ylabel(keys[1])
+        if panels[k] is not None:
+            ax.set_title(f"{keys[2]} = {panels[k]}", fontsize=9)
+    fig.colorbar(im, ax=axes[0].tolist(), label=label)
+    fig.suptitle(f"{metric} (x: failed run)", fontsize=10)
     fig.savefig(path, dpi=110)
     plt.close(fig)

@@ -1,0 +1,101 @@
+"""``hsi-cosim linearize``: the closed loop's eigenvalues over a grid of delays, at the end of each human segment.
+
+The monolithic reference runs the scenario once (RK4, step ``h``) to the end of
+each segment of the human's schedule; about each of those states the loop is
+linearized (:mod:`hsi_cosim.paper.linear`) and, for every (T_l, T_r) of the grid,
+its delays replaced by Padé approximants of the given order. linear.csv has one
+row per segment and delay pair; linear.png maps, per segment, the largest real
+part of the modes the delays create or move.
+"""
+from __future__ import annotations
+
+import csv
+import json
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from hsi_cosim.engine.master import Experiment
+from hsi_cosim.paper import linear
+from hsi_cosim.paper.reference import simulate_reference
+from hsi_cosim.paper.system import MODELS, PaperSystem
+from hsi_cosim.scenario.loader import Scenario
+
+COLUMNS = ("segment_end_s", "T_l", "T_r", "max_real", "max_real_delayed", "unstable_delayed", "neutral",
+           "residual")
+
+
+def segment_ends(system: PaperSystem, stop_time: float, h: float) -> list[float]:
+    """A step before the end of each human segment (still within it: its target holds)."""
+    starts = [t for t, _ in system.segments if t < stop_time]
+    return [end - h for end in [*starts[1:], stop_time]]
+
+
+def study(sc: Scenario, delays: list[float], order: int = 6, h: float = 0.01) -> tuple[list[dict[str, Any]], dict]:
+    """Rows of COLUMNS and a summary (see the module docstring)."""
+    system = PaperSystem.required(sc, "the linearized loop")
+    system.require(*MODELS, what="the linearized loop")
+    t0 = time.perf_counter()
+    ends = segment_ends(system, sc.experiment.stop_time, h)
+    states: dict[float, np.ndarray] = dict.fromkeys(ends)
+    info, *_ = simulate_reference(system, Experiment(sc.experiment.start_time, max(ends) + h, h), h, [], 1.0,
+                                  states=states)
+    if info.error is not None:
+        raise info.error
+    rows = []
+    for end in ends:
+        lin = linear.linearize(system, end, states[end])
+        undelayed = np.linalg.eigvals(linear.loop_matrix(lin, 0.0, 0.0, order))
+        for T_l in delays:
+            for T_r in delays:
+                sp = linear.spectrum(linear.loop_matrix(lin, T_l, T_r, order), undelayed)
+                rows.append(dict(zip(COLUMNS, (end, T_l, T_r, sp.max_real, sp.max_real_delayed,
+                                               sp.unstable_delayed, sp.neutral, lin.residual))))
+    summary = {"scenario": sc.name, "pade_order": order, "reference_step_s": h, "delays_s": delays,
+               "segment_ends_s": ends, "max_real_delayed": max(r["max_real_delayed"] for r in rows),
+               "unstable_cases": sum(1 for r in rows if r["unstable_delayed"]),
+               "max_real": {f"{t:g}": max(r["max_real"] for r in rows if r["segment_end_s"] == t) for t in ends},
+               "max_real_spread": max(max(r["max_real"] for r in rows if r["segment_end_s"] == t)
+                                      - min(r["max_real"] for r in rows if r["segment_end_s"] == t) for t in ends),
+               "wall_time_s": time.perf_counter() - t0}
+    return rows, summary
+
+
+def write(rows: list[dict[str, Any]], summary: dict, out: Path) -> list[Path]:
+    out.mkdir(parents=True, exist_ok=True)
+    with open(out / "linear.csv", "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=COLUMNS)
+        w.writeheader()
+        w.writerows(rows)
+    (out / "linear.json").write_text(json.dumps(summary, indent=2) + "\n")
+    return [out / "linear.csv", out / "linear.json", plot(rows, summary, out / "linear.png")]
+
+
+def plot(rows: list[dict[str, Any]], summary: dict, path: Path) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    delays, ends = summary["delays_s"], summary["segment_ends_s"]
+    fig, axes = plt.subplots(1, len(ends), figsize=(1.5 + 3.6 * len(ends), 3.8), squeeze=False)
+    values = np.array([r["max_real_delayed"] for r in rows])
+    values = values[np.isfinite(values)] if np.isfinite(values).any() else np.zeros(1)
+    lo, hi = values.min(), max(values.max(), 0.0)
+    for ax, end in zip(axes[0], ends):
+        Z = np.array([[next(r["max_real_delayed"] for r in rows if r["segment_end_s"] == end and r["T_l"] == a
+                            and r["T_r"] == b) for a in delays] for b in delays])
+        im = ax.imshow(Z, origin="lower", cmap="viridis", vmin=lo, vmax=hi if hi > lo else lo + 1e-12)
+        ax.set_xticks(range(len(delays)), [f"{d:g}" for d in delays])
+        ax.set_yticks(range(len(delays)), [f"{d:g}" for d in delays])
+        ax.set_xlabel("T_l [s]")
+        if ax is axes[0][0]:
+            ax.set_ylabel("T_r [s]")
+        ax.set_title(f"t = {end:g} s", fontsize=9)
+    fig.colorbar(im, ax=axes[0].tolist(), label="max Re, modes the delays move [1/s]")
+    fig.suptitle(f"Linearized loop, Padé order {summary['pade_order']}", fontsize=10)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path

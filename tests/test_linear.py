@@ -1,0 +1,74 @@
+"""The linearized loop: the Padé machinery against a known delay margin, the Jacobians, the paper's spectrum."""
+import math
+
+import numpy as np
+import pytest
+
+from components import phantom_omni as omni
+from conftest import SCENARIOS
+from hsi_cosim import scenario
+from hsi_cosim.cli import main
+from hsi_cosim.engine.master import Experiment
+from hsi_cosim.paper import linear
+from hsi_cosim.paper.reference import simulate_reference
+from hsi_cosim.paper.system import PaperSystem
+
+
+@pytest.mark.parametrize("order", [4, 8])
+def test_pade_loop_finds_the_delay_margin_of_a_scalar_delay_equation(order):
+    """dx/dt = -x(t - T) is stable exactly for T < pi/2."""
+    def abscissa(T):
+        M = linear.delayed_loop(np.zeros((1, 1)), [(np.array([[-1.0]]), np.array([[1.0]]), T)], order)
+        return np.linalg.eigvals(M).real.max()
+
+    assert abscissa(0.97 * math.pi / 2) < 0 < abscissa(1.03 * math.pi / 2)
+    assert abscissa(0.0) == pytest.approx(-1.0)
+
+
+def test_pade_delay_realizes_exp_minus_sT_at_low_frequency():
+    a, b, c, d = linear.pade_delay(0.8, 6, 2)
+    assert a.shape == (12, 12) and d.shape == (2, 2)
+    w = 0.5
+    G = c @ np.linalg.solve(1j * w * np.eye(12) - a, b) + d
+    assert np.allclose(G, np.exp(-1j * w * 0.8) * np.eye(2), atol=1e-10)
+
+
+@pytest.fixture(scope="module")
+def paper_at_50(fmu_dir):
+    sc = scenario.load(SCENARIOS / "paper.json", {"experiment.stop_time": 50.0}, fmu_dir)
+    system = PaperSystem.from_scenario(sc)
+    states = {49.98: None}
+    simulate_reference(system, Experiment(0.0, 50.0, 0.02), 0.02, [], 1.0, states=states)
+    return system, linear.linearize(system, 49.98, states[49.98])
+
+
+def test_the_jacobians_hold_the_exact_linear_parts(paper_at_50):
+    system, lin = paper_at_50
+    rn = system.robots * system.dims
+    q_l, q_r, dq_r = lin.x[:3], slice(14, 14 + rn), slice(14 + rn, 14 + 2 * rn)
+    J = omni.J_l(q_l, system.arm.parameters.l1, system.arm.parameters.l2)
+    assert np.allclose(lin.C_l[:3, :3], J, rtol=1e-7, atol=1e-7)  # X_l = f_l(q_l): its Jacobian is J_l
+    assert np.allclose(lin.C_l[3:, 3:6], J, rtol=1e-7, atol=1e-7)  # dX_l = J_l dq_l
+    assert np.allclose(lin.A[q_r, dq_r], np.eye(rn), atol=1e-9)  # dq_r/dt = dq_r
+    assert np.all(lin.B_l[:14] == 0.0) and np.all(lin.B_r[14:] == 0.0)  # each side reads the other's delayed signal
+    assert lin.residual < 0.1  # close to rest at the end of the first segment
+
+
+def test_the_paper_loop_is_stable_for_every_delay_up_to_4_s(paper_at_50):
+    _, lin = paper_at_50
+    for T_l, T_r in [(0, 0), (0.3, 0.5), (4, 0), (0, 4), (4, 4)]:
+        sp = linear.loop_spectrum(lin, T_l, T_r, 6)
+        assert sp.unstable_delayed == 0 and sp.max_real_delayed < 0, (T_l, T_r, sp)
+        assert sp.neutral >= 8  # the adaptive estimates' continuum of equilibria
+        assert sp.max_real == pytest.approx(linear.loop_spectrum(lin, 0, 0, 6).max_real, abs=1e-7)
+
+
+def test_hsi_cosim_linearize_writes_its_table(tmp_path, fmu_dir, capsys):
+    out = tmp_path / "lin"
+    code = main(["--fmu-dir", str(fmu_dir), "linearize", str(SCENARIOS / "paper.json"), "--stop-time", "60",
+                 "--delays", "0,2", "--pade", "4", "--step", "0.02", "--out", str(out)])
+    assert code == 0
+    lines = (out / "linear.csv").read_text().splitlines()
+    assert len(lines) == 1 + 2 * 4  # segments ending at 50 and 60 s, 2 x 2 delays
+    assert "0 cases unstable" in capsys.readouterr().out
+    assert (out / "linear.png").stat().st_size > 5000
