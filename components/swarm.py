@@ -10,6 +10,7 @@ M_r dxi + C_r xi = Y_r(xi, dxi) theta_r with Y_r = [diag(dxi), diag(xi)].
 from __future__ import annotations
 
 import numpy as np
+from scipy.linalg import expm
 
 
 def default_grid(n: int, r: int) -> np.ndarray:
@@ -49,16 +50,20 @@ def acceleration(dq: np.ndarray, u: np.ndarray, m_coord: np.ndarray, c_coord: np
 
 
 def zoh_matrices(m: float, c: float, h: float) -> tuple[np.ndarray, np.ndarray]:
-    """Exact discretization of m ddq + c dq = u for u held over h (python-control's 'zoh' sampling).
+    """Exact discretization of m ddq + c dq = u for u held over h.
 
     Returns (Phi, Gam) with [q, dq](t + h) = Phi [q, dq](t) + Gam u: the state-space
-    model (A, B) = ([[0, 1], [0, -c/m]], [[0], [1/m]]) sampled with a zero-order hold.
+    model (A, B) = ([[0, 1], [0, -c/m]], [[0], [1/m]]) sampled with a zero-order hold,
+    from the matrix exponential of [[A, B], [0, 0]] h. This is what python-control's
+    ``ss(A, B, C, D).sample(h, "zoh")`` computes, bit for bit (tests/test_swarm_model.py);
+    importing python-control inside an FMU would add 0.85 s to every process's start.
     """
-    import control  # here, not at module import: it costs 0.85 s, and only the plant's configure needs it
-
-    sampled = control.ss([[0.0, 1.0], [0.0, -c / m]], [[0.0], [1.0 / m]], np.eye(2), np.zeros((2, 1))).sample(
-        h, method="zoh")
-    return np.array(sampled.A), np.array(sampled.B[:, 0])
+    aug = np.zeros((3, 3))
+    aug[0, 1] = 1.0
+    aug[1, 1] = -c / m
+    aug[1, 2] = 1.0 / m
+    E = expm(aug * h)
+    return E[:2, :2], E[:2, 2]
 
 
 class ZohSwarm:

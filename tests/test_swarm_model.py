@@ -42,3 +42,13 @@ def test_zero_order_hold_matches_fine_rk4():
     q1, dq1 = swarm.ZohSwarm(m, c, r).step(q, dq, u, h)
     assert np.allclose(q1, ref[: n * r], atol=1e-12)
     assert np.allclose(dq1, ref[n * r:], atol=1e-12)
+
+
+def test_the_plant_discretization_is_python_controls_zero_order_hold_bit_for_bit():
+    import control
+
+    for m, c, h in [(2.0, 1.0, 0.005), (2.0, 1.0, 0.001), (3.5, 0.2, 0.01), (0.7, 4.0, 0.05)]:
+        Phi, Gam = swarm.zoh_matrices(m, c, h)
+        sampled = control.ss([[0.0, 1.0], [0.0, -c / m]], [[0.0], [1.0 / m]], np.eye(2), np.zeros((2, 1))).sample(
+            h, method="zoh")
+        assert np.array_equal(Phi, sampled.A) and np.array_equal(Gam, np.asarray(sampled.B)[:, 0])

@@ -248,11 +248,9 @@ class CoSimulation:
         sources = np.array([self.index[c.source] for c in conns], dtype=np.intp)
         return InputTransfer(inst, sources, inst.buffers([c.target.variable for c in conns]))
 
-    def _check_finite(self, t: float) -> None:
-        y = self.y
-        if not np.isfinite(y).all():  # the array method: np.all() costs twice as much per step
-            bad = [sig for sig, i in self.index.items() if not np.isfinite(self.y[i])]
-            raise SimulationError(bad[0].instance, t, f"non-finite output {', '.join(map(str, bad[:4]))}")
+    def _report_non_finite(self, t: float) -> None:
+        bad = [sig for sig, i in self.index.items() if not np.isfinite(self.y[i])]
+        raise SimulationError(bad[0].instance, t, f"non-finite output {', '.join(map(str, bad[:4]))}")
 
     def initialize(self) -> None:
         exp = self.experiment
@@ -301,22 +299,28 @@ class CoSimulation:
             stepping = [[(inst, algorithm.multiple[n] * h) for n, inst in self.instances.items() if algorithm.at(k, n)]
                         for k in range(period)]
             algorithm.exchange_after(0)  # the outputs at t0
-            self._check_finite(t)
+            if not np.isfinite(self.y).all():
+                self._report_non_finite(t)
             for obs in observers:
                 obs.on_step(t, self.y)
+            overridden = type(algorithm).exchange_before is not Algorithm.exchange_before
+            before = algorithm.exchange_before if overridden else None  # Gauss-Seidel: nothing to call
+            y = self.y
             for k in range(steps):
                 if stop.requested:
                     info.interrupted = stop.name
                     break
-                algorithm.exchange_before(k)
+                if before:
+                    before(k)
                 for inst, step in stepping[k % period]:
                     inst.do_step(t, step)
                 t = t0 + (k + 1) * h
                 algorithm.exchange_after(k + 1)
-                self._check_finite(t)
+                if not np.isfinite(y).all():  # the array method: np.all() costs twice as much per step
+                    self._report_non_finite(t)
                 info.steps, info.time = k + 1, t
                 for obs in observers:
-                    obs.on_step(t, self.y)
+                    obs.on_step(t, y)
         except SimulationError as exc:
             info.error = exc
         finally:

@@ -66,13 +66,13 @@ class Recorder:
     def on_start(self, sim: CoSimulation) -> None:
         self._idx = np.array([sim.index[s] for s in self.signals], dtype=np.intp)
         self._row = np.zeros(len(self._idx))
-        exp = sim.experiment
-        self._t0, self._h = exp.start_time, exp.step
-        self.series = SampledSeries.for_interval(self.interval, exp.step)
+        self._k = 0
+        self.series = SampledSeries.for_interval(self.interval, sim.experiment.step)
 
     def on_step(self, t: float, y: np.ndarray) -> None:
         y.take(self._idx, out=self._row, mode="clip")  # into a buffer (see InputTransfer)
-        self.series.offer(int(round((t - self._t0) / self._h)), t, self._row)
+        self.series.offer(self._k, t, self._row)
+        self._k += 1  # the master offers every point in order, from k = 0
 
     def on_finish(self, sim: CoSimulation, error: SimulationError | None) -> None:
         self.series.close()
