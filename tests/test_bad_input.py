@@ -88,6 +88,14 @@ def set_q_r(pairs):
     return change
 
 
+def network(**parameters) -> str:
+    """paper.json with a NetworkChannel of the given parameters for delay_l2r."""
+    def change(raw):
+        raw["instances"]["delay_l2r"]["fmu"] = "NetworkChannel"
+        raw["instances"]["delay_l2r"]["parameters"].update(parameters)
+    return paper(change)
+
+
 NO_ANALYSIS = paper(lambda r: r.pop("analysis"))
 RUN = ["run", "{file}", "--out", "{out}", "--quiet"]
 CASES = [  # label, input, command (in-process argv), expected text of the one line
@@ -147,6 +155,14 @@ CASES = [  # label, input, command (in-process argv), expected text of the one l
      RUN, "q_l_0: [0.0, 0.0, -1.5707963267948966] is a singular pose of J_l"),
     ("schedule refused", write("s.json", paper(set_param("human", "schedule", "20 8 2"))), RUN,
      "schedule: refused by the FMU: segment '20 8 2' is not 'start_time: x, y, z'"),
+    ("channel amplitude above T", write("s.json", network(delay_model="sinusoid", A=0.5)), RUN,
+     "delay_l2r.parameters.A: refused by the FMU: |A| must not exceed T (0.3) so that the delay stays >= 0"),
+    ("unknown jitter", write("s.json", network(jitter="gaussian")), RUN,
+     "delay_l2r.parameters.jitter: refused by the FMU: must be one of none, uniform, normal, exponential"),
+    ("loss probability above 1", write("s.json", network(loss="bernoulli", p_loss=1.5)), RUN,
+     "delay_l2r.parameters.p_loss: refused by the FMU: a probability must be in [0, 1], got 1.5"),
+    ("trace file not bundled", write("s.json", network(delay_model="trace", trace="file:mine.csv")), RUN,
+     "delay_l2r.parameters.trace: refused by the FMU: no file mine.csv among the bundled traces"),
 ]
 
 

@@ -193,3 +193,17 @@ def test_convergence_of_a_multirate_scenario_varies_the_base_step(fmu_dir, tmp_p
     rows = list(csv.DictReader(open(out / "convergence.csv")))
     assert sorted({r["step_s"] for r in rows}) == ["0.001", "0.002"] and len(rows) == 12
     assert all(float(r["relative_max"]) < 0.05 for r in rows)
+
+
+def test_a_non_passive_operator_breaks_condition_18_but_not_the_energy_balance(fmu_dir):
+    """Negative damping B_neg = 2 (net -1 N.s/m): the supplied energy E and V grow above V(0); W still does not rise."""
+    runs = {}
+    for B_neg in (0.0, 2.0):
+        sc = paper(fmu_dir, "nonpassive_operator.json", {"human": {"B_neg": B_neg}}, stop_time=60.0)
+        runs[B_neg] = simulate(sc, storage=True).summary["storage"]
+    passive, active = runs[0.0], runs[2.0]
+    assert passive["V_max"] <= passive["V_initial"] * (1 + 1e-9)  # the passive operator never lifts V above V(0)
+    assert active["V_max"] > 1.2 * active["V_initial"]  # energy injected: V(t) > V(0)
+    assert active["E_final"] > 1.5 * passive["E_final"]
+    for st in runs.values():
+        assert st["max_rise_W"] < 0.01  # (19) holds whatever the human does: W rises only by quadrature error
