@@ -26,6 +26,7 @@ INPUTS = {  # plausible input values per FMU type
     "MasterController": {"q_l": [-0.2, 0.1, 0.2], "dq_l": [0.01, 0.02, -0.01],
                          "X_r_delayed": [52.0, 19.0, 52.5], "dX_r_delayed": [0.1, 0.0, 0.2]},
     "DelayLine": {"u": [1.0, 2.0, 3.0, 4.0, 5.0, 6.0]},
+    "NetworkChannel": {"u": [1.0, 2.0, 3.0, 4.0, 5.0, 6.0]},
     "SwarmController": {"q_r": SWARM_Q, "dq_r": [0.1] * 16, "X_l_delayed": [5.0, 2.0, 4.0],
                         "dX_l_delayed": [0.0, 0.1, 0.0]},
     "SwarmPlant": {"u_r": [0.5] * 16, "u_e": [0.0] * 16},
@@ -76,10 +77,11 @@ def main() -> None:
         total = 0.0
         for fmu_type in INPUTS:
             r = bench(fmu_type, d, args.repeat, args.step)
-            total += r["setReal_us"] + r["getReal_us"] + r["doStep_us"]
+            if fmu_type != "NetworkChannel":  # the paper's six blocks; the channel takes a DelayLine's place
+                total += r["setReal_us"] + r["getReal_us"] + r["doStep_us"]
             print(f"{fmu_type:<18}{r['inputs']:>4}{r['outputs']:>5}{r['setReal_us']:>10.1f}{r['getReal_us']:>10.1f}"
                   f"{r['doStep_us']:>10.1f}")
-        print(f"sum of one set+get+step over the six types: {total:.1f} us")
+        print(f"sum of one set+get+step over the six blocks of Fig. 2: {total:.1f} us")
 
 
 if __name__ == "__main__":

@@ -196,11 +196,13 @@ class HsiSlave(_PythonFmuSlave):
         vectors = [v for v in self._vars if v.type == "Real" and v.size is not None]
         self._store = np.zeros(sum(v.size for v in vectors))
         self._offset: dict[str, int] = {}
+        first = 0
         for var in vectors:
-            first = self._offset[var.name] = sum(v.size for v in vectors[:vectors.index(var)])
+            self._offset[var.name] = first
             view = self._store[first:first + var.size]
             view[:] = var.initial_value()
             setattr(self, var.name, view)
+            first += var.size
         for var in self._vars:
             if var.name not in self._offset:
                 setattr(self, var.name, var.initial_value())
