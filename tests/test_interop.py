@@ -26,6 +26,15 @@ def jacobi_paper(fmu_dir):
 
 
 @pytest.fixture(scope="module")
+def ours_20s(fmu_dir):
+    sc = scenario.load(SCENARIOS / "paper.json", {"experiment.algorithm": "jacobi", "experiment.stop_time": 20.0},
+                       fmu_dir)
+    sc.output_interval = STEP
+    r = simulate(sc)
+    return r.values[:, [r.columns.index(f"{i}.{v}") for i, v in SIGNALS]]
+
+
+@pytest.fixture(scope="module")
 def ours(fmu_dir):
     r = simulate(jacobi_paper(fmu_dir))
     return r.values[:, [r.columns.index(f"{i}.{v}") for i, v in SIGNALS]]
@@ -114,6 +123,39 @@ def test_libcosim_runs_the_lossy_network_export_and_agrees(fmu_dir, tmp_path, fm
         execution = CosimExecution.from_osp_config_file(str(folder / "OspSystemStructure.xml"))
     theirs = run_libcosim(execution, 600)
     assert np.max(np.abs(theirs - ours[1:])) < 1e-9
+
+
+def ecos():
+    """ecospy's simulation class, or a skip naming what is missing (it links Debian's libtbb12; .ci/run installs it)."""
+    try:
+        from ecospy import EcosSimulation
+    except OSError as exc:  # the shared library did not load
+        pytest.skip(f"Ecos cannot load here ({exc}); install Debian's libtbb12")
+    return EcosSimulation
+
+
+def test_ecos_runs_the_export_with_its_parameter_set_and_agrees(fmu_dir, tmp_path, ours_20s):
+    """Ecos applies the export's one named parameter set; the system is ours bit for bit over 20 s.
+
+    Ecos reads an output after the step's data transfer: its X_l after step k is our Jacobi point k + 1
+    (as libcosim's), and X_r, which feeds through from the swarm's q_r, already sees the q_r of that
+    transfer: our point k + 2.
+    """
+    sc = jacobi_paper(fmu_dir)
+    archive = ssp_write.export(sc, tmp_path / "paper.ssp")
+    sim = ecos()(step_size=STEP, ssp_path=str(archive))
+    sim.init(parameter_set=ssp_write.PARAMETER_SET)
+    assert (sim.get_real("delay_l2r::T"), sim.get_real("delay_r2l::T")) == (0.3, 0.5)
+    rows = []
+    for _ in range(int(round(20.0 / STEP)) - 1):
+        sim.step()
+        rows.append([sim.get_real(f"{i}::{v}") for i, v in SIGNALS])
+    sim.terminate()
+    sim.free()
+    theirs = np.array(rows)
+    n = len(rows) - 1
+    assert np.array_equal(theirs[:n, :3], ours_20s[1:n + 1, :3])
+    assert np.array_equal(theirs[:n, 3:], ours_20s[2:n + 2, 3:])
 
 
 def test_osp_refuses_what_it_cannot_express(fmu_dir, tmp_path):

@@ -1,7 +1,8 @@
 """System Structure and Parameterization (SSP 1.0) and OSP system-structure export.
 
 ``export(scenario, target, "ssp")`` writes an SSP archive: SystemStructure.ssd
-(the components with their connected connectors, inline ssd:ParameterValues,
+(the components with their connected connectors, inline ssd:ParameterValues in
+one parameter set named PARAMETER_SET,
 every scalar connection, the default experiment with libcosim's fixed-step
 annotation) and the FMUs under resources/. The master's own settings that SSP
 has no element for (algorithm, output interval, recorded signals, analysis
@@ -27,6 +28,10 @@ from hsi_cosim.scenario.loader import Scenario
 from hsi_cosim.scenario.ssp_read import ANNOTATION, NS
 
 OSP_NS = "http://opensimulationplatform.com/MSMI/OSPSystemStructure"
+# Every component's inline parameter set has this one name. libcosim applies each component's first set by
+# default; Ecos applies the sets of the name given to init (``sim.init(parameter_set="hsi-cosim")``), so one
+# shared name lets a single init apply every instance's values.
+PARAMETER_SET = "hsi-cosim"
 for _prefix, _uri in NS.items():
     ET.register_namespace(_prefix, _uri)
 
@@ -112,7 +117,7 @@ def _write_ssd(sc: Scenario, sources: dict[str, str], path: Path) -> None:
         if setup.start_values:
             binding = ET.SubElement(ET.SubElement(comp, _q("ssd:ParameterBindings")), _q("ssd:ParameterBinding"))
             values = ET.SubElement(binding, _q("ssd:ParameterValues"))
-            pset = ET.SubElement(values, _q("ssv:ParameterSet"), version="1.0", name=f"{setup.name}_parameters")
+            pset = ET.SubElement(values, _q("ssv:ParameterSet"), version="1.0", name=PARAMETER_SET)
             params = ET.SubElement(pset, _q("ssv:Parameters"))
             for name, value in setup.start_values.items():
                 vtype = vars_[name].type
