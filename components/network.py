@@ -215,7 +215,7 @@ class NetworkChannel:
         self.buffer.value(tau, out=self.held)
         self.held_time = tau
         # keep what a later read may still reach: back to the largest delay (reorder), else the last read
-        keep = t + h - self.config.T_bound - h if self.config.order == "reorder" else None
+        keep = t - self.config.T_bound if self.config.order == "reorder" else None
         self.buffer.prune(keep)
 
     def _send_packet(self, t: float, h: float, u: np.ndarray) -> None:
