@@ -220,7 +220,8 @@ class HsiSlave(_PythonFmuSlave):
         self._configured = False
         self._stale = True
         self._plans: dict[tuple[int, ...], _Plan] = {}
-        self._last_plan: dict[str, tuple[list[int], _Plan]] = {}
+        self._last_get: tuple[list[int] | None, _Plan | None] = (None, None)  # (list, plan) of the last call
+        self._last_set: tuple[list[int] | None, _Plan | None] = (None, None)
 
     # ---- structure ------------------------------------------------------------------
     @classmethod
@@ -424,19 +425,12 @@ class HsiSlave(_PythonFmuSlave):
                 self.compute_outputs()
             self._stale = False
 
-    def _plan(self, vrs: list[int], kind: str, call: str = "") -> _Plan:
-        """The cached plan of a valueReference list (see :class:`_Plan`).
-
-        A host that repeats its last list for a call (as every master does) reuses that plan at once.
-        """
-        last = self._last_plan.get(call)
-        if last is not None and last[0] == vrs:
-            return last[1]
+    def _plan(self, vrs: list[int], kind: str) -> _Plan:
+        """The plan of a valueReference list (see :class:`_Plan`), made once per list."""
         key = (kind, *vrs)
         plan = self._plans.get(key)
         if plan is None:
             plan = self._plans[key] = self._make_plan(vrs, kind)
-        self._last_plan[call] = (list(vrs), plan)
         return plan
 
     def _make_plan(self, vrs: list[int], kind: str) -> _Plan:
@@ -463,7 +457,10 @@ class HsiSlave(_PythonFmuSlave):
         try:
             if self._stale and self._has_outputs:
                 self._refresh()
-            plan = self._plan(vrs, "Real", "get_real")
+            last = self._last_get  # a host repeats its last list (every master does): its plan at once
+            if last[0] != vrs:
+                last = self._last_get = (list(vrs), self._plan(vrs, "Real"))
+            plan = last[1]
             out: list[float] = [] if plan.flat is None else self._store[plan.flat].tolist()
             for pos, name in plan.scalars:
                 out.insert(pos, float(getattr(self, name)))
@@ -474,7 +471,10 @@ class HsiSlave(_PythonFmuSlave):
 
     def set_real(self, vrs: list[int], values: list[float]) -> None:
         try:
-            plan = self._plan(vrs, "Real", "set_real")
+            last = self._last_set
+            if last[0] != vrs:
+                last = self._last_set = (list(vrs), self._plan(vrs, "Real"))
+            plan = last[1]
             if not plan.scalars:
                 if plan.flat is not None:
                     self._store[plan.flat] = values
@@ -521,7 +521,7 @@ class HsiSlave(_PythonFmuSlave):
     # ---- FMU state -------------------------------------------------------------------
     _NOT_STATE: ClassVar[frozenset[str]] = frozenset(
         {"vars", "log_queue", "resources", "visible", "guid", "instance_name", "structure",
-         "_vars", "_refs", "_vr_base", "_parameters", "_has_outputs", "_plans", "_last_plan",
+         "_vars", "_refs", "_vr_base", "_parameters", "_has_outputs", "_plans", "_last_get", "_last_set",
          "_feedthrough", "_feedthrough_init", "logger", "_offset"})
 
     @fmi_call
