@@ -363,3 +363,10 @@ def zoh_step(q, dq, u_r, u_e, p11, p12, p21, p22, g1, g2):
         qi, dqi = q[i], dq[i]
         q[i] = p11[i] * qi + p12[i] * dqi + g1[i] * u
         dq[i] = p21[i] * qi + p22[i] * dqi + g2[i] * u
+
+
+@njit(**_OPTIONS)
+def add_scaled(y, a, x):
+    """y += a x in place (the adaptive update (13) over a step: Theta_hat += h dtheta)."""
+    for i in range(y.size):
+        y[i] += a * x[i]

@@ -107,6 +107,10 @@ def test_arm_and_swarm_step_kernels_equal_the_numpy_models():
     KERNELS.zoh_step(q1, dq1, u_r, u_e, *zoh.coefficients(0.01))
     close(q1, want_q)
     close(dq1, want_dq)
+    theta, dtheta = rng.normal(size=32), rng.normal(size=32)
+    updated = theta.copy()
+    KERNELS.add_scaled(updated, 0.005, dtheta)
+    assert np.array_equal(updated, theta + 0.005 * dtheta)  # (13): the same two roundings as numpy's
 
 
 def test_the_kernel_cache_lives_outside_the_fmu(tmp_path, monkeypatch):

@@ -58,12 +58,16 @@ class MasterController(Fmi2Slave):
         self.Theta_hat_l[:] = self.Theta_hat_l_0
         self.dtheta = np.zeros_like(self.Theta_hat_l)
 
+    def bind_kernels(self) -> None:
+        law = self.law
+        self._kernel_args = (self.q_l, self.dq_l, self.X_r_delayed, self.dX_r_delayed, self.Theta_hat_l,
+                             law.alpha, law.k_t, law.k_s, law.k_p, law.k_d, law.Gamma, law.l1, law.l2,
+                             self.u_l, self.e_l, self.s_l, self.p_l, self.dtheta)
+
     def compute_outputs(self) -> None:
         if KERNELS is not None:
             law = self.law
-            det = KERNELS.master_law(self.q_l, self.dq_l, self.X_r_delayed, self.dX_r_delayed, self.Theta_hat_l,
-                                     law.alpha, law.k_t, law.k_s, law.k_p, law.k_d, law.Gamma, law.l1, law.l2,
-                                     self.u_l, self.e_l, self.s_l, self.p_l, self.dtheta)
+            det = KERNELS.master_law(*self._kernel_args)
             if abs(det) < law.singular_tol * law.l1 * law.l2 * (law.l1 + law.l2):  # as MasterLaw.evaluate
                 where = np.array2string(self.q_l, precision=4)
                 raise SingularJacobianError(f"master arm Jacobian J_l is singular at q_l = {where}")
@@ -80,4 +84,7 @@ class MasterController(Fmi2Slave):
         self.dtheta[:] = out.dtheta
 
     def advance(self, t: float, h: float) -> None:
-        self.Theta_hat_l += h * self.dtheta  # (13), exact for inputs held over the step
+        if KERNELS is not None:
+            KERNELS.add_scaled(self.Theta_hat_l, h, self.dtheta)  # (13), exact for inputs held over the step
+        else:
+            self.Theta_hat_l += h * self.dtheta

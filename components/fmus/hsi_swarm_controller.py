@@ -105,14 +105,17 @@ class SwarmController(Fmi2Slave):
         self.dtheta = np.zeros_like(self.Theta_hat_r)
         self._task_codes = np.array([j if kind == "mean" else -1 for kind, j in tasks], dtype=np.int64)
 
+    def bind_kernels(self) -> None:
+        law, auto = self.law, self.law.autonomous
+        self._kernel_args = (
+            self.q_r, self.dq_r, self.X_l_delayed, self.dX_l_delayed, self.Theta_hat_r, law.alpha, law.k_t,
+            law.k_s, law.k_p, law.k_d, law.Gamma, self._task_codes, law.r, auto.w_spread, auto.centres, auto.R_o,
+            auto.r_o, auto.w_o, auto.R_c, auto.r_c, auto.w_c, self.u_r, self.X_r, self.dX_r, self.e_r, self.s_r,
+            self.p_r, self.dtheta, self.d_obstacle_min)
+
     def compute_outputs(self) -> None:
         if KERNELS is not None:
-            law, auto = self.law, self.law.autonomous
-            self.d_robot_min = KERNELS.swarm_law(
-                self.q_r, self.dq_r, self.X_l_delayed, self.dX_l_delayed, self.Theta_hat_r, law.alpha, law.k_t,
-                law.k_s, law.k_p, law.k_d, law.Gamma, self._task_codes, law.r, auto.w_spread, auto.centres, auto.R_o,
-                auto.r_o, auto.w_o, auto.R_c, auto.r_c, auto.w_c, self.u_r, self.X_r, self.dX_r, self.e_r, self.s_r,
-                self.p_r, self.dtheta, self.d_obstacle_min)
+            self.d_robot_min = KERNELS.swarm_law(*self._kernel_args)
             if not all_finite(self.u_r):
                 raise FloatingPointError(f"non-finite u_r at t={self.time:.9g}")
             return
@@ -130,4 +133,7 @@ class SwarmController(Fmi2Slave):
         self.d_obstacle_min[:] = d_obstacle
 
     def advance(self, t: float, h: float) -> None:
-        self.Theta_hat_r += h * self.dtheta  # (13), exact for inputs held over the step
+        if KERNELS is not None:
+            KERNELS.add_scaled(self.Theta_hat_r, h, self.dtheta)  # (13), exact for inputs held over the step
+        else:
+            self.Theta_hat_r += h * self.dtheta

@@ -406,6 +406,7 @@ class HsiSlave(_PythonFmuSlave):
                     if var.min is not None and np.any(value < var.min):
                         raise ParameterError(var.name, f"must be >= {var.min:g}, got {value.tolist()}")
             self.configure()
+            self.bind_kernels()
             self._configured = True
 
     def _refresh(self) -> None:
@@ -522,7 +523,7 @@ class HsiSlave(_PythonFmuSlave):
     _NOT_STATE: ClassVar[frozenset[str]] = frozenset(
         {"vars", "log_queue", "resources", "visible", "guid", "instance_name", "structure",
          "_vars", "_refs", "_vr_base", "_parameters", "_has_outputs", "_plans", "_last_get", "_last_set",
-         "_feedthrough", "_feedthrough_init", "logger", "_offset"})
+         "_feedthrough", "_feedthrough_init", "logger", "_offset", "_kernel_args"})
 
     @fmi_call
     def _get_fmu_state(self) -> dict[str, Any]:
@@ -535,6 +536,8 @@ class HsiSlave(_PythonFmuSlave):
         state = copy.deepcopy(state)
         self._store[:] = state.pop("_store")  # in place: the views stay attached
         self.__dict__.update(state)
+        if self._configured:
+            self.bind_kernels()  # the restored arrays are new objects
 
     @staticmethod
     def _fmu_state_to_bytes(state: dict[str, Any]) -> bytes:
@@ -547,6 +550,10 @@ class HsiSlave(_PythonFmuSlave):
     # ---- model hooks -----------------------------------------------------------------
     def configure(self) -> None:
         """Check the parameters (raise ParameterError) and build the model objects."""
+
+    def bind_kernels(self) -> None:
+        """Prepare the arguments of per-step compiled kernels once (after configure, and after a state is
+        restored): the vectors are views of the store, so the same objects serve every step."""
 
     def start(self) -> None:
         """Commit the initial state at exitInitializationMode (inputs are known then)."""
