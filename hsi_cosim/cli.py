@@ -93,8 +93,9 @@ def _print_summary(s: dict, files: list[Path]) -> None:
         for name, ok in s.get("paper_checks", {}).items():
             rows.append((f"check {name}", "pass" if ok else "FAIL"))
     for name, c in s.get("channels", {}).items():
-        rows.append((f"channel {name}", f"delay mean {c['mean_delay_s']:.3f} s, max {c['max_delay_s']:.3f} s; "
-                     f"lost {c['loss_fraction']:.2%}, longest burst {c['longest_burst']:.0f}"))
+        if c:
+            rows.append((f"channel {name}", f"delay mean {c['mean_delay_s']:.3f} s, max {c['max_delay_s']:.3f} s; "
+                         f"lost {c['loss_fraction']:.2%}, longest burst {c['longest_burst']:.0f}"))
     width = max(len(k) for k, _ in rows)
     for k, v in rows:
         print(f"{k:<{width}}  {v}")

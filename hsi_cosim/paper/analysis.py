@@ -67,9 +67,11 @@ class ChannelStatistics:
     def summary(self) -> dict[str, dict[str, float]]:
         out: dict[str, dict[str, float]] = {}
         width = len(self.OUTPUTS)
+        if not self._steps:  # the run ended before its first point
+            return {name: {} for name in self.channels}
         for k, name in enumerate(self.channels):
             last = dict(zip(self.OUTPUTS, self._last[k * width:(k + 1) * width].tolist()))
-            n = max(self._steps, 1)
+            n = self._steps
             out[name] = {"mean_delay_s": self._sum[2 * k] / n, "max_delay_s": float(self._max[k]),
                          "mean_nominal_delay_s": self._sum[2 * k + 1] / n, "packets_sent": last["sent"],
                          "packets_lost": last["lost"], "loss_fraction": last["lost"] / max(last["sent"], 1.0),
