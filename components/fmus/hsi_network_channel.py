@@ -90,9 +90,9 @@ class NetworkChannel(Fmi2Slave):
             name, _, why = str(exc).partition(": ")
             raise ParameterError(name if why else "trace", why or str(exc)) from None
         if config.order == "in-order" and not config.packets and config.max_rate >= 1.0:
-            self.log(f"{self.instance_name}: the delay changes faster than time (dT/dt up to "
-                     f"{config.max_rate:.3g}); in order, the receiver holds its value where it would overtake "
-                     "(counted in out_of_order)", Fmi2Status.warning)
+            rate = "unbounded: a random walk" if config.max_rate == float("inf") else f"up to {config.max_rate:.3g}"
+            self.log(f"{self.instance_name}: the delay can change faster than time (dT/dt {rate}); in order, the "
+                     "receiver holds its value where it would overtake (counted in out_of_order)", Fmi2Status.warning)
 
     def _trace(self) -> list[tuple[float, float]]:
         text = self.trace.strip()
