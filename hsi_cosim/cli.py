@@ -57,6 +57,20 @@ def _run(args: argparse.Namespace) -> int:
     return _finish(sc, result, out, args, "simulation")
 
 
+def _live(args: argparse.Namespace) -> int:
+    from hsi_cosim import scenario
+    from hsi_cosim.engine.pacing import Pacer
+    from hsi_cosim.studies.run import simulate
+
+    sc = _checked(scenario.load(args.scenario, {"experiment.stop_time": args.stop_time}, args.fmu_dir))
+    out = _output_folder("--out", Path(args.out) if args.out else Path("results") / f"{sc.name}_live")
+    args.interruption.check()
+    pacer = Pacer(args.rtf, args.stop_if_late, None if args.quiet else sys.stderr)
+    result = simulate(sc, extra_observers=[pacer], interruption=args.interruption)
+    result.summary["live"] = pacer.summary()
+    return _finish(sc, result, out, args, "live run")
+
+
 def _finish(sc: Scenario, result: RunResult, out: Path, args: argparse.Namespace, what: str) -> int:
     """Write a run's files, print its summary, and give the exit status."""
     from hsi_cosim.studies.run import write_outputs
@@ -92,6 +106,13 @@ def _print_summary(s: dict, files: list[Path]) -> None:
                      f"{s['min_inter_robot_distance']:.3f} (r = {s['collision_radius']:g})"))
         for name, ok in s.get("paper_checks", {}).items():
             rows.append((f"check {name}", "pass" if ok else "FAIL"))
+    if "live" in s:
+        lv = s["live"]
+        rows.append(("live: real-time factor", f"{lv['achieved_real_time_factor'] or 0:.4f} (target "
+                                               f"{lv['target_real_time_factor']:g})"))
+        rows.append(("live: deadline misses", f"{lv['deadline_misses']} of {lv['points']}; lateness max "
+                                              f"{1e3 * lv['max_lateness_s']:.2f} ms, 99th percentile "
+                                              f"{1e3 * lv['p99_lateness_s']:.2f} ms"))
     for name, c in s.get("channels", {}).items():
         if c:
             rows.append((f"channel {name}", f"delay mean {c['mean_delay_s']:.3f} s, max {c['max_delay_s']:.3f} s; "
@@ -218,7 +239,7 @@ def _info(args: argparse.Namespace) -> int:
 
 
 def _output_options(p: argparse.ArgumentParser, default_out: str) -> None:
-    """The options that run and reference share."""
+    """The options that run, live and reference share."""
     p.add_argument("--out", help=f"output folder (default: {default_out})")
     p.add_argument("--stop-time", type=_time, help="stop time [s]")
     p.add_argument("--no-plots", action="store_true", help="skip the figures")
@@ -266,6 +287,14 @@ def _steps(text: str) -> list[float]:
         raise argparse.ArgumentTypeError(f"expected comma-separated numbers of seconds > 0, got {text!r}") from None
 
 
+def _positive(text: str) -> float:
+    """A finite number > 0."""
+    value = _float(text)
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"expected a finite number > 0, got {text!r}")
+    return value
+
+
 def _delays(text: str) -> list[float]:
     """Comma-separated delays >= 0 s."""
     try:
@@ -295,6 +324,13 @@ def parser() -> argparse.ArgumentParser:
     r.add_argument("--step", type=_seconds, help="communication step [s]")
     r.add_argument("--storage", action="store_true", help="compute the storage function V(t) of eq. (14)")
     r.set_defaults(func=_run)
+    lv = sub.add_parser("live", help="a run paced to the wall clock (real-time factor 1 or --rtf)")
+    lv.add_argument("scenario")
+    _output_options(lv, "results/<scenario name>_live")
+    lv.add_argument("--rtf", type=_positive, default=1.0, help="simulated seconds per wall-clock second (default 1)")
+    lv.add_argument("--stop-if-late", action="store_true",
+                    help="stop (partial results, exit 1) once a point is 10 steps behind the wall clock")
+    lv.set_defaults(func=_live)
     ref = sub.add_parser("reference", help="the same scenario as one monolithic delay ODE (no FMI), RK4")
     ref.add_argument("scenario")
     _output_options(ref, "results/<scenario name>_reference")
