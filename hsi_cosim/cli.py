@@ -71,6 +71,25 @@ def _live(args: argparse.Namespace) -> int:
     return _finish(sc, result, out, args, "live run")
 
 
+def _device_emulator(args: argparse.Namespace) -> int:
+    from hsi_cosim import scenario
+    from hsi_cosim.studies.emulator import DeviceEmulator
+
+    sc = scenario.load(args.scenario, None, args.fmu_dir)
+    try:
+        emulator = DeviceEmulator(sc, args.port, args.loss, args.reorder, args.seed)
+    except OSError as exc:
+        raise InputError("--port", str(args.port), f"cannot listen there: {exc}") from None
+    print(f"hsi-cosim device-emulator: the master arm of {sc.source} on udp://127.0.0.1:{emulator.port}", flush=True)
+    try:
+        emulator.serve(lambda: args.interruption.requested)
+    finally:
+        emulator.close()
+    print(f"hsi-cosim device-emulator: {emulator.steps} steps, {emulator.dropped} replies dropped, "
+          f"{emulator.held_back} reordered, {emulator.bad} datagrams refused", flush=True)
+    return args.interruption.exit_status if args.interruption.requested else 0
+
+
 def _finish(sc: Scenario, result: RunResult, out: Path, args: argparse.Namespace, what: str) -> int:
     """Write a run's files, print its summary, and give the exit status."""
     from hsi_cosim.studies.run import write_outputs
@@ -331,6 +350,13 @@ def parser() -> argparse.ArgumentParser:
     lv.add_argument("--stop-if-late", action="store_true",
                     help="stop (partial results, exit 1) once a point is 10 steps behind the wall clock")
     lv.set_defaults(func=_live)
+    em = sub.add_parser("device-emulator", help="the master arm and its scripted human as a UDP device")
+    em.add_argument("scenario", help="a scenario whose master_arm and human roles give the arm and the human")
+    em.add_argument("--port", type=int, default=47810, help="UDP port (default: %(default)s; 0: any free port)")
+    em.add_argument("--loss", type=float, default=0.0, help="probability of dropping a reply")
+    em.add_argument("--reorder", type=float, default=0.0, help="probability of holding a reply back one step")
+    em.add_argument("--seed", type=int, default=0)
+    em.set_defaults(func=_device_emulator)
     ref = sub.add_parser("reference", help="the same scenario as one monolithic delay ODE (no FMI), RK4")
     ref.add_argument("scenario")
     _output_options(ref, "results/<scenario name>_reference")

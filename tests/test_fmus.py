@@ -147,11 +147,13 @@ INPUTS = {
     "NetworkChannel": {"u": [1, 2, 3, 4, 5, 6]},
     "SwarmController": {"q_r": Q_R, "dq_r": 0.1, "X_l_delayed": [5, 2, 4]},
     "SwarmPlant": {"u_r": 0.3},
+    "DeviceBridge": {"u_l": [0.1, -0.2, 0.3]},  # no device answers: every step holds the start state
 }
 
 
 STATE_PARAMETERS = {  # a delay that buffers; for the channel, the random generator too
     "DelayLine": {"T": 0.02},
+    "DeviceBridge": {"timeout": 0.001},
     "NetworkChannel": {"T": 0.02, "jitter": "uniform", "jitter_scale": 0.03, "order": "reorder",
                        "loss": "bernoulli", "p_loss": 0.3, "seed": 5},
 }

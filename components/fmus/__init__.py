@@ -12,4 +12,5 @@ FMU_MODULES = {
     "NetworkChannel": "hsi_network_channel",
     "SwarmController": "hsi_swarm_controller",
     "SwarmPlant": "hsi_swarm_plant",
+    "DeviceBridge": "hsi_device_bridge",
 }
