@@ -66,7 +66,19 @@ def _live(args: argparse.Namespace) -> int:
     out = _output_folder("--out", Path(args.out) if args.out else Path("results") / f"{sc.name}_live")
     args.interruption.check()
     pacer = Pacer(args.rtf, args.stop_if_late, None if args.quiet else sys.stderr)
-    result = simulate(sc, extra_observers=[pacer], interruption=args.interruption)
+    observers: list = [pacer]
+    if args.view or args.view_snapshot:
+        from hsi_cosim.paper.system import PaperSystem
+        from hsi_cosim.studies.live_view import LiveView
+
+        system = PaperSystem.from_scenario(sc)
+        if system is None:
+            raise InputError(sc.source, "analysis", "the live view needs the roles master_arm, swarm_controller, swarm")
+        channels = [n for n, t in sc.fmu_types.items() if t == "NetworkChannel"]
+        vectors = {s.name: s.interface.vectors for s in sc.instances}
+        snapshot = Path(args.view_snapshot) if args.view_snapshot else None
+        observers.insert(0, LiveView(system, vectors, pacer, snapshot, channels))  # its work before the wait
+    result = simulate(sc, extra_observers=observers, interruption=args.interruption)
     result.summary["live"] = pacer.summary()
     return _finish(sc, result, out, args, "live run")
 
@@ -349,6 +361,8 @@ def parser() -> argparse.ArgumentParser:
     lv.add_argument("--rtf", type=_positive, default=1.0, help="simulated seconds per wall-clock second (default 1)")
     lv.add_argument("--stop-if-late", action="store_true",
                     help="stop (partial results, exit 1) once a point is 10 steps behind the wall clock")
+    lv.add_argument("--view", action="store_true", help="a window with the swarm and the task functions, ~30 fps")
+    lv.add_argument("--view-snapshot", metavar="PNG", help="draw the view off-screen; write its last frame here")
     lv.set_defaults(func=_live)
     em = sub.add_parser("device-emulator", help="the master arm and its scripted human as a UDP device")
     em.add_argument("scenario", help="a scenario whose master_arm and human roles give the arm and the human")

@@ -43,3 +43,17 @@ def test_a_machine_that_cannot_keep_up_is_told_at_once_and_stops_if_asked(fmu_di
     assert "instance 'live pacing' failed at t =" in err and "cannot keep up at real-time factor 1000" in err
     summary = json.loads((out / "summary.json").read_text())
     assert summary["partial"] and summary["live"]["fell_behind"] and summary["time_reached"] < 10.0
+
+
+def test_the_live_view_draws_off_screen_without_slowing_the_loop(fmu_dir, tmp_path):
+    """--view-snapshot: the drawing process (matplotlib, Agg) writes its last frame; the pacing stays on time."""
+    out, png = tmp_path / "view", tmp_path / "view.png"
+    assert main(["--fmu-dir", str(fmu_dir), "live", str(SCENARIOS / "paper.json"), "--stop-time", "3",
+                 "--view-snapshot", str(png), "--out", str(out), "--quiet", "--no-plots"]) == 0
+    live = json.loads((out / "summary.json").read_text())["live"]
+    assert abs(live["paced_wall_time_s"] - 3.0) < 0.02 * 3.0 and live["p99_lateness_s"] < 0.005
+    from matplotlib.image import imread
+
+    image = imread(png)
+    assert image.shape[0] > 300 and image.shape[1] > 800
+    assert image[..., :3].std() > 0.05  # drawn: robots, obstacles and curves, not a blank canvas

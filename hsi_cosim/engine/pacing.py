@@ -43,6 +43,7 @@ class Pacer:
         self._last_t = exp.start_time
         self._next_status = 0.0
         self.warned = False
+        self.misses = 0  # deadline misses so far
 
     def on_step(self, t: float, y: np.ndarray) -> None:
         now = time.perf_counter()
@@ -58,6 +59,7 @@ class Pacer:
         else:
             late = now - due
             self._late[self._n] = late
+            self.misses += 1
             if late > self._behind and not self.warned:
                 self.warned = True
                 message = (f"behind the wall clock by {1e3 * late:.1f} ms at t = {t:.6g} s: this machine cannot "
@@ -67,16 +69,16 @@ class Pacer:
                 print(f"hsi-cosim live: {message}; going on", file=sys.stderr)
         self._n += 1
         self._last_t = t
+        self._wall_last = time.perf_counter()  # the point's work and wait done
         if self.status is not None and now >= self._next_status:  # about once a second
             self._next_status = now + 1.0
             late = self._late[:self._n]
-            print(f"\rt = {t:8.2f} s  real-time factor {self.achieved:5.2f}  deadline misses {np.count_nonzero(late)}"
+            print(f"\rt = {t:8.2f} s  real-time factor {self.achieved:5.2f}  deadline misses {self.misses}"
                   f"  largest lateness {1e3 * late.max(initial=0.0):6.2f} ms", end="", file=self.status, flush=True)
 
     def on_finish(self, sim: CoSimulation, error: SimulationError | None) -> None:
         if self.status is not None and self._n:
             print(file=self.status)
-        self._wall_end = time.perf_counter()
 
     @property
     def achieved(self) -> float:
@@ -87,10 +89,10 @@ class Pacer:
     def summary(self) -> dict[str, float | int | bool]:
         """The pacing figures of summary.json."""
         late = self._late[:self._n]
-        wall = self._wall_end - self._wall0 if self._wall0 is not None else 0.0
+        wall = self._wall_last - self._wall0 if self._n else 0.0  # the first point to the last
         return {"live": True, "target_real_time_factor": self.rtf,
                 "achieved_real_time_factor": (self._last_t - self._t0) / wall if wall > 0 else None,
-                "paced_wall_time_s": wall, "points": int(self._n), "deadline_misses": int(np.count_nonzero(late)),
+                "paced_wall_time_s": wall, "points": int(self._n), "deadline_misses": self.misses,
                 "max_lateness_s": float(late.max(initial=0.0)),
                 "p99_lateness_s": float(np.percentile(late, 99)) if late.size else 0.0,
                 "fell_behind": self.warned}

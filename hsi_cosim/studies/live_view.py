@@ -1,0 +1,146 @@
+"""The live view of ``hsi-cosim live --view``: the swarm, its obstacles and target, the task functions, the delays.
+
+An observer of the run takes a snapshot of the signals about 30 times a second
+and hands it to a separate drawing process (matplotlib) through a queue of one
+frame: the 1 kHz loop never waits for the drawing, and a frame the drawer has
+not taken yet is replaced by the newer one. On a desktop the drawer opens a
+window; with ``snapshot`` it draws off-screen (Agg) and writes the last frame
+as a PNG, which is how it is tested without a display.
+"""
+from __future__ import annotations
+
+import multiprocessing as mp
+import queue
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from hsi_cosim.engine.master import CoSimulation
+from hsi_cosim.engine.signals import Signal
+from hsi_cosim.errors import SimulationError
+from hsi_cosim.paper.analysis import vector
+from hsi_cosim.paper.system import PaperSystem
+
+FPS = 30.0
+HISTORY_S = 10.0  # seconds of task functions shown
+
+
+class LiveView:
+    """Observer: frames to the drawing process (see the module docstring)."""
+
+    def __init__(self, system: PaperSystem, vectors: dict[str, dict[str, list[str]]], pacer: Any = None,
+                 snapshot: Path | None = None, channels: list[str] = ()) -> None:
+        roles = system.roles
+        self.q_r = vector(vectors, roles["swarm"], "q_r")
+        self.X_l = vector(vectors, roles["master_arm"], "X_l")
+        self.X_r = vector(vectors, roles["swarm_controller"], "X_r")
+        self.ages = [Signal(c, "age") for c in channels]
+        self.signals = self.q_r + self.X_l + self.X_r + self.ages
+        law = system.swarm_law
+        self.config = {"dims": system.dims, "alpha": law.alpha, "centres": law.autonomous.centres.tolist(),
+                       "R_o": law.autonomous.R_o.tolist(), "r_o": law.autonomous.r_o.tolist(),
+                       "channels": list(channels), "snapshot": str(snapshot) if snapshot else None}
+        self.pacer = pacer
+
+    def on_start(self, sim: CoSimulation) -> None:
+        self._idx = np.array([sim.index[s] for s in self.signals], dtype=np.intp)
+        ctx = mp.get_context("spawn")  # a fresh interpreter: no FMU, no shared GIL with the loop
+        self._queue = ctx.Queue(maxsize=1)
+        self._process = ctx.Process(target=draw, args=(self._queue, self.config), daemon=True)
+        self._process.start()
+        self._next = 0.0
+        self.frames = 0
+
+    def on_step(self, t: float, y: np.ndarray) -> None:
+        now = time.perf_counter()
+        if now < self._next:
+            return
+        self._next = now + 1.0 / FPS
+        frame = (t, y[self._idx].tolist(), self.pacer.misses if self.pacer is not None else 0)
+        try:
+            self._queue.put_nowait(frame)
+            self.frames += 1
+        except queue.Full:  # the drawer is busy: this frame is skipped, the loop does not wait
+            pass
+
+    def on_finish(self, sim: CoSimulation, error: SimulationError | None) -> None:
+        try:
+            self._queue.put(None, timeout=5.0)
+        except queue.Full:
+            pass
+        self._process.join(timeout=20.0)
+        if self._process.is_alive():
+            self._process.terminate()
+
+
+def draw(frames: Any, config: dict[str, Any]) -> None:
+    """The drawing process: one figure, updated with each frame until None arrives."""
+    import matplotlib
+
+    snapshot = config["snapshot"]
+    if snapshot:
+        matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.patches import Circle
+
+    r, alpha = config["dims"], config["alpha"]
+    fig, (ax, ax_t) = plt.subplots(1, 2, figsize=(11, 4.8), gridspec_kw={"width_ratios": [1.2, 1]})
+    for c, R_o, r_o in zip(config["centres"], config["R_o"], config["r_o"]):
+        ax.add_patch(Circle(c[:2], R_o, fill=False, ls="--", color="0.6"))
+        ax.add_patch(Circle(c[:2], r_o, color="0.75"))
+    robots = ax.scatter([], [], s=18, color="tab:blue", label="robots")
+    centroid, = ax.plot([], [], "x", color="tab:blue", ms=10, label="centroid X_r")
+    target, = ax.plot([], [], "+", color="tab:red", ms=14, mew=2, label="alpha X_l")
+    ax.set_aspect("equal")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.legend(loc="upper left", fontsize=8)
+    lines_l = [ax_t.plot([], [], color=f"C{j}", ls="--")[0] for j in range(3)]
+    lines_r = [ax_t.plot([], [], color=f"C{j}", label=name)[0] for j, name in enumerate(("mean x", "mean y", "var"))]
+    ax_t.set_xlabel("t [s]")
+    ax_t.set_title("task functions: alpha X_l (dashed), X_r", fontsize=9)
+    ax_t.legend(loc="upper left", fontsize=8)
+    status = fig.text(0.01, 0.01, "", fontsize=8, family="monospace")
+    times: list[float] = []
+    history: list[list[float]] = []
+    if not snapshot:
+        plt.show(block=False)
+    last = None
+    while True:
+        frame = frames.get()
+        if frame is None:
+            break
+        last = frame
+        t, values, misses = frame
+        n = len(values) - 6 - len(config["channels"])
+        q = np.array(values[:n]).reshape(-1, r)
+        X_l, X_r = np.array(values[n:n + 3]), np.array(values[n + 3:n + 6])
+        robots.set_offsets(q[:, :2])
+        centroid.set_data([X_r[0]], [X_r[1]])
+        target.set_data([alpha * X_l[0]], [alpha * X_l[1]])
+        times.append(t)
+        history.append([*(alpha * X_l), *X_r])
+        while times and times[0] < t - HISTORY_S:
+            times.pop(0)
+            history.pop(0)
+        h = np.array(history)
+        for j in range(3):
+            lines_l[j].set_data(times, h[:, j])
+            lines_r[j].set_data(times, h[:, 3 + j])
+        ax_t.set_xlim(max(0.0, t - HISTORY_S), max(t, HISTORY_S))
+        ax_t.set_ylim(h.min() - 1.0, h.max() + 1.0)
+        pts = np.vstack([q[:, :2], [alpha * X_l[:2]], np.array(config["centres"])[:, :2]])
+        lo, hi = pts.min(axis=0) - 10.0, pts.max(axis=0) + 10.0
+        ax.set_xlim(lo[0], hi[0])
+        ax.set_ylim(lo[1], hi[1])
+        ages = values[n + 6:]
+        delays = "  ".join(f"{c} {1e3 * a:.0f} ms" for c, a in zip(config["channels"], ages))
+        status.set_text(f"t = {t:7.2f} s   deadline misses {misses}   {delays}")
+        if not snapshot:
+            fig.canvas.draw_idle()
+            fig.canvas.flush_events()
+    if snapshot and last is not None:
+        fig.savefig(snapshot, dpi=90)
+    plt.close(fig)
