@@ -78,9 +78,30 @@ def _live(args: argparse.Namespace) -> int:
         vectors = {s.name: s.interface.vectors for s in sc.instances}
         snapshot = Path(args.view_snapshot) if args.view_snapshot else None
         observers.insert(0, LiveView(system, vectors, pacer, snapshot, channels))  # its work before the wait
+    operator = _operator_recorder(sc)
+    if operator is not None:
+        observers.insert(0, operator)
     result = simulate(sc, extra_observers=observers, interruption=args.interruption)
     result.summary["live"] = pacer.summary()
+    if operator is not None:  # for a replay through examples/hsi_force_playback.py
+        from hsi_cosim.engine.results import write_csv
+
+        out.mkdir(parents=True, exist_ok=True)
+        times, values = operator.data()
+        write_csv(out / "operator.csv", times, [str(s) for s in operator.signals], values)
+        result.summary["live"]["operator_record"] = "operator.csv"
     return _finish(sc, result, out, args, "live run")
+
+
+def _operator_recorder(sc: Scenario):  # noqa: ANN202 - a Recorder or None
+    """A recorder of the human's force F_l at every communication point, if the scenario has a human role."""
+    from hsi_cosim.engine.observers import Recorder
+    from hsi_cosim.engine.signals import Signal
+
+    human = sc.analysis.get("human")
+    if human is None or "F_l" not in sc.setup(human).interface.vectors:
+        return None
+    return Recorder([Signal(human, e) for e in sc.setup(human).interface.vectors["F_l"]], sc.experiment.step)
 
 
 def _device_emulator(args: argparse.Namespace) -> int:

@@ -1,6 +1,7 @@
 """hsi-cosim live: a run paced to the wall clock, its deadline statistics, and a machine that cannot keep up."""
 import json
 
+import numpy as np
 import pytest
 
 from conftest import SCENARIOS
@@ -57,3 +58,23 @@ def test_the_live_view_draws_off_screen_without_slowing_the_loop(fmu_dir, tmp_pa
     image = imread(png)
     assert image.shape[0] > 300 and image.shape[1] > 800
     assert image[..., :3].std() > 0.05  # drawn: robots, obstacles and curves, not a blank canvas
+
+
+def test_the_operator_recorded_live_replays_the_live_run(fmu_dir, tmp_path):
+    """operator.csv (the human's F_l at every step) through examples/hsi_force_playback.py reproduces the live run."""
+    from fmu_build import build_script
+
+    out = tmp_path / "live"
+    assert main(["--fmu-dir", str(fmu_dir), "live", str(SCENARIOS / "paper.json"), "--stop-time", "30", "--rtf", "10",
+                 "--out", str(out), "--quiet", "--no-plots"]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["live"]["operator_record"] == "operator.csv"
+    root = SCENARIOS.parent
+    playback = build_script(root / "examples" / "hsi_force_playback.py", fmu_dir)
+    raw = json.loads((root / "examples" / "recorded_human.json").read_text())
+    raw["instances"]["human"] = {"fmu": str(playback), "parameters": {"table": str(out / "operator.csv")}}
+    raw["experiment"].update(stop_time=30.0)
+    replay = simulate(scenario.from_dict(raw, "recorded_human", root / "examples", None, fmu_dir))
+    live = np.genfromtxt(out / "results.csv", delimiter=",", names=True, deletechars="")
+    for c in [f"master_arm.X_l[{i}]" for i in (1, 2, 3)] + [f"swarm_ctrl.X_r[{i}]" for i in (1, 2, 3)]:
+        assert np.max(np.abs(replay.values[:, replay.columns.index(c)] - live[c])) < 1e-6, c  # CSV: 12 digits

@@ -72,6 +72,7 @@ def simulate(sc: Scenario, progress: bool = False, extra_observers: list[Observe
     """Run a scenario and compute its summary (no files); storage=True adds V and W of eq. (14)/(19).
 
     A signal recorded in ``interruption`` ends the run early with what was computed (partial).
+    An extra observer with a list ``signals`` has them read at every step.
     """
     vecs = _vectors(sc)
     system = PaperSystem.from_scenario(sc)
@@ -82,6 +83,8 @@ def simulate(sc: Scenario, progress: bool = False, extra_observers: list[Observe
         extremes = analysis.Extremes(analysis.minimum_signals(system, vecs))
     recorder = Recorder(record, sc.output_interval)
     observe = record + (list(extremes.signals) if extremes else [])
+    observe += [s for obs in extra_observers if isinstance(getattr(obs, "signals", None), list)
+                for s in obs.signals if s not in observe]
     storage_obs = None
     if storage:
         what = "the storage functional (14)"
