@@ -80,14 +80,23 @@ class HumanOperator:
         self.force_into(out, t, X_l, dX_l)
         return out
 
-    def force_into(self, out: np.ndarray, t: float, X_l: np.ndarray, dX_l: np.ndarray) -> None:
-        """F_l(t) written into ``out``, in scalar arithmetic (3 elements: cheaper than numpy's, same rounding)."""
-        K, B, i = self.K, self.B, self._segment(t)
+    def force_into(self, out: np.ndarray, t: float, X_l: np.ndarray, dX_l: np.ndarray,
+                   target: np.ndarray | None = None) -> None:
+        """F_l(t) written into ``out``, in scalar arithmetic (3 elements: cheaper than numpy's, same rounding).
+
+        ``target``: X_d given from outside (the live view's mouse) instead of the schedule's.
+        """
+        K, B = self.K, self.B
         x, v = X_l.tolist(), dX_l.tolist()
-        if i < 0:
-            out[:] = 0.0
-            return
-        F = [K * (xd - xj) - B * vj for xd, xj, vj in zip(self._targets[i], x, v)]
+        if target is not None:
+            X_d = target.tolist()
+        else:
+            i = self._segment(t)
+            if i < 0:
+                out[:] = 0.0
+                return
+            X_d = self._targets[i]
+        F = [K * (xd - xj) - B * vj for xd, xj, vj in zip(X_d, x, v)]
         if not self.passive:
             wave = math.sin(2.0 * math.pi * self.f_ext * t) if self.f_ext else 1.0
             F = [Fj + self.B_neg * vj + Ej * wave for Fj, vj, Ej in zip(F, v, self._F_ext)]

@@ -67,6 +67,8 @@ def _live(args: argparse.Namespace) -> int:
     args.interruption.check()
     pacer = Pacer(args.rtf, args.stop_if_late, None if args.quiet else sys.stderr)
     observers: list = [pacer]
+    if args.mouse and not (args.view or args.view_snapshot):
+        raise InputError("--mouse", "", "needs --view (the window the mouse drags in)")
     if args.view or args.view_snapshot:
         from hsi_cosim.paper.system import PaperSystem
         from hsi_cosim.studies.live_view import LiveView
@@ -77,7 +79,12 @@ def _live(args: argparse.Namespace) -> int:
         channels = [n for n, t in sc.fmu_types.items() if t == "NetworkChannel"]
         vectors = {s.name: s.interface.vectors for s in sc.instances}
         snapshot = Path(args.view_snapshot) if args.view_snapshot else None
-        observers.insert(0, LiveView(system, vectors, pacer, snapshot, channels))  # its work before the wait
+        if args.mouse:
+            human = sc.analysis.get("human")
+            if human is None or sc.fmu_types.get(human) != "HumanOperator":
+                raise InputError(sc.source, "analysis.human", "--mouse drives a HumanOperator in the human role")
+            sc.setup(human).start_values["target_source"] = "input"
+        observers.insert(0, LiveView(system, vectors, pacer, snapshot, channels, args.mouse))  # work before the wait
     operator = _operator_recorder(sc)
     if operator is not None:
         observers.insert(0, operator)
@@ -384,6 +391,8 @@ def parser() -> argparse.ArgumentParser:
                     help="stop (partial results, exit 1) once a point is 10 steps behind the wall clock")
     lv.add_argument("--view", action="store_true", help="a window with the swarm and the task functions, ~30 fps")
     lv.add_argument("--view-snapshot", metavar="PNG", help="draw the view off-screen; write its last frame here")
+    lv.add_argument("--mouse", action="store_true",
+                    help="with --view: drag the target in the view; the human's spring-damper pulls the arm to it")
     lv.set_defaults(func=_live)
     em = sub.add_parser("device-emulator", help="the master arm and its scripted human as a UDP device")
     em.add_argument("scenario", help="a scenario whose master_arm and human roles give the arm and the human")

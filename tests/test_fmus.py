@@ -74,6 +74,15 @@ def test_human_operator_against_model(slave):
     assert np.allclose(s.get("F_l"), 2.0 * (np.array([8, 2, 4]) - X) - 0.5 * dX)
 
 
+def test_human_operator_follows_an_input_target_when_asked(slave):
+    s = slave("HumanOperator").init(K=2.0, B=0.5, target_source="input", X_target=[3.0, 4.0, 5.0])
+    X, dX = np.array([1.0, 2.0, 3.0]), np.array([0.1, 0.2, 0.3])
+    s.set(X_l=X, dX_l=dX)
+    assert np.allclose(s.get("F_l"), 2.0 * (np.array([3.0, 4.0, 5.0]) - X) - 0.5 * dX)  # no free motion
+    s.set(X_target=[0.0, 0.0, 0.0])
+    assert np.allclose(s.get("F_l"), 2.0 * -X - 0.5 * dX)  # X_target feeds through
+
+
 def test_master_arm_against_model(slave):
     q0 = np.array([-0.2, 0.1, 0.2])
     s = slave("MasterArm").init(q_l_0=q0)
@@ -206,6 +215,7 @@ def test_two_delay_lines_and_all_fmus_in_one_process(slave, fmu_dir):
     ("MasterArm", {"l1": float("nan")}, "parameter l1: must be finite"),
     ("MasterController", {"k_p": 0.0}, "parameter k_p: must be > 0"),
     ("HumanOperator", {"schedule": "5: 1, 2"}, "parameter schedule"),
+    ("HumanOperator", {"target_source": "mouse"}, "parameter target_source: must be 'schedule' or 'input'"),
 ])
 def test_nonsense_parameters_are_refused_with_a_message(slave, fmu_type, values, expected):
     s = slave(fmu_type)

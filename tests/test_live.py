@@ -78,3 +78,48 @@ def test_the_operator_recorded_live_replays_the_live_run(fmu_dir, tmp_path):
     live = np.genfromtxt(out / "results.csv", delimiter=",", names=True, deletechars="")
     for c in [f"master_arm.X_l[{i}]" for i in (1, 2, 3)] + [f"swarm_ctrl.X_r[{i}]" for i in (1, 2, 3)]:
         assert np.max(np.abs(replay.values[:, replay.columns.index(c)] - live[c])) < 1e-6, c  # CSV: 12 digits
+
+
+def test_the_mouse_target_pulls_the_arm_through_the_humans_spring(fmu_dir, tmp_path):
+    """--mouse: a target dragged to (x, y) in the swarm's plane becomes X_d = (x, y) / alpha for the human."""
+    import queue as queue_module
+    from types import SimpleNamespace
+
+    from matplotlib.lines import Line2D
+
+    from hsi_cosim.paper.system import PaperSystem
+    from hsi_cosim.studies.live_view import LiveView, drag_handler
+
+    # the view side: a press in the swarm's axes sends its point, elsewhere nothing
+    sent, ax, marker = queue_module.Queue(), object(), Line2D([], [])
+    on_mouse = drag_handler(ax, sent, marker)
+    on_mouse(SimpleNamespace(inaxes=ax, button=1, xdata=80.0, ydata=30.0))
+    on_mouse(SimpleNamespace(inaxes=None, button=1, xdata=1.0, ydata=1.0))
+    on_mouse(SimpleNamespace(inaxes=ax, button=None, xdata=2.0, ydata=2.0))  # a move with no button held
+    assert sent.get_nowait() == (80.0, 30.0) and sent.empty() and marker.get_xdata()[0] == 80.0
+
+    # the run side: the target reaches the HumanOperator, whose spring pulls X_l towards it
+    def run(target):
+        sc = scenario.load(SCENARIOS / "paper.json", {"experiment.stop_time": 6.0}, fmu_dir)
+        sc.setup("human").start_values["target_source"] = "input"
+        vectors = {s.name: s.interface.vectors for s in sc.instances}
+        view = LiveView(PaperSystem.from_scenario(sc), vectors, snapshot=tmp_path / "m.png", mouse=True)
+
+        class Drag:  # the operator drags once, at t = 1 s
+            def on_start(self, sim):
+                pass
+
+            def on_step(self, t, y):
+                if target is not None and abs(t - 1.0) < 1e-9:
+                    view.targets.put(target)
+
+            def on_finish(self, sim, error):
+                pass
+
+        result = simulate(sc, extra_observers=[Drag(), view, Pacer(3.0)])
+        return result.values[-1, [result.columns.index(f"master_arm.X_l[{i}]") for i in (1, 2)]], view
+
+    still, _ = run(None)
+    pulled, view = run((10.0 * (still[0] + 2.0), 10.0 * still[1]))  # 2 m along x of the master's workspace
+    assert view.target[0] == pytest.approx(still[0] + 2.0)
+    assert pulled[0] - still[0] > 0.5 and abs(pulled[1] - still[1]) < 0.5  # pulled along x, by the spring

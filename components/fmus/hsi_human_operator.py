@@ -17,7 +17,10 @@ class HumanOperator(Fmi2Slave):
     for f_ext = 0), from the first segment on. Both default to 0, the paper's
     passive operator.
 
-    Feedthrough: F_l depends directly on X_l and dX_l. Initial output: the force
+    With target_source = "input" the target X_d is the input X_target at all times
+    (no free motion): how `hsi-cosim live --mouse` lets the operator drag it.
+
+    Feedthrough: F_l depends directly on X_l, dX_l and X_target. Initial output: the force
     at the start time for the inputs given in Initialization Mode.
     """
 
@@ -28,7 +31,9 @@ class HumanOperator(Fmi2Slave):
         return [
             Var("X_l", "input", "Master end-effector position X_l", "m", 3),
             Var("dX_l", "input", "Master end-effector velocity dX_l", "m/s", 3),
-            Var("F_l", "output", "Force of the human on the end-effector F_l", "N", 3, depends=("X_l", "dX_l")),
+            Var("X_target", "input", "Target X_d when target_source is 'input' (e.g. the live view's mouse)", "m", 3),
+            Var("F_l", "output", "Force of the human on the end-effector F_l", "N", 3,
+                depends=("X_l", "dX_l", "X_target")),
             Var("K", "parameter", "Stiffness of the human's arm", "N/m", start=1.0, min=0.0),
             Var("B", "parameter", "Damping of the human's arm", "N.s/m", start=1.0, min=0.0),
             Var("B_neg", "parameter", "Negative damping: energy injected as B_neg dX_l", "N.s/m", start=0.0,
@@ -36,6 +41,8 @@ class HumanOperator(Fmi2Slave):
             Var("F_ext", "parameter", "Amplitude of a force independent of the motion, F_ext sin(2 pi f_ext t)",
                 "N", 3, start=0.0),
             Var("f_ext", "parameter", "Frequency of F_ext (0: a constant force)", "1/s", start=0.0, min=0.0),
+            Var("target_source", "parameter", "Where X_d comes from: 'schedule' or 'input' (X_target, at all times)",
+                type="String", start="schedule"),
             Var("schedule", "parameter", "Target schedule 'start_time: x, y, z; ...' (times in s, "
                 "targets in m, increasing times; free motion before the first)", type="String",
                 start=PAPER_SCHEDULE),
@@ -46,10 +53,13 @@ class HumanOperator(Fmi2Slave):
             segments = parse_schedule(self.schedule)
         except ValueError as exc:
             raise ParameterError("schedule", str(exc)) from None
+        if self.target_source not in ("schedule", "input"):
+            raise ParameterError("target_source", f"must be 'schedule' or 'input', got {self.target_source!r}")
         self.model = HumanModel(self.K, self.B, segments, self.B_neg, tuple(self.F_ext.tolist()), self.f_ext)
 
     def compute_outputs(self) -> None:
-        self.model.force_into(self.F_l, self.time, self.X_l, self.dX_l)
+        target = self.X_target if self.target_source == "input" else None
+        self.model.force_into(self.F_l, self.time, self.X_l, self.dX_l, target)
 
     def advance(self, t: float, h: float) -> None:
         pass  # memoryless

@@ -6,6 +6,12 @@ frame: the 1 kHz loop never waits for the drawing, and a frame the drawer has
 not taken yet is replaced by the newer one. On a desktop the drawer opens a
 window; with ``snapshot`` it draws off-screen (Agg) and writes the last frame
 as a PNG, which is how it is tested without a display.
+
+With ``mouse``, a press or a drag in the swarm's plane sends the point back to
+the run (a second queue): the human's X_target becomes (x, y) / alpha (its third
+task kept), and the HumanOperator, run with target_source "input", pulls the
+master arm's end-effector towards it with its K and B. The operator feels
+nothing, but sees the arm and the swarm answer through the delays.
 """
 from __future__ import annotations
 
@@ -31,8 +37,11 @@ class LiveView:
     """Observer: frames to the drawing process (see the module docstring)."""
 
     def __init__(self, system: PaperSystem, vectors: dict[str, dict[str, list[str]]], pacer: Any = None,
-                 snapshot: Path | None = None, channels: list[str] = ()) -> None:
+                 snapshot: Path | None = None, channels: list[str] = (), mouse: bool = False) -> None:
         roles = system.roles
+        self.human = roles.get("human") if mouse else None
+        if mouse and self.human is None:
+            raise ValueError("the mouse drives the human role's X_target: the scenario has no human role")
         self.q_r = vector(vectors, roles["swarm"], "q_r")
         self.X_l = vector(vectors, roles["master_arm"], "X_l")
         self.X_r = vector(vectors, roles["swarm_controller"], "X_r")
@@ -41,14 +50,24 @@ class LiveView:
         law = system.swarm_law
         self.config = {"dims": system.dims, "alpha": law.alpha, "centres": law.autonomous.centres.tolist(),
                        "R_o": law.autonomous.R_o.tolist(), "r_o": law.autonomous.r_o.tolist(),
-                       "channels": list(channels), "snapshot": str(snapshot) if snapshot else None}
+                       "channels": list(channels), "snapshot": str(snapshot) if snapshot else None,
+                       "mouse": mouse, "T_l": system.T_l, "T_r": system.T_r}
         self.pacer = pacer
+        self.targets: Any = None  # mouse targets (x, y) in the swarm's plane, from the drawing process
 
     def on_start(self, sim: CoSimulation) -> None:
         self._idx = np.array([sim.index[s] for s in self.signals], dtype=np.intp)
         ctx = mp.get_context("spawn")  # a fresh interpreter: no FMU, no shared GIL with the loop
         self._queue = ctx.Queue(maxsize=1)
-        self._process = ctx.Process(target=draw, args=(self._queue, self.config), daemon=True)
+        if self.human is not None:
+            self.targets = ctx.Queue()
+            inst = sim.instances[self.human]
+            self._target_inst = inst
+            self._target_buf = inst.buffers([f"X_target[{i}]" for i in (1, 2, 3)])
+            self._X_l_idx = np.array([sim.index[s] for s in self.X_l], dtype=np.intp)
+            self.target = sim.y[self._X_l_idx].copy()  # no pull until the operator drags
+            inst.set_inputs(self.target, self._target_buf)
+        self._process = ctx.Process(target=draw, args=(self._queue, self.config, self.targets), daemon=True)
         self._process.start()
         self._next = 0.0
         self.frames = 0
@@ -58,12 +77,27 @@ class LiveView:
         if now < self._next:
             return
         self._next = now + 1.0 / FPS
+        if self.targets is not None:
+            self._take_targets()
         frame = (t, y[self._idx].tolist(), self.pacer.misses if self.pacer is not None else 0)
         try:
             self._queue.put_nowait(frame)
             self.frames += 1
         except queue.Full:  # the drawer is busy: this frame is skipped, the loop does not wait
             pass
+
+    def _take_targets(self) -> None:
+        """The newest mouse target becomes the human's X_target: X_d = (x, y) / alpha, its third task kept."""
+        newest = None
+        while True:
+            try:
+                newest = self.targets.get_nowait()
+            except queue.Empty:
+                break
+        if newest is not None:
+            alpha = self.config["alpha"]
+            self.target[:2] = newest[0] / alpha, newest[1] / alpha
+            self._target_inst.set_inputs(self.target, self._target_buf)
 
     def on_finish(self, sim: CoSimulation, error: SimulationError | None) -> None:
         try:
@@ -75,7 +109,17 @@ class LiveView:
             self._process.terminate()
 
 
-def draw(frames: Any, config: dict[str, Any]) -> None:
+def drag_handler(ax: Any, targets: Any, marker: Any):  # noqa: ANN201 - a matplotlib callback
+    """A mouse callback: a press or a drag with a button held in the swarm's axes sends (x, y) as the target."""
+    def on_mouse(event: Any) -> None:
+        if event.inaxes is ax and event.button is not None and event.xdata is not None:
+            targets.put((float(event.xdata), float(event.ydata)))
+            marker.set_data([event.xdata], [event.ydata])
+
+    return on_mouse
+
+
+def draw(frames: Any, config: dict[str, Any], targets: Any = None) -> None:
     """The drawing process: one figure, updated with each frame until None arrives."""
     import matplotlib
 
@@ -93,6 +137,11 @@ def draw(frames: Any, config: dict[str, Any]) -> None:
     robots = ax.scatter([], [], s=18, color="tab:blue", label="robots")
     centroid, = ax.plot([], [], "x", color="tab:blue", ms=10, label="centroid X_r")
     target, = ax.plot([], [], "+", color="tab:red", ms=14, mew=2, label="alpha X_l")
+    if targets is not None:
+        dragged, = ax.plot([], [], "o", mfc="none", color="tab:green", ms=12, label="mouse target")
+        on_mouse = drag_handler(ax, targets, dragged)
+        fig.canvas.mpl_connect("button_press_event", on_mouse)
+        fig.canvas.mpl_connect("motion_notify_event", on_mouse)
     ax.set_aspect("equal")
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
@@ -136,7 +185,8 @@ def draw(frames: Any, config: dict[str, Any]) -> None:
         ax.set_xlim(lo[0], hi[0])
         ax.set_ylim(lo[1], hi[1])
         ages = values[n + 6:]
-        delays = "  ".join(f"{c} {1e3 * a:.0f} ms" for c, a in zip(config["channels"], ages))
+        delays = ("  ".join(f"{c} {1e3 * a:.0f} ms" for c, a in zip(config["channels"], ages)) if ages
+                  else f"T_l {config['T_l']:g} s  T_r {config['T_r']:g} s")  # constant delays
         status.set_text(f"t = {t:7.2f} s   deadline misses {misses}   {delays}")
         if not snapshot:
             fig.canvas.draw_idle()
