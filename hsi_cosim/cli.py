@@ -69,6 +69,9 @@ def _live(args: argparse.Namespace) -> int:
     observers: list = [pacer]
     if args.mouse and not (args.view or args.view_snapshot):
         raise InputError("--mouse", "", "needs --view (the window the mouse drags in)")
+    if args.view and sys.platform.startswith("linux") and not os.environ.get("DISPLAY"):
+        print("hsi-cosim live: no display (DISPLAY is not set): the view draws nothing on screen; "
+              "--view-snapshot PNG writes its last frame instead", file=sys.stderr)
     if args.view or args.view_snapshot:
         from hsi_cosim.paper.system import PaperSystem
         from hsi_cosim.studies.live_view import LiveView

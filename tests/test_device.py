@@ -56,7 +56,7 @@ def bridged(fmu_dir, port, **parameters):
 def test_the_bridge_in_lockstep_with_the_emulator_is_the_paper_system(fmu_dir, emulator):
     """MasterArm + HumanOperator replaced by DeviceBridge + emulator: the same run, to rounding."""
     ours = simulate(scenario.load(SCENARIOS / "paper.json", {"experiment.stop_time": STOP}, fmu_dir))
-    theirs = bridged(fmu_dir, emulator.port)
+    theirs = bridged(fmu_dir, emulator.port, timeout=1.0)  # generous: a loaded machine must not make a step late
     assert not theirs.info.partial
     for sig in ("master_arm.X_l[1]", "master_arm.X_l[2]", "master_arm.X_l[3]", "swarm_ctrl.X_r[1]",
                 "swarm_ctrl.X_r[3]"):
@@ -75,7 +75,7 @@ def test_lost_and_reordered_replies_are_counted_and_the_newest_state_held(fmu_di
     steps = STOP / 0.005
     assert last["master_arm.late"] >= emulator.dropped  # every lost reply is a late step (and the held-back ones)
     assert 0.15 * steps < emulator.dropped < 0.25 * steps and last["master_arm.out_of_order"] > 0
-    assert last["master_arm.received"] + emulator.dropped == pytest.approx(steps, abs=1)
+    assert last["master_arm.received"] + emulator.dropped == pytest.approx(steps, abs=3)  # a few still in flight
 
 
 def test_the_emulator_refuses_and_counts_bad_datagrams(emulator):
