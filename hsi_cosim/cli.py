@@ -59,59 +59,22 @@ def _run(args: argparse.Namespace) -> int:
 
 def _live(args: argparse.Namespace) -> int:
     from hsi_cosim import scenario
-    from hsi_cosim.engine.pacing import Pacer
-    from hsi_cosim.studies.run import simulate
+    from hsi_cosim.studies.live import simulate_live, write_operator
 
     sc = _checked(scenario.load(args.scenario, {"experiment.stop_time": args.stop_time}, args.fmu_dir))
     out = _output_folder("--out", Path(args.out) if args.out else Path("results") / f"{sc.name}_live")
-    args.interruption.check()
-    pacer = Pacer(args.rtf, args.stop_if_late, None if args.quiet else sys.stderr)
-    observers: list = [pacer]
     if args.mouse and not (args.view or args.view_snapshot):
         raise InputError("--mouse", "", "needs --view (the window the mouse drags in)")
     if args.view and sys.platform.startswith("linux") and not os.environ.get("DISPLAY"):
         print("hsi-cosim live: no display (DISPLAY is not set): the view draws nothing on screen; "
               "--view-snapshot PNG writes its last frame instead", file=sys.stderr)
-    if args.view or args.view_snapshot:
-        from hsi_cosim.paper.system import PaperSystem
-        from hsi_cosim.studies.live_view import LiveView
-
-        system = PaperSystem.from_scenario(sc)
-        if system is None:
-            raise InputError(sc.source, "analysis", "the live view needs the roles master_arm, swarm_controller, swarm")
-        channels = [n for n, t in sc.fmu_types.items() if t == "NetworkChannel"]
-        vectors = {s.name: s.interface.vectors for s in sc.instances}
-        snapshot = Path(args.view_snapshot) if args.view_snapshot else None
-        if args.mouse:
-            human = sc.analysis.get("human")
-            if human is None or sc.fmu_types.get(human) != "HumanOperator":
-                raise InputError(sc.source, "analysis.human", "--mouse drives a HumanOperator in the human role")
-            sc.setup(human).start_values["target_source"] = "input"
-        observers.insert(0, LiveView(system, vectors, pacer, snapshot, channels, args.mouse))  # work before the wait
-    operator = _operator_recorder(sc)
+    args.interruption.check()
+    result, operator = simulate_live(sc, args.rtf, args.stop_if_late, None if args.quiet else sys.stderr, args.view,
+                                     Path(args.view_snapshot) if args.view_snapshot else None, args.mouse,
+                                     args.interruption)
     if operator is not None:
-        observers.insert(0, operator)
-    result = simulate(sc, extra_observers=observers, interruption=args.interruption)
-    result.summary["live"] = pacer.summary()
-    if operator is not None:  # for a replay through examples/hsi_force_playback.py
-        from hsi_cosim.engine.results import write_csv
-
-        out.mkdir(parents=True, exist_ok=True)
-        times, values = operator.data()
-        write_csv(out / "operator.csv", times, [str(s) for s in operator.signals], values)
-        result.summary["live"]["operator_record"] = "operator.csv"
+        write_operator(operator, out)
     return _finish(sc, result, out, args, "live run")
-
-
-def _operator_recorder(sc: Scenario):  # noqa: ANN202 - a Recorder or None
-    """A recorder of the human's force F_l at every communication point, if the scenario has a human role."""
-    from hsi_cosim.engine.observers import Recorder
-    from hsi_cosim.engine.signals import Signal
-
-    human = sc.analysis.get("human")
-    if human is None or "F_l" not in sc.setup(human).interface.vectors:
-        return None
-    return Recorder([Signal(human, e) for e in sc.setup(human).interface.vectors["F_l"]], sc.experiment.step)
 
 
 def _device_emulator(args: argparse.Namespace) -> int:

@@ -157,6 +157,10 @@ def loop_matrix(lin: Linearization, T_l: float, T_r: float, order: int) -> np.nd
     return delayed_loop(lin.A, [(lin.B_l, lin.C_l, T_l), (lin.B_r, lin.C_r, T_r)], order)
 
 
-def loop_spectrum(lin: Linearization, T_l: float, T_r: float, order: int) -> Spectrum:
-    """The spectrum of the paper's loop with delays T_l, T_r, against the undelayed loop's."""
-    return spectrum(loop_matrix(lin, T_l, T_r, order), np.linalg.eigvals(loop_matrix(lin, 0.0, 0.0, order)))
+def loop_spectrum(lin: Linearization, T_l: float, T_r: float, order: int,
+                  undelayed: np.ndarray | None = None) -> Spectrum:
+    """The spectrum of the paper's loop with delays T_l, T_r, against the undelayed loop's eigenvalues
+    (computed here unless given: a study over many delays computes them once)."""
+    if undelayed is None:
+        undelayed = np.linalg.eigvals(loop_matrix(lin, 0.0, 0.0, order))
+    return spectrum(loop_matrix(lin, T_l, T_r, order), undelayed)

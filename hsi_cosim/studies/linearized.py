@@ -50,7 +50,7 @@ def study(sc: Scenario, delays: list[float], order: int = 6, h: float = 0.01) ->
         undelayed = np.linalg.eigvals(linear.loop_matrix(lin, 0.0, 0.0, order))
         for T_l in delays:
             for T_r in delays:
-                sp = linear.spectrum(linear.loop_matrix(lin, T_l, T_r, order), undelayed)
+                sp = linear.loop_spectrum(lin, T_l, T_r, order, undelayed)
                 rows.append(dict(zip(COLUMNS, (end, T_l, T_r, sp.max_real, sp.max_real_delayed,
                                                sp.unstable_delayed, sp.neutral, lin.residual))))
     summary = {"scenario": sc.name, "pade_order": order, "reference_step_s": h, "delays_s": delays,

@@ -1,0 +1,68 @@
+"""A live run (``hsi-cosim live``): the scenario paced to the wall clock, with the live view and the operator's record.
+
+The run is the usual one (:func:`hsi_cosim.studies.run.simulate`) with more
+observers: the operator's force F_l recorded at every communication point (when
+the scenario has a human role: operator.csv, which the playback FMU replays),
+the live view (optional; with ``mouse`` the operator drags the human's target
+in it), and last the pacer, so that their work is done before each wait.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+from typing import TextIO
+
+from hsi_cosim.engine.interrupt import Interruption
+from hsi_cosim.engine.observers import Recorder
+from hsi_cosim.engine.pacing import Pacer
+from hsi_cosim.engine.results import write_csv
+from hsi_cosim.engine.signals import Signal
+from hsi_cosim.errors import InputError
+from hsi_cosim.paper.system import PaperSystem
+from hsi_cosim.scenario.loader import Scenario
+from hsi_cosim.studies.run import RunResult, simulate
+
+
+def operator_recorder(sc: Scenario) -> Recorder | None:
+    """A recorder of the human's force F_l at every communication point, if the scenario has a human role."""
+    human = sc.analysis.get("human")
+    if human is None or "F_l" not in sc.setup(human).interface.vectors:
+        return None
+    return Recorder([Signal(human, e) for e in sc.setup(human).interface.vectors["F_l"]], sc.experiment.step)
+
+
+def simulate_live(sc: Scenario, rtf: float = 1.0, stop_if_late: bool = False, status: TextIO | None = None,
+                  view: bool = False, snapshot: Path | None = None, mouse: bool = False,
+                  interruption: Interruption | None = None) -> tuple[RunResult, Recorder | None]:
+    """The paced run (summary["live"] holds the pacing figures) and the operator's record (None without a human)."""
+    pacer = Pacer(rtf, stop_if_late, status)
+    observers: list = [pacer]
+    if view or snapshot:
+        from hsi_cosim.studies.live_view import LiveView
+
+        system = PaperSystem.from_scenario(sc)
+        if system is None:
+            raise InputError(sc.source, "analysis", "the live view needs the roles master_arm, swarm_controller, swarm")
+        if mouse:
+            human = sc.analysis.get("human")
+            if human is None or sc.fmu_types.get(human) != "HumanOperator":
+                raise InputError(sc.source, "analysis.human", "--mouse drives a HumanOperator in the human role")
+            sc.setup(human).start_values["target_source"] = "input"
+        channels = [n for n, t in sc.fmu_types.items() if t == "NetworkChannel"]
+        vectors = {s.name: s.interface.vectors for s in sc.instances}
+        observers.insert(0, LiveView(system, vectors, pacer, snapshot, channels, mouse))
+    operator = operator_recorder(sc)
+    if operator is not None:
+        observers.insert(0, operator)
+    result = simulate(sc, extra_observers=observers, interruption=interruption)
+    result.summary["live"] = pacer.summary()
+    if operator is not None:
+        result.summary["live"]["operator_record"] = "operator.csv"
+    return result, operator
+
+
+def write_operator(operator: Recorder, out: Path) -> Path:
+    """operator.csv: the operator's force at every point, for a replay through examples/hsi_force_playback.py."""
+    out.mkdir(parents=True, exist_ok=True)
+    times, values = operator.data()
+    write_csv(out / "operator.csv", times, [str(s) for s in operator.signals], values)
+    return out / "operator.csv"
