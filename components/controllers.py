@@ -13,7 +13,7 @@ import numpy as np
 
 from components import phantom_omni as omni
 from components import swarm
-from components.tasks import AutonomousTasks, J_r, null_project, pinv_apply, teleoperation
+from components.tasks import AutonomousTasks, J_r, gram_inverse, null_project, pinv_apply, teleoperation
 
 
 class SingularJacobianError(ArithmeticError):
@@ -110,7 +110,7 @@ class SwarmLaw:
         de = self.alpha * dX_l_d - dX
         G, dG, d2, do2 = self.autonomous.evaluate(q.reshape(-1, r), dq.reshape(-1, r))
         psi, dpsi = -G.ravel(), -dG.ravel()
-        A_inv = np.linalg.inv(J @ J.T)
+        A_inv = gram_inverse(J @ J.T)
         z = A_inv @ (k_t * e - J @ psi)
         Jt_z, dJt_z = J.T @ z, dJ.T @ z
         v = Jt_z + psi

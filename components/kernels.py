@@ -56,8 +56,9 @@ def _inv3(A, out):
 
 @njit(**_OPTIONS)
 def swarm_law(q, dq, X_l_d, dX_l_d, th, alpha, k_t, k_s, k_p, k_d, Gamma, tasks, r, w_spread, centres, R_o, r_o,
-              w_o, R_c, r_c, w_c, u, X, dX, e, s, p, dtheta, d_obstacle):
-    """The swarm law of SwarmLaw.evaluate into the output arrays; returns the smallest robot-robot distance.
+              w_o, R_c, r_c, w_c, rank_tol, u, X, dX, e, s, p, dtheta, d_obstacle):
+    """The swarm law of SwarmLaw.evaluate into the output arrays; returns the smallest robot-robot distance,
+    or -1 (outputs incomplete) where det(J_r J_r^T) <= rank_tol times its diagonal's product.
 
     q, dq (rn); X_l_d, dX_l_d (m); th, Gamma (2 rn); tasks (m, int); centres (n_o x r); R_o, r_o, w_o (n_o).
     Outputs: u, s (rn); X, dX, e, p (m); dtheta (2 rn); d_obstacle (n_o).
@@ -155,7 +156,8 @@ def swarm_law(q, dq, X_l_d, dX_l_d, th, alpha, k_t, k_s, k_p, k_d, Gamma, tasks,
                 acc += J[a, c] * J[b, c]
             A[a, b] = acc
     A_inv = np.empty((3, 3))
-    _inv3(A, A_inv)
+    if not _inv3(A, A_inv) > rank_tol * A[0, 0] * A[1, 1] * A[2, 2]:
+        return -1.0  # J_r loses row rank (tasks.gram_inverse): the caller evaluates SwarmLaw.evaluate instead
     rhs = np.empty(m)
     _mv(J, G, rhs)  # J psi = -J G
     for a in range(m):

@@ -78,6 +78,23 @@ def dJ_r(dq: np.ndarray, tasks: list[tuple[str, int]], r: int) -> np.ndarray:
     return teleoperation(dq, dq, tasks, r)[2]
 
 
+# det(J J^T) at most this times the product of its diagonal (Hadamard's bound, so the ratio is in [0, 1]): J is
+# treated as rank deficient. Scale-free; coincident robots give exactly 0 (the variance row of J_r vanishes).
+RANK_TOL = 1e-12
+
+
+def gram_inverse(A: np.ndarray) -> np.ndarray:
+    """(J J^T)^-1 of eq. (8) for A = J J^T; where J loses row rank, the pseudo-inverse A^+ (so J^T A^+ = J^+).
+
+    A host that starts every connector at 0 (FMPy's simulate_ssp) hands the swarm controller all robots at
+    the origin for its first step; there the variance task has no gradient and the minimum-norm solution
+    keeps the law finite.
+    """
+    if np.linalg.det(A) > RANK_TOL * np.prod(np.diag(A)):
+        return np.linalg.inv(A)
+    return np.linalg.pinv(A, hermitian=True)
+
+
 def pinv_apply(J: np.ndarray, x: np.ndarray) -> np.ndarray:
     """J^+ x with J^+ = J^T (J J^T)^-1 (eq. (8)); raises if J loses row rank."""
     return J.T @ np.linalg.solve(J @ J.T, x)

@@ -1,4 +1,5 @@
-"""python -m fmu_build --out DIR [--robots N --dims R --obstacles K --width W] [--script FILE ...] [--force]"""
+"""python -m fmu_build --out DIR [--robots N --dims R --obstacles K --width W] [--script FILE ...] [--force]
+[--fmi-version 2|3]"""
 from __future__ import annotations
 
 import argparse
@@ -15,14 +16,17 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--obstacles", type=int, default=3, help="number of obstacles")
     parser.add_argument("--width", type=int, default=6, help="channels of the delay line")
     parser.add_argument("--force", action="store_true", help="rebuild even when up to date")
+    parser.add_argument("--fmi-version", type=int, choices=[2, 3], default=2, help="FMI version (default: 2)")
     parser.add_argument("--script", action="append", default=[],
                         help="also build an FMU of one's own from this script (a class deriving from HsiSlave)")
     args = parser.parse_args(argv)
     try:
         for script in args.script:  # every argument checked before anything is built
             check_script(script)
-        paths = build_all(args.out, args.robots, args.dims, args.obstacles, args.width, force=args.force)
-        paths += [build_script(script, args.out, force=args.force) for script in args.script]
+        paths = build_all(args.out, args.robots, args.dims, args.obstacles, args.width, force=args.force,
+                          fmi_version=args.fmi_version)
+        paths += [build_script(script, args.out, force=args.force, fmi_version=args.fmi_version)
+                  for script in args.script]
     except (ValueError, OSError) as exc:
         print(f"fmu_build: {exc}", file=sys.stderr)
         return 2

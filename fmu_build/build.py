@@ -1,4 +1,4 @@
-"""Build the hsi-cosim FMUs with pythonfmu, one per FMU type and structure.
+"""Build the hsi-cosim FMUs with pythonfmu (FMI 2.0) or pythonfmu3 (FMI 3.0), one per FMU type and structure.
 
 Every FMU carries its own copy of ``components`` under a private package name
 unique to its build (``hsi_components_<stamp>``, the stamp a hash of the sources,
@@ -6,6 +6,12 @@ the type and the structure), and its script under a private module name
 (``<module>_<stamp>``). The imports of the bundled files are rewritten to those
 names, so an FMU runs its own code whatever else the host process has loaded:
 another FMU's ``components``, an installed hsi-cosim, or an older build of itself.
+
+An FMI 3.0 build bundles the same script and library; its copy of the script
+imports its base class from ``slave_base3`` instead of ``slave_base``. A build
+may also fix start values (a scenario's parameters, see ``ssp_write``): they
+become the modelDescription's start values, so a host that applies no
+parameter bindings still simulates the scenario.
 """
 from __future__ import annotations
 
@@ -34,6 +40,7 @@ DEFAULT_FMU_DIR = Path(os.environ.get("HSI_COSIM_FMU_DIR",
 # Short names of the structural parameters, for file names.
 STRUCTURE_KEYS = {"robots": "n", "dims": "r", "obstacles": "o", "width": "w"}
 _IMPORT = re.compile(r"^(\s*(?:from|import)\s+)components\b", re.MULTILINE)
+FMI_VERSIONS = (2, 3)
 
 
 def _slave_class(fmu_type: str) -> type:
@@ -83,26 +90,43 @@ def available_memory() -> int:
     return os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
 
 
-def fmu_filename(fmu_type: str, structure: dict[str, int] | None = None) -> str:
-    """E.g. SwarmController_n8_r2_o3.fmu."""
+def fmu_filename(fmu_type: str, structure: dict[str, int] | None = None, fmi_version: int = 2,
+                 start: dict[str, float | str] | None = None) -> str:
+    """E.g. SwarmController_n8_r2_o3.fmu; SwarmController_n8_r2_o3_fmi3.fmu for FMI 3.0; a suffix _s<hash> for
+    start values fixed at build time."""
     full = resolve_structure(fmu_type, structure)
     suffix = "".join(f"_{STRUCTURE_KEYS[k]}{v}" for k, v in full.items())
+    if fmi_version == 3:
+        suffix += "_fmi3"
+    if start:
+        suffix += "_s" + hashlib.sha256(json.dumps(start, sort_keys=True).encode()).hexdigest()[:10]
     return f"{fmu_type}{suffix}.fmu"
 
 
-def source_hash(components_dir: Path = COMPONENTS_DIR) -> str:
-    """Hash of every file that goes into an FMU (sources and data such as traces), and of the pythonfmu version."""
-    import pythonfmu
+def _check_version(fmi_version: int) -> None:
+    if fmi_version not in FMI_VERSIONS:
+        raise ValueError(f"FMI version must be 2 or 3, got {fmi_version!r}")
 
-    digest = hashlib.sha256(pythonfmu.__version__.encode())
+
+def source_hash(components_dir: Path = COMPONENTS_DIR, fmi_version: int = 2) -> str:
+    """Hash of every file that goes into an FMU (sources and data such as traces), and of the version of
+    pythonfmu (FMI 2.0) or pythonfmu3 (FMI 3.0)."""
+    library = importlib.import_module("pythonfmu" if fmi_version == 2 else "pythonfmu3")
+    digest = hashlib.sha256(library.__version__.encode())
     for path in sorted(p for p in components_dir.rglob("*") if p.is_file() and "__pycache__" not in p.parts):
         digest.update(str(path.relative_to(components_dir)).encode())
         digest.update(path.read_bytes())
     return digest.hexdigest()
 
 
-def _build_info(fmu_type: str, structure: dict[str, int], components_dir: Path) -> dict:
-    return {"type": fmu_type, "structure": structure, "source_hash": source_hash(components_dir)}
+def _build_info(fmu_type: str, structure: dict[str, int], components_dir: Path, fmi_version: int = 2,
+                start: dict[str, float | str] | None = None) -> dict:
+    info = {"type": fmu_type, "structure": structure, "source_hash": source_hash(components_dir, fmi_version)}
+    if fmi_version != 2:
+        info["fmi_version"] = fmi_version
+    if start:
+        info["start"] = dict(start)
+    return info
 
 
 def private_names(module: str, info: dict) -> tuple[str, str]:
@@ -122,26 +146,43 @@ def _is_current(path: Path, info: dict, module: str) -> bool:
 
 
 def build_fmu(fmu_type: str, out_dir: Path | str = DEFAULT_FMU_DIR, structure: dict[str, int] | None = None,
-              force: bool = False, components_dir: Path | str = COMPONENTS_DIR) -> Path:
+              force: bool = False, components_dir: Path | str = COMPONENTS_DIR, fmi_version: int = 2,
+              start: dict[str, float | str] | None = None) -> Path:
     """Build one FMU (or reuse an up-to-date one) and return its path.
 
     ``components_dir``: the model library to bundle (another copy of ``components``, e.g. a modified one).
+    ``fmi_version``: 2 (pythonfmu) or 3 (pythonfmu3). ``start``: start values by scalar name (e.g. "q_r[3]"),
+    fixed in the FMU; unknown names raise ValueError.
     """
+    _check_version(fmi_version)
     full = resolve_structure(fmu_type, structure)
+    if start:
+        known = {e for v in _slave_class(fmu_type).interface(full) if v.causality in ("parameter", "input")
+                 for e in v.elements}
+        unknown = sorted(set(start) - known)
+        if unknown:
+            raise ValueError(f"{fmu_type} has no parameter or input {unknown[0]!r}")
     out_dir, components_dir = Path(out_dir), Path(components_dir)
-    target = out_dir / fmu_filename(fmu_type, full)
+    target = out_dir / fmu_filename(fmu_type, full, fmi_version, start)
     script = components_dir / "fmus" / f"{FMU_MODULES[fmu_type]}.py"
-    return _build(script, target, _build_info(fmu_type, full, components_dir), force, components_dir)
+    info = _build_info(fmu_type, full, components_dir, fmi_version, start)
+    return _build(script, target, info, force, components_dir)
 
 
-def build_script(script: Path | str, out_dir: Path | str, force: bool = False) -> Path:
+def build_script(script: Path | str, out_dir: Path | str, force: bool = False, fmi_version: int = 2) -> Path:
     """Build an FMU from a script of one's own whose class derives from components.fmus.slave_base.HsiSlave.
 
     Like the built-in FMUs, it carries its script and ``components`` under private names.
     """
+    _check_version(fmi_version)
     script = check_script(script).resolve()
-    info = {"type": script.stem, "structure": {}, "source_hash": source_hash() + _file_hash(script)}
-    return _build(script, Path(out_dir) / f"{script.stem}.fmu", info, force, COMPONENTS_DIR)
+    info = {"type": script.stem, "structure": {}, "source_hash": source_hash(fmi_version=fmi_version)
+            + _file_hash(script)}
+    name = f"{script.stem}.fmu"
+    if fmi_version != 2:
+        info["fmi_version"] = fmi_version
+        name = f"{script.stem}_fmi{fmi_version}.fmu"
+    return _build(script, Path(out_dir) / name, info, force, COMPONENTS_DIR)
 
 
 def check_script(script: Path | str) -> Path:
@@ -156,8 +197,26 @@ def _file_hash(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
+_BASE_IMPORT = re.compile(r"^(\s*from\s+components\.fmus\.)slave_base(\s+import\b)", re.MULTILINE)
+
+
+def fmi3_script(text: str, script: Path | str = "script") -> str:
+    """An FMU script's text for an FMI 3.0 build: its imports of slave_base from slave_base3, and its base class
+    named Fmi3Slave (pythonfmu3's loader finds "class X(Fmi3Slave):"). Raises ValueError for a script whose class
+    does not derive from slave_base's HsiSlave imported as Fmi2Slave."""
+    if "HsiSlave as Fmi2Slave" not in text:
+        raise ValueError(f"{script}: an FMI 3.0 build needs a class deriving from components.fmus.slave_base's "
+                         "HsiSlave, imported as Fmi2Slave")
+    text = re.sub(r"(HsiSlave as Fmi2Slave)\s*#.*$", r"\1", text, flags=re.MULTILINE)  # pythonfmu3's loader
+    return re.sub(r"\bFmi2Slave\b", "Fmi3Slave", _BASE_IMPORT.sub(r"\g<1>slave_base3\g<2>", text))  # would read it
+
+
 def _build(script: Path, target: Path, info: dict, force: bool, components_dir: Path) -> Path:
-    from pythonfmu import FmuBuilder
+    fmi3 = info.get("fmi_version", 2) == 3
+    if fmi3:
+        from pythonfmu3 import FmuBuilder
+    else:
+        from pythonfmu import FmuBuilder
 
     module = script.stem
     target.parent.mkdir(parents=True, exist_ok=True)
@@ -170,7 +229,8 @@ def _build(script: Path, target: Path, info: dict, force: bool, components_dir: 
         for path in (src / package).rglob("*.py"):
             _rewrite_imports(path, package)
         private_script = src / f"{private}.py"
-        private_script.write_text(_IMPORT.sub(rf"\g<1>{package}", script.read_text()))
+        text = fmi3_script(script.read_text(), script) if fmi3 else script.read_text()
+        private_script.write_text(_IMPORT.sub(rf"\g<1>{package}", text))
         structure_file = Path(tmp) / f"{private}.structure.json"
         structure_file.write_text(json.dumps(info, indent=1))
         partial = target.parent / f".partial_{os.getpid()}_{target.name}"  # concurrent builds do not collide
@@ -178,9 +238,14 @@ def _build(script: Path, target: Path, info: dict, force: bool, components_dir: 
         saved_path = list(sys.path)
         try:
             with contextlib.redirect_stdout(io.StringIO()):
-                FmuBuilder.build_FMU(private_script, dest=partial, project_files=[src / package, structure_file],
-                                     needsExecutionTool="false", canGetAndSetFMUstate="true",
-                                     canSerializeFMUstate="true")
+                if fmi3:  # pythonfmu3 writes <modelIdentifier>.fmu into a folder; the modelDescription is ours
+                    built = FmuBuilder.build_FMU(private_script, dest=Path(tmp) / "out",
+                                                 project_files=[src / package, structure_file])
+                    os.replace(built, partial)
+                else:
+                    FmuBuilder.build_FMU(private_script, dest=partial, project_files=[src / package, structure_file],
+                                         needsExecutionTool="false", canGetAndSetFMUstate="true",
+                                         canSerializeFMUstate="true")
         finally:
             sys.path[:] = saved_path
             for name in [m for m in sys.modules if m == private or m == package or m.startswith(package + ".")]:
@@ -208,8 +273,10 @@ def _strip_caches(path: Path) -> None:
 
 
 def build_all(out_dir: Path | str = DEFAULT_FMU_DIR, robots: int = 8, dims: int = 2, obstacles: int = 3,
-              width: int = 6, force: bool = False) -> list[Path]:
+              width: int = 6, force: bool = False, fmi_version: int = 2) -> list[Path]:
     """Build every FMU type for one swarm size."""
+    _check_version(fmi_version)
     sizes = {"robots": robots, "dims": dims, "obstacles": obstacles, "width": width}
     structures = {t: resolve_structure(t, {k: sizes[k] for k in resolve_structure(t)}) for t in FMU_TYPES}
-    return [build_fmu(t, out_dir, structure, force=force) for t, structure in structures.items()]  # all checked first
+    return [build_fmu(t, out_dir, structure, force=force, fmi_version=fmi_version)  # all checked first
+            for t, structure in structures.items()]

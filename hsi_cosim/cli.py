@@ -49,7 +49,7 @@ def _run(args: argparse.Namespace) -> int:
     from hsi_cosim.studies.run import simulate
 
     overrides = {"experiment.algorithm": args.algorithm, "experiment.step": args.step,
-                 "experiment.stop_time": args.stop_time}
+                 "experiment.stop_time": args.stop_time, "fmi_version": args.fmi_version}
     sc = _checked(scenario.load(args.scenario, overrides, args.fmu_dir))
     out = _output_folder("--out", Path(args.out) if args.out else Path("results") / sc.name)
     args.interruption.check()
@@ -245,10 +245,11 @@ def _build(args: argparse.Namespace) -> int:
     if args.scenario:
         from hsi_cosim import scenario
 
-        sc = scenario.load(args.scenario, None, out)
+        overrides = {} if args.fmi_version is None else {"fmi_version": args.fmi_version}
+        sc = scenario.load(args.scenario, overrides, out)
         paths = sorted({s.path for s in sc.instances})
     else:
-        paths = [str(p) for p in build_all(out)]
+        paths = [str(p) for p in build_all(out, fmi_version=args.fmi_version or 2)]
     for p in paths:
         print(p)
     return 0
@@ -348,6 +349,8 @@ def parser() -> argparse.ArgumentParser:
     r.add_argument("--algorithm", choices=["gauss-seidel", "jacobi"])
     r.add_argument("--step", type=_seconds, help="communication step [s]")
     r.add_argument("--storage", action="store_true", help="compute the storage function V(t) of eq. (14)")
+    r.add_argument("--fmi-version", type=int, choices=[2, 3], help="build the FMUs as FMI 2.0 or 3.0 (overrides "
+                   "the scenario's fmi_version)")
     r.set_defaults(func=_run)
     lv = sub.add_parser("live", help="a run paced to the wall clock (real-time factor 1 or --rtf)")
     lv.add_argument("scenario")
@@ -402,6 +405,9 @@ def parser() -> argparse.ArgumentParser:
     b = sub.add_parser("build", help="build the FMUs (of a scenario, or the default set)")
     b.add_argument("scenario", nargs="?")
     b.add_argument("--out", help="output folder")
+    b.add_argument("--fmi-version", type=int, choices=[2, 3],
+                   help="FMI 2.0 (pythonfmu, the default) or FMI 3.0 (pythonfmu3, vectors as array variables); "
+                        "with a scenario, overrides its fmi_version")
     b.set_defaults(func=_build)
     i = sub.add_parser("info", help="variables of FMUs (.fmu files or built-in types; default: every built-in type)")
     i.add_argument("fmu", nargs="*")

@@ -11,7 +11,7 @@ import pytest
 from fmpy import extract, read_model_description
 from fmpy.fmi2 import FMU2Slave
 
-from fmu_build import build_all, build_script, fmu_filename
+from fmu_build import build_all, build_fmu, build_script
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIOS = ROOT / "scenarios"
@@ -50,9 +50,32 @@ def test_fmus(fmu_dir: Path) -> dict[str, Path]:
 
 
 class Slave:
-    """An FMU driven through fmpy.fmi2.FMU2Slave by variable name, collecting its log messages."""
+    """An FMU driven through fmpy.fmi2.FMU2Slave or fmpy.fmi3.FMU3Slave by variable name, collecting its log
+    messages. A vector is set and read whole by its base name (FMI 3.0: one array variable)."""
 
     def __init__(self, path: Path, name: str = "inst") -> None:
+        from hsi_cosim.engine.fmu import interface
+
+        self.md = read_model_description(str(path))
+        self.fmi3 = self.md.fmiVersion.startswith("3")
+        scalars = interface(path).variables
+        self.vr = {n: v.valueReference for n, v in scalars.items()}  # FMI 3.0: the elements share their array's
+        self.types = {n: v.type for n, v in scalars.items()}
+        self.dir = extract(str(path))
+        self.messages: list[str] = []
+        kwargs = dict(guid=self.md.guid, unzipDirectory=self.dir, modelIdentifier=self.md.coSimulation.modelIdentifier,
+                      instanceName=name)
+        if self.fmi3:
+            from fmpy.fmi3 import FMU3Slave
+
+            self.fmu = FMU3Slave(**kwargs)
+            self.fmu.instantiate(loggingOn=True, logMessage=lambda env, status, cat, msg: self.messages.append(
+                msg.decode()))
+        else:
+            self._instantiate2(kwargs)
+        self.t = 0.0
+
+    def _instantiate2(self, kwargs: dict) -> None:
         from fmpy import calloc, free
         from fmpy.fmi2 import (
             fmi2CallbackAllocateMemoryTYPE,
@@ -61,20 +84,13 @@ class Slave:
             fmi2CallbackLoggerTYPE,
         )
 
-        self.md = read_model_description(str(path))
-        self.vr = {v.name: v.valueReference for v in self.md.modelVariables}
-        self.types = {v.name: v.type for v in self.md.modelVariables}
-        self.dir = extract(str(path))
-        self.messages: list[str] = []
         self._cb = fmi2CallbackFunctions()
         self._cb.logger = fmi2CallbackLoggerTYPE(lambda env, inst, status, cat, msg: self.messages.append(msg.decode()))
         self._cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
         self._cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
-        self.fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=self.dir,
-                             modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=name)
+        self.fmu = FMU2Slave(**kwargs)
         self.fmu.instantiate(callbacks=self._cb, loggingOn=True)
         self.fmu.setupExperiment(startTime=0.0)
-        self.t = 0.0
 
     def names(self, base: str) -> list[str]:
         if base in self.vr:
@@ -86,21 +102,39 @@ class Slave:
         assert out, f"no variable {base}"
         return out
 
+    def _refs(self, names: list[str]) -> list[int]:
+        return [self.vr[names[0]]] if self.fmi3 else [self.vr[n] for n in names]
+
     def set(self, **values: object) -> None:
         for base, value in values.items():
             names = self.names(base)
             if self.types[names[0]] == "String":
                 self.fmu.setString([self.vr[names[0]]], [str(value)])
             else:
-                vals = np.broadcast_to(np.asarray(value, dtype=float), (len(names),))
-                self.fmu.setReal([self.vr[n] for n in names], list(map(float, vals)))
+                vals = list(map(float, np.broadcast_to(np.asarray(value, dtype=float), (len(names),))))
+                (self.fmu.setFloat64 if self.fmi3 else self.fmu.setReal)(self._refs(names), vals)
 
     def get(self, base: str) -> np.ndarray:
-        return np.array(self.fmu.getReal([self.vr[n] for n in self.names(base)]))
+        names = self.names(base)
+        if self.fmi3:
+            return np.array(self.fmu.getFloat64(self._refs(names), len(names)))
+        return np.array(self.fmu.getReal(self._refs(names)))
+
+    def outputs(self) -> np.ndarray:
+        """Every output, concatenated."""
+        bases = dict.fromkeys(n.split("[")[0] for n in self.vr if self._causality(n) == "output")
+        return np.concatenate([self.get(b) for b in bases])
+
+    def _causality(self, name: str) -> str:
+        base = name.split("[")[0] if self.fmi3 else name
+        return next(v.causality for v in self.md.modelVariables if v.name == base)
 
     def init(self, **values: object) -> Slave:
         self.set(**values)
-        self.fmu.enterInitializationMode()
+        if self.fmi3:
+            self.fmu.enterInitializationMode(startTime=0.0)
+        else:
+            self.fmu.enterInitializationMode()
         self.fmu.exitInitializationMode()
         return self
 
@@ -108,25 +142,60 @@ class Slave:
         self.fmu.doStep(self.t, h)
         self.t += h
 
+    # FMU state, under either version's function names
+    def get_state(self) -> object:
+        return self.fmu.getFMUState() if self.fmi3 else self.fmu.getFMUstate()
+
+    def set_state(self, state: object) -> None:
+        (self.fmu.setFMUState if self.fmi3 else self.fmu.setFMUstate)(state)
+
+    def serialize(self, state: object) -> bytes:
+        return (self.fmu.serializeFMUState if self.fmi3 else self.fmu.serializeFMUstate)(state)
+
+    def deserialize(self, data: bytes) -> object:
+        return (self.fmu.deserializeFMUState if self.fmi3 else self.fmu.deSerializeFMUstate)(data)
+
+    def free_state(self, state: object) -> None:
+        (self.fmu.freeFMUState if self.fmi3 else self.fmu.freeFMUstate)(state)
+
     def close(self, terminate: bool = True) -> None:
         if terminate:
             self.fmu.terminate()
-        self.fmu.fmi2FreeInstance(self.fmu.component)  # keep the library loaded, as hsi_cosim.engine.fmu does
+        # keep the library loaded, as hsi_cosim.engine.fmu does
+        (self.fmu.fmi3FreeInstance if self.fmi3 else self.fmu.fmi2FreeInstance)(self.fmu.component)
 
 
-@pytest.fixture
-def slave(fmu_dir: Path):
+def _slave_factory(fmu_dir: Path, fmi_version: int):
     made: list[Slave] = []
 
     def make(path_or_name: str | Path, name: str = "inst") -> Slave:
         path = Path(path_or_name)
         if not path.is_file():  # a type name: its default structure
-            path = fmu_dir / fmu_filename(str(path_or_name))
+            path = build_fmu(str(path_or_name), fmu_dir, fmi_version=fmi_version)
         s = Slave(path, name)
         made.append(s)
         return s
 
-    yield make
+    return make, made
+
+
+def _close_all(made: list[Slave]) -> None:
     for s in made:
-        # After fmi2Fatal only fmi2FreeInstance is allowed (pythonfmu crashes in fmi2Terminate).
+        # After a fatal error only freeInstance is allowed (pythonfmu crashes in fmi2Terminate).
         s.close(terminate=not any("Fatal" in m for m in s.messages))
+
+
+@pytest.fixture
+def slave(fmu_dir: Path):
+    """Make FMI 2.0 slaves: a built-in type by name (its default structure), or an FMU file."""
+    make, made = _slave_factory(fmu_dir, 2)
+    yield make
+    _close_all(made)
+
+
+@pytest.fixture(params=[2, 3], ids=["fmi2", "fmi3"])
+def any_slave(request: pytest.FixtureRequest, fmu_dir: Path):
+    """Like ``slave``, once with the FMI 2.0 and once with the FMI 3.0 build of each type."""
+    make, made = _slave_factory(fmu_dir, request.param)
+    yield make
+    _close_all(made)

@@ -63,8 +63,8 @@ def test_docstrings_list_the_interface():
     assert "input q_r[16] [m]" in doc and "no direct feedthrough" in doc and "feedthrough from q_r" in doc
 
 
-def test_human_operator_against_model(slave):
-    s = slave("HumanOperator").init(K=2.0, B=0.5, schedule="1: 8, 2, 4")
+def test_human_operator_against_model(any_slave):
+    s = any_slave("HumanOperator").init(K=2.0, B=0.5, schedule="1: 8, 2, 4")
     X, dX = np.array([1.0, 2.0, 3.0]), np.array([0.1, 0.2, 0.3])
     s.set(X_l=X, dX_l=dX)
     assert np.all(s.get("F_l") == 0.0)  # free motion before t = 1
@@ -74,8 +74,8 @@ def test_human_operator_against_model(slave):
     assert np.allclose(s.get("F_l"), 2.0 * (np.array([8, 2, 4]) - X) - 0.5 * dX)
 
 
-def test_human_operator_follows_an_input_target_when_asked(slave):
-    s = slave("HumanOperator").init(K=2.0, B=0.5, target_source="input", X_target=[3.0, 4.0, 5.0])
+def test_human_operator_follows_an_input_target_when_asked(any_slave):
+    s = any_slave("HumanOperator").init(K=2.0, B=0.5, target_source="input", X_target=[3.0, 4.0, 5.0])
     X, dX = np.array([1.0, 2.0, 3.0]), np.array([0.1, 0.2, 0.3])
     s.set(X_l=X, dX_l=dX)
     assert np.allclose(s.get("F_l"), 2.0 * (np.array([3.0, 4.0, 5.0]) - X) - 0.5 * dX)  # no free motion
@@ -83,9 +83,9 @@ def test_human_operator_follows_an_input_target_when_asked(slave):
     assert np.allclose(s.get("F_l"), 2.0 * -X - 0.5 * dX)  # X_target feeds through
 
 
-def test_master_arm_against_model(slave):
+def test_master_arm_against_model(any_slave):
     q0 = np.array([-0.2, 0.1, 0.2])
-    s = slave("MasterArm").init(q_l_0=q0)
+    s = any_slave("MasterArm").init(q_l_0=q0)
     u, F = np.array([0.5, -1.0, 2.0]), np.array([1.0, 0.5, -0.5])
     s.set(u_l=u, F_l=F)
     assert np.allclose(s.get("X_l"), omni.f_l(q0, 25, 25))
@@ -101,8 +101,8 @@ def test_master_arm_against_model(slave):
     assert np.allclose(s.get("Theta_l"), th)
 
 
-def test_master_controller_against_model(slave):
-    s = slave("MasterController").init()
+def test_master_controller_against_model(any_slave):
+    s = any_slave("MasterController").init()
     q, dq, Xr, dXr = np.array([-0.2, 0.1, 0.2]), np.array([0.1, 0.0, -0.1]), np.array([52, 19, 52.5]), np.zeros(3)
     s.set(q_l=q, dq_l=dq, X_r_delayed=Xr, dX_r_delayed=dXr)
     law = MasterLaw(10.0, 1.0, 1.0, 1.0, 1.0, np.full(8, 0.01), 25.0, 25.0)
@@ -112,8 +112,8 @@ def test_master_controller_against_model(slave):
     assert np.allclose(s.get("Theta_hat_l"), 0.01 * out.dtheta)  # (13) over one step with held inputs
 
 
-def test_delay_line_against_model(slave):
-    s = slave("DelayLine").init(T=0.03)
+def test_delay_line_against_model(any_slave):
+    s = any_slave("DelayLine").init(T=0.03)
     buf = DelayBuffer(0.03, 6)
     buf.reset(0.0, np.zeros(6))
     for k in range(20):
@@ -125,8 +125,8 @@ def test_delay_line_against_model(slave):
     assert np.allclose(s.get("y"), np.arange(6) + 17)  # u(t - T) exactly: T = 3 steps
 
 
-def test_swarm_plant_against_model(slave):
-    s = slave("SwarmPlant").init(q_r_0=Q_R)
+def test_swarm_plant_against_model(any_slave):
+    s = any_slave("SwarmPlant").init(q_r_0=Q_R)
     u = np.linspace(-1, 1, 16)
     s.set(u_r=u, u_e=0.5)
     s.step(0.1)
@@ -134,8 +134,8 @@ def test_swarm_plant_against_model(slave):
     assert np.allclose(s.get("q_r"), q) and np.allclose(s.get("dq_r"), dq)
 
 
-def test_swarm_controller_against_model(slave):
-    s = slave("SwarmController").init()
+def test_swarm_controller_against_model(any_slave):
+    s = any_slave("SwarmController").init()
     dq, Xl, dXl = np.full(16, 0.1), np.array([5.0, 2.0, 4.0]), np.array([0.0, 0.1, 0.0])
     s.set(q_r=Q_R, dq_r=dq, X_l_delayed=Xl, dX_l_delayed=dXl)
     auto = AutonomousTasks(2, 1.0, np.array([[110, 40], [75, -2], [150, -5]], float), np.array([22.0, 8, 8]),
@@ -169,30 +169,27 @@ STATE_PARAMETERS = {  # a delay that buffers; for the channel, the random genera
 
 
 @pytest.mark.parametrize("fmu_type", FMU_TYPES)
-def test_state_get_set_restores_everything(slave, fmu_type):
-    s = slave(fmu_type).init(**STATE_PARAMETERS.get(fmu_type, {}))
-    outputs = [v.name for v in s.md.modelVariables if v.causality == "output"]
-    vrs = [s.vr[n] for n in outputs]
+def test_state_get_set_restores_everything(any_slave, fmu_type):
+    s = any_slave(fmu_type).init(**STATE_PARAMETERS.get(fmu_type, {}))
 
     def run(k):
         values = []
         for i in range(k):
             s.set(**{b: np.asarray(v, float) * (1 + 0.1 * (s.t + i)) for b, v in INPUTS[fmu_type].items()})
             s.step(0.01)
-            values.append(s.fmu.getReal(vrs))
+            values.append(s.outputs())
         return np.array(values)
 
     run(3)
-    state, t = s.fmu.getFMUstate(), s.t
+    state, t = s.get_state(), s.t
     first = run(4)
-    s.fmu.setFMUstate(state)
+    s.set_state(state)
     s.t = t
     assert np.array_equal(run(4), first)
-    serialized = s.fmu.serializeFMUstate(state)
-    s.fmu.setFMUstate(s.fmu.deSerializeFMUstate(serialized))
+    s.set_state(s.deserialize(s.serialize(state)))
     s.t = t
     assert np.array_equal(run(4), first)
-    s.fmu.freeFMUstate(state)
+    s.free_state(state)
 
 
 def test_two_delay_lines_and_all_fmus_in_one_process(slave, fmu_dir):

@@ -19,7 +19,7 @@ from components import swarm
 from components.compiled import KERNELS, load
 from components.controllers import MasterLaw, SwarmLaw
 from components.integrators import rk4_integrate
-from components.tasks import AutonomousTasks, distances, parse_tasks
+from components.tasks import RANK_TOL, AutonomousTasks, J_r, distances, parse_tasks
 from conftest import SCENARIOS
 
 pytestmark = pytest.mark.skipif(KERNELS is None, reason="numba is not installed")
@@ -64,13 +64,32 @@ def test_swarm_law_kernel_equals_the_numpy_law(k):
     codes = np.array([j if kind == "mean" else -1 for kind, j in law.tasks], dtype=np.int64)
     d_robot = KERNELS.swarm_law(q, dq, X_l_d, dX_l_d, th, law.alpha, law.k_t, law.k_s, law.k_p, law.k_d, law.Gamma,
                                 codes, law.r, auto.w_spread, auto.centres, auto.R_o, auto.r_o, auto.w_o, auto.R_c,
-                                auto.r_c, auto.w_c, u, X, dX, e, s, p, dtheta, d_obstacle)
+                                auto.r_c, auto.w_c, RANK_TOL, u, X, dX, e, s, p, dtheta, d_obstacle)
     for got, want in ((u, ref.u), (X, ref.X), (dX, ref.dX), (e, ref.e), (s, ref.s), (p, ref.p),
                       (dtheta, ref.dtheta)):
         close(got, want)
     want_obstacle, want_robot = distances(ref.d2, ref.do2)
     close(d_obstacle, want_obstacle)
     assert math.isclose(d_robot, want_robot, rel_tol=RTOL)
+
+
+def test_swarm_law_kernel_defers_a_rank_deficient_J_r_to_the_pseudo_inverse_law():
+    """Coincident robots (FMPy's simulate_ssp starts every connector at 0): the kernel returns -1 and the numpy
+    law, with the pseudo-inverse of J_r J_r^T, gives the minimum-norm solution (u_r = 0 at rest, no estimate)."""
+    law, _, _, X_l_d, dX_l_d, th = swarm_states()[0]
+    auto, rn = law.autonomous, 16
+    q = np.zeros(rn)
+    args = [np.empty(k) for k in (rn, 3, 3, 3, rn, 3, 2 * rn, len(auto.R_o))]
+    codes = np.array([j if kind == "mean" else -1 for kind, j in law.tasks], dtype=np.int64)
+    assert KERNELS.swarm_law(q, q, X_l_d, dX_l_d, th, law.alpha, law.k_t, law.k_s, law.k_p, law.k_d, law.Gamma,
+                             codes, law.r, auto.w_spread, auto.centres, auto.R_o, auto.r_o, auto.w_o, auto.R_c,
+                             auto.r_c, auto.w_c, RANK_TOL, *args) == -1.0
+    out = law.evaluate(q, q, X_l_d, dX_l_d, th)
+    J = J_r(q, law.tasks, law.r)
+    assert np.linalg.matrix_rank(J) == 2 and np.all(np.isfinite(out.u))
+    reachable = [kind == "mean" for kind, _ in law.tasks]  # J J^+ k_t e: the rows J can still move
+    assert np.allclose(J @ (q - out.s), law.k_t * out.e * reachable)
+    assert np.allclose(out.s, -np.linalg.pinv(J) @ (law.k_t * out.e))  # J^+ = J^T (J J^T)^+ = pinv(J)
 
 
 @pytest.mark.parametrize("seed", range(6))

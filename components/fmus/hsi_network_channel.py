@@ -1,10 +1,8 @@
 """FMU source: a communication channel over a network (the DelayLine's ports plus diagnostics)."""
 from __future__ import annotations
 
-from pythonfmu.enums import Fmi2Status
-
 from components.fmus.slave_base import HsiSlave as Fmi2Slave  # the pythonfmu loader finds "class X(Fmi2Slave):"
-from components.fmus.slave_base import ParameterError, Var
+from components.fmus.slave_base import ParameterError, Status, Var
 from components.network import DELAY_MODELS, JITTERS, LOSSES, ORDERS, TRACES, ChannelConfig, parse_trace
 from components.network import NetworkChannel as ChannelModel
 
@@ -92,7 +90,7 @@ class NetworkChannel(Fmi2Slave):
         if config.order == "in-order" and not config.packets and config.max_rate >= 1.0:
             rate = "unbounded: a random walk" if config.max_rate == float("inf") else f"up to {config.max_rate:.3g}"
             self.log(f"{self.instance_name}: the delay can change faster than time (dT/dt {rate}); in order, the "
-                     "receiver holds its value where it would overtake (counted in out_of_order)", Fmi2Status.warning)
+                     "receiver holds its value where it would overtake (counted in out_of_order)", Status.warning)
 
     def _trace(self) -> list[tuple[float, float]]:
         text = self.trace.strip()

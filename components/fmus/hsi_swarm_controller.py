@@ -8,7 +8,7 @@ from components.controllers import SwarmLaw
 from components.fmus.slave_base import HsiSlave as Fmi2Slave  # the pythonfmu loader finds "class X(Fmi2Slave):"
 from components.fmus.slave_base import ParameterError, Var, all_finite, positive, require, robot_labels
 from components.swarm import default_grid
-from components.tasks import AutonomousTasks, distances, parse_tasks
+from components.tasks import RANK_TOL, AutonomousTasks, distances, parse_tasks
 
 M_TASKS = 3  # m: the master arm has 3 DOF
 _INPUTS = ("q_r", "dq_r", "X_l_delayed", "dX_l_delayed")
@@ -110,15 +110,16 @@ class SwarmController(Fmi2Slave):
         self._kernel_args = (
             self.q_r, self.dq_r, self.X_l_delayed, self.dX_l_delayed, self.Theta_hat_r, law.alpha, law.k_t,
             law.k_s, law.k_p, law.k_d, law.Gamma, self._task_codes, law.r, auto.w_spread, auto.centres, auto.R_o,
-            auto.r_o, auto.w_o, auto.R_c, auto.r_c, auto.w_c, self.u_r, self.X_r, self.dX_r, self.e_r, self.s_r,
-            self.p_r, self.dtheta, self.d_obstacle_min)
+            auto.r_o, auto.w_o, auto.R_c, auto.r_c, auto.w_c, RANK_TOL, self.u_r, self.X_r, self.dX_r, self.e_r,
+            self.s_r, self.p_r, self.dtheta, self.d_obstacle_min)
 
     def compute_outputs(self) -> None:
         if KERNELS is not None:
             self.d_robot_min = KERNELS.swarm_law(*self._kernel_args)
-            if not all_finite(self.u_r):
-                raise FloatingPointError(f"non-finite u_r at t={self.time:.9g}")
-            return
+            if self.d_robot_min >= 0.0:
+                if not all_finite(self.u_r):
+                    raise FloatingPointError(f"non-finite u_r at t={self.time:.9g}")
+                return
         out = self.law.evaluate(self.q_r, self.dq_r, self.X_l_delayed, self.dX_l_delayed, self.Theta_hat_r)
         if not all_finite(out.u):
             raise FloatingPointError(f"non-finite u_r at t={self.time:.9g}")

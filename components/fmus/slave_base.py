@@ -1,253 +1,40 @@
-"""Common machinery of the hsi-cosim FMUs, on top of pythonfmu's Fmi2Slave.
+"""The FMI 2.0 slave class of the hsi-cosim FMUs: :class:`HsiModel` on pythonfmu's Fmi2Slave.
 
-One declaration per FMU, a list of :class:`Var`, is the single source of truth
-for the modelDescription (names, causality, variability, units, descriptions,
-ModelStructure with true output dependencies and InitialUnknowns) and for the
-class docstring's interface table. Values live in numpy arrays named after the
-variables; getReal/setReal address them through a value-reference table.
-
-Lifecycle: parameters may be set until exitInitializationMode. Outputs are
-recomputed lazily on the first getReal after an input changed or a step was
-taken. The FMU state (getFMUstate) is a deep copy of every attribute that is not
-part of the fixed interface description, so delay buffers, integrator states and
-adaptive estimates are included; it serializes with pickle.
-
-Errors: a parameter that makes no sense raises :class:`ParameterError` when the
-FMU initializes; an exception inside doStep is logged with its text (category
-logStatusError) and doStep returns fmi2Discard; an exception inside getReal
-(e.g. a singular Jacobian) propagates, and pythonfmu reports its text as
-fmi2Fatal -- except in Initialization Mode, where a host may read outputs before
-it has set consistent inputs: there the failure is logged as a warning and the
-outputs are left as they are.
+FMI 2.0 has scalar variables only: a vector ``q_r`` of the declarations is the
+scalars ``q_r[1]`` .. ``q_r[rn]``, each with its own valueReference (Real,
+Integer and String count separately), and ModelStructure lists dependencies
+per scalar. The FMU scripts import their base class from here;
+``slave_base3`` is the same for FMI 3.0.
 """
 from __future__ import annotations
 
-import copy
-import ctypes
 import datetime
-import functools
-import json
-import math
-import pickle
 import uuid
-from dataclasses import dataclass
-from pathlib import Path
-from typing import Any, ClassVar
 from xml.etree.ElementTree import Element, SubElement
 
-import numpy as np
 import pythonfmu
 from pythonfmu import Fmi2Slave as _PythonFmuSlave
-from pythonfmu.enums import Fmi2Status
 
-# pythonfmu 0.7.0 releases its references to the slave class, the instance and the log
-# queue once when a Python call raises (PySlaveInstance::handle_py_exception) and again in
-# fmi2FreeInstance, without clearing them: the second release corrupts memory. One extra
-# reference taken before an exception leaves the FMU balances it.
-_DOUBLE_RELEASE_ON_ERROR = pythonfmu.__version__ == "0.7.0"
-
-# SI base-unit exponents of every unit the FMUs use (FMI 2 UnitDefinitions).
-UNITS: dict[str, dict[str, int]] = {
-    "s": {"s": 1},
-    "1/s": {"s": -1},
-    "m": {"m": 1},
-    "m2": {"m": 2},
-    "m/s": {"m": 1, "s": -1},
-    "m2/s": {"m": 2, "s": -1},
-    "rad": {"rad": 1},
-    "rad/s": {"rad": 1, "s": -1},
-    "kg": {"kg": 1},
-    "kg.m2": {"kg": 1, "m": 2},
-    "kg/s": {"kg": 1, "s": -1},
-    "m/s2": {"m": 1, "s": -2},
-    "N": {"kg": 1, "m": 1, "s": -2},
-    "N/m": {"kg": 1, "s": -2},
-    "N.s/m": {"kg": 1, "s": -1},
-    "N.m": {"kg": 1, "m": 2, "s": -2},
-}
+from components.fmus.model_base import (
+    HsiModel,
+    ParameterError,
+    Status,
+    Var,
+    _balance_release,
+    _fmt,
+    all_finite,
+    fmi_call,
+    positive,
+    require,
+    robot_labels,
+)
 
 
-class ParameterError(ValueError):
-    """A parameter value that makes no sense; the message names the parameter."""
+class HsiSlave(HsiModel, _PythonFmuSlave):
+    """An hsi-cosim FMU as an FMI 2.0 co-simulation slave (see components.fmus.model_base.HsiModel)."""
 
-    def __init__(self, name: str, why: str) -> None:
-        super().__init__(f"parameter {name}: {why}")
-        self.name = name
-
-
-@dataclass(frozen=True)
-class Var:
-    """One interface variable (a vector when size is given: name[1] .. name[size]).
-
-    causality: "input", "output", "parameter", "calculatedParameter" or
-    "local" (a structural constant). depends: for outputs, the inputs the output
-    depends on directly (empty: no direct feedthrough). init_depends: the inputs
-    it depends on in Initialization Mode (default: depends).
-    """
-
-    name: str
-    causality: str
-    description: str
-    unit: str | None = None
-    size: int | None = None
-    start: Any = 0.0
-    type: str = "Real"
-    depends: tuple[str, ...] = ()
-    init_depends: tuple[str, ...] | None = None
-    labels: tuple[str, ...] | None = None
-    min: float | None = None
-
-    @property
-    def elements(self) -> list[str]:
-        if self.size is None:
-            return [self.name]
-        return [f"{self.name}[{i + 1}]" for i in range(self.size)]
-
-    def element_description(self, k: int) -> str:
-        if self.size is None:
-            return self.description
-        label = self.labels[k] if self.labels else f"element {k + 1}"
-        return f"{self.description} ({label})"
-
-    def initial_value(self) -> Any:
-        if self.type == "String":
-            return str(self.start)
-        if self.type == "Integer":
-            return int(self.start)
-        if self.size is None:
-            return float(self.start)
-        return np.array(np.broadcast_to(np.asarray(self.start, dtype=float), (self.size,)))
-
-
-def robot_labels(n: int, r: int) -> tuple[str, ...]:
-    """Labels of a robot-major vector of n robots with r coordinates each."""
-    return tuple(f"robot {i + 1}, coordinate {j + 1}" for i in range(n) for j in range(r))
-
-
-def _fmt(x: float) -> str:
-    return f"{x:.16g}"
-
-
-def fmi_call(method):  # noqa: ANN001, ANN201 - decorator
-    """Let an exception leave an FMI call safely (see _DOUBLE_RELEASE_ON_ERROR); its text reaches the host."""
-
-    @functools.wraps(method)
-    def wrapper(self, *args):  # noqa: ANN001, ANN202
-        try:
-            return method(self, *args)
-        except Exception:
-            _balance_release(self)
-            raise
-
-    return wrapper
-
-
-def _balance_release(slave: Any) -> None:
-    """Before an exception leaves an FMI call: the extra references of _DOUBLE_RELEASE_ON_ERROR."""
-    if _DOUBLE_RELEASE_ON_ERROR:
-        for obj in (type(slave), slave, slave.log_queue):
-            ctypes.pythonapi.Py_IncRef(ctypes.py_object(obj))
-
-
-@dataclass(frozen=True)
-class _Plan:
-    """How a getReal/setReal valueReference list maps onto the FMU's attributes.
-
-    runs: (attribute, indices, count) per run of one variable; indices are a slice for
-    consecutive elements of a vector, an index array otherwise, None for a scalar.
-    flat: the list's vector elements as positions in the vector store (slice or index array;
-    None if there are none); scalars: (position in the list, attribute) of its scalar variables.
-    The flags say whether writing the list changes a parameter, or an input that some output
-    depends on directly while running or in Initialization Mode (only they make outputs stale).
-    """
-
-    runs: list[tuple[str, Any, int]]
-    flat: slice | np.ndarray | None
-    scalars: list[tuple[int, str]]
-    parameters: bool
-    feedthrough: bool
-    feedthrough_init: bool
-
-
-class HsiSlave(_PythonFmuSlave):
-    """Base class of the hsi-cosim FMUs. Subclasses define:
-
-    - ``STRUCTURE``: default structural parameters (fixed when the FMU is built);
-    - ``interface(structure)``: the list of :class:`Var`;
-    - ``configure()``: check parameters (raise ParameterError) and build the model;
-    - ``compute_outputs()``: outputs from inputs and state at ``self.time``;
-    - ``advance(t, h)``: the state from t to t + h with inputs held.
-    - optionally ``start()``: commit the initial state at exitInitializationMode.
-    """
-
-    STRUCTURE: ClassVar[dict[str, int]] = {}
-    model_description: ClassVar[str] = ""
-
-    def __init__(self, **kwargs: Any) -> None:
-        super().__init__(**kwargs)
-        self.description = self.model_description
-        self.author = "hsi-cosim"
-        self.license = "MIT"
-        self.structure = self._read_structure(kwargs.get("resources"))
-        self._vars = self.interface(self.structure)
-        self._refs: dict[str, list[tuple[str, int]]] = {"Real": [], "Integer": [], "String": []}
-        # Every Real vector lives in one contiguous store and its attribute is a view of it, so a
-        # getReal/setReal of vector elements is one numpy operation. Models write vectors in place.
-        vectors = [v for v in self._vars if v.type == "Real" and v.size is not None]
-        self._store = np.zeros(sum(v.size for v in vectors))
-        self._offset: dict[str, int] = {}
-        first = 0
-        for var in vectors:
-            self._offset[var.name] = first
-            view = self._store[first:first + var.size]
-            view[:] = var.initial_value()
-            setattr(self, var.name, view)
-            first += var.size
-        for var in self._vars:
-            if var.name not in self._offset:
-                setattr(self, var.name, var.initial_value())
-            for k in range(len(var.elements)):
-                self._refs[var.type].append((var.name, -1 if var.size is None else k))
-        self._vr_base = self._value_references()
-        # inputs some output depends on directly (running / in Initialization Mode): only they make outputs stale
-        outputs = [v for v in self._vars if v.causality == "output"]
-        self._feedthrough = {d for v in outputs for d in v.depends}
-        self._feedthrough_init = {d for v in outputs for d in (v.depends if v.init_depends is None else v.init_depends)}
-        self._parameters = {v.name for v in self._vars if v.causality == "parameter"}
-        self._has_outputs = any(v.causality == "output" for v in self._vars)
-        self.time = 0.0
-        self._initializing = False
-        self._configured = False
-        self._stale = True
-        self._plans: dict[tuple[int, ...], _Plan] = {}
-        self._last_get: tuple[list[int] | None, _Plan | None] = (None, None)  # (list, plan) of the last call
-        self._last_set: tuple[list[int] | None, _Plan | None] = (None, None)
-
-    # ---- structure ------------------------------------------------------------------
-    @classmethod
-    def interface(cls, structure: dict[str, int]) -> list[Var]:
-        raise NotImplementedError
-
-    @classmethod
-    def structure_file(cls) -> str:
-        return f"{cls.__module__.rsplit('.', 1)[-1]}.structure.json"
-
-    def _read_structure(self, resources: str | None) -> dict[str, int]:
-        structure = dict(self.STRUCTURE)
-        if resources:
-            path = Path(resources) / self.structure_file()
-            if path.is_file():
-                structure.update(json.loads(path.read_text())["structure"])
-        return structure
-
-    def _value_references(self) -> dict[str, int]:
-        """First valueReference of each variable; Real, Integer and String count separately."""
-        base: dict[str, int] = {}
-        count = {"Real": 0, "Integer": 0, "String": 0}
-        for var in self._vars:
-            base[var.name] = count[var.type]
-            count[var.type] += len(var.elements)
-        return base
+    DOUBLE_RELEASE_ON_ERROR = pythonfmu.__version__ == "0.7.0"
+    FMI_VERSION = 2
 
     # ---- modelDescription ------------------------------------------------------------
     def to_xml(self, model_options: dict[str, str] | None = None) -> Element:
@@ -262,17 +49,9 @@ class HsiSlave(_PythonFmuSlave):
             canHandleVariableCommunicationStepSize="true", canInterpolateInputs="false",
             canBeInstantiatedOnlyOncePerProcess="false", canNotUseMemoryManagementFunctions="true",
             canGetAndSetFMUstate="true", canSerializeFMUstate="true"))
-        used = sorted({v.unit for v in self._vars if v.unit})
-        if used:
-            units = SubElement(root, "UnitDefinitions")
-            for name in used:
-                SubElement(SubElement(units, "Unit", name=name), "BaseUnit",
-                           {k: str(e) for k, e in UNITS[name].items()})
-        cats = SubElement(root, "LogCategories")
-        for name, text in self.log_categories.items():
-            SubElement(cats, "Category", name=name, description=text)
+        self._common_xml(root)
         variables = SubElement(root, "ModelVariables")
-        index: dict[str, list[int]] = {}
+        index: dict[str, list[int]] = {}  # 1-based positions of each variable's scalars
         position = 0
         for var in self._vars:
             index[var.name] = []
@@ -281,19 +60,9 @@ class HsiSlave(_PythonFmuSlave):
                 position += 1
                 index[var.name].append(position)
                 attrs = dict(name=element, valueReference=str(self._vr_base[var.name] + k),
-                             description=var.element_description(k), causality=var.causality)
+                             description=var.element_description(k))
+                attrs.update(self._attributes(var))
                 typed: dict[str, str] = {}
-                if var.causality in ("parameter",):
-                    attrs.update(variability="fixed", initial="exact")
-                elif var.causality == "calculatedParameter":
-                    attrs.update(variability="fixed", initial="calculated")
-                elif var.causality == "local":
-                    attrs.update(variability="constant", initial="exact")
-                elif var.causality == "input":
-                    attrs["variability"] = "continuous" if var.type == "Real" else "discrete"
-                else:
-                    attrs.update(variability="continuous" if var.type == "Real" else "discrete",
-                                 initial="calculated")
                 if var.causality in ("parameter", "local", "input"):
                     start = value if var.size is None else value[k]
                     typed["start"] = _fmt(start) if var.type == "Real" else str(start)
@@ -304,168 +73,29 @@ class HsiSlave(_PythonFmuSlave):
                 sv = SubElement(variables, "ScalarVariable", attrs)
                 SubElement(sv, var.type, typed)
         structure = SubElement(root, "ModelStructure")
-        outputs = [v for v in self._vars if v.causality == "output"]
+        outputs, initial = self._unknowns()
         if outputs:
             node = SubElement(structure, "Outputs")
             for var in outputs:
                 deps = " ".join(str(i) for name in var.depends for i in index[name])
                 for i in index[var.name]:
                     SubElement(node, "Unknown", index=str(i), dependencies=deps)
-        unknowns = [v for v in self._vars if v.causality in ("output", "calculatedParameter")]
-        if unknowns:
+        if initial:
             params = [i for v in self._vars if v.causality == "parameter" for i in index[v.name]]
             node = SubElement(structure, "InitialUnknowns")
-            for var in unknowns:
-                names = var.depends if var.init_depends is None else var.init_depends
+            for var, names in initial:
                 deps = sorted(params + [i for name in names for i in index[name]])
                 for i in index[var.name]:
                     SubElement(node, "Unknown", index=str(i), dependencies=" ".join(map(str, deps)))
         return root
 
-    @classmethod
-    def description_size(cls, structure: dict[str, int]) -> tuple[int, int]:
-        """(scalar variables, dependency entries of ModelStructure) of the modelDescription for a structure.
-
-        The entries grow with (outputs x inputs): FMI 2 lists dependencies per scalar, so a large
-        swarm's description is large before any simulation runs.
-        """
-        vars_ = cls.interface(structure)
-        size = {v.name: len(v.elements) for v in vars_}
-        params = sum(size[v.name] for v in vars_ if v.causality == "parameter")
-        entries = 0
-        for v in vars_:
-            if v.causality in ("output", "calculatedParameter"):
-                init = v.depends if v.init_depends is None else v.init_depends
-                entries += size[v.name] * (sum(size[d] for d in v.depends) + params + sum(size[d] for d in init))
-        return sum(size.values()), entries
-
-    @classmethod
-    def interface_doc(cls, structure: dict[str, int] | None = None) -> str:
-        """The interface table of the class docstring, generated from ``interface``."""
-        st = dict(cls.STRUCTURE, **(structure or {}))
-        lines = [f"Interface (sizes for the structure {st}):", ""]
-        for var in cls.interface(st):
-            size = "" if var.size is None else f"[{var.size}]"
-            unit = f" [{var.unit}]" if var.unit else ""
-            extra = ""
-            if var.causality == "output":
-                extra = f"; feedthrough from {', '.join(var.depends)}" if var.depends else "; no direct feedthrough"
-                if var.init_depends is not None and var.init_depends != var.depends:
-                    extra += f"; at initialization from {', '.join(var.init_depends) or 'parameters only'}"
-            elif var.causality in ("parameter", "input"):
-                start = var.start if var.type == "String" or np.ndim(var.start) == 0 else list(var.start)
-                extra = f"; default {start!r}"
-            lines.append(f"- {var.causality} {var.name}{size}{unit}: {var.description}{extra}")
-        return "\n".join(lines)
-
-    def __init_subclass__(cls, **kwargs: Any) -> None:
-        super().__init_subclass__(**kwargs)
-        if cls.STRUCTURE is not HsiSlave.STRUCTURE or "interface" in cls.__dict__:
-            cls.__doc__ = (cls.__doc__ or "") + "\n\n" + cls.interface_doc()
-
-    # ---- FMI calls ---------------------------------------------------------------------
-    def setup_experiment(self, start_time: float, stop_time: float | None = None,
-                         tolerance: float | None = None) -> None:
-        self.time = float(start_time)
-        self._stale = True
-
-    @fmi_call
-    def enter_initialization_mode(self) -> None:
-        self._initializing = True
-
-    @fmi_call
-    def exit_initialization_mode(self) -> None:
-        self._initializing = False
-        self._ensure_configured()
-        self.start()
-        self._stale = True
-
-    def do_step(self, current_time: float, step_size: float) -> bool:
-        try:
-            if not self._configured:
-                self._ensure_configured()
-            if self._stale:
-                self.compute_outputs()
-                self._stale = False
-            self.advance(current_time, step_size)
-        except Exception as exc:  # noqa: BLE001 - every failure must reach the host's logger
-            self.log(f"{self.instance_name}: doStep at t={current_time:.9g}: {type(exc).__name__}: {exc}",
-                     Fmi2Status.error)
-            return False
-        self.time = current_time + step_size
-        self._stale = True
-        return True
-
-    def _ensure_configured(self) -> None:
-        if not self._configured:
-            for var in self._vars:
-                if var.causality == "parameter" and var.type == "Real":
-                    value = np.asarray(getattr(self, var.name))
-                    if not np.all(np.isfinite(value)):
-                        raise ParameterError(var.name, f"must be finite, got {value.tolist()}")
-                    if var.min is not None and np.any(value < var.min):
-                        raise ParameterError(var.name, f"must be >= {var.min:g}, got {value.tolist()}")
-            self.configure()
-            self.bind_kernels()
-            self._configured = True
-
-    def _refresh(self) -> None:
-        if self._stale:
-            if self._initializing:
-                # A host may read outputs in Initialization Mode before it has set consistent inputs
-                # (libcosim does): report, keep the outputs as they are, and recompute once inputs change.
-                try:
-                    self._ensure_configured()
-                    self.compute_outputs()
-                except Exception as exc:  # noqa: BLE001 - not an error yet; doStep will raise if it persists
-                    self.log(f"{self.instance_name}: outputs not computable from the present inputs in "
-                             f"Initialization Mode ({type(exc).__name__}: {exc}); left unchanged", Fmi2Status.warning)
-                    return
-            else:
-                self._ensure_configured()
-                self.compute_outputs()
-            self._stale = False
-
-    def _plan(self, vrs: list[int], kind: str) -> _Plan:
-        """The plan of a valueReference list (see :class:`_Plan`), made once per list."""
-        key = (kind, *vrs)
-        plan = self._plans.get(key)
-        if plan is None:
-            plan = self._plans[key] = self._make_plan(vrs, kind)
-        return plan
-
-    def _make_plan(self, vrs: list[int], kind: str) -> _Plan:
-        refs = self._refs[kind]
-        runs: list[tuple[str, list[int] | None]] = []
-        for vr in vrs:
-            if not 0 <= vr < len(refs):
-                raise KeyError(f"{self.instance_name}: no {kind} variable with valueReference {vr}")
-            name, k = refs[vr]
-            if runs and runs[-1][0] == name and k >= 0:
-                runs[-1][1].append(k)
-            else:
-                runs.append((name, [k] if k >= 0 else None))
-        names = {name for name, _ in runs}
-        flat, scalars = None, []
-        if kind == "Real":
-            flat = _indices([self._offset[name] + k for name, ks in runs if ks is not None for k in ks] or None)
-            scalars = [(pos, refs[vr][0]) for pos, vr in enumerate(vrs) if refs[vr][1] < 0]
-        return _Plan([(name, _indices(ks), 1 if ks is None else len(ks)) for name, ks in runs], flat, scalars,
-                     bool(names & self._parameters), bool(names & self._feedthrough),
-                     bool(names & self._feedthrough_init))
-
+    # ---- FMI calls (valueReferences of scalars) ----------------------------------------
     def get_real(self, vrs: list[int]) -> list[float]:
         try:
-            if self._stale and self._has_outputs:
-                self._refresh()
             last = self._last_get  # a host repeats its last list (every master does): its plan at once
             if last[0] != vrs:
                 last = self._last_get = (list(vrs), self._plan(vrs, "Real"))
-            plan = last[1]
-            out: list[float] = [] if plan.flat is None else self._store[plan.flat].tolist()
-            for pos, name in plan.scalars:
-                out.insert(pos, float(getattr(self, name)))
-            return out
+            return self._get_reals(last[1])
         except Exception:
             _balance_release(self)
             raise
@@ -475,126 +105,26 @@ class HsiSlave(_PythonFmuSlave):
             last = self._last_set
             if last[0] != vrs:
                 last = self._last_set = (list(vrs), self._plan(vrs, "Real"))
-            plan = last[1]
-            if not plan.scalars:
-                if plan.flat is not None:
-                    self._store[plan.flat] = values
-            else:
-                pos = 0
-                for name, ks, count in plan.runs:
-                    if ks is None:
-                        setattr(self, name, float(values[pos]))
-                    else:
-                        getattr(self, name)[ks] = values[pos:pos + count]
-                    pos += count
-            self._touch(plan)
+            self._set_reals(last[1], values)
         except Exception:
             _balance_release(self)
             raise
 
-    def _touch(self, plan: _Plan) -> None:
-        if plan.parameters:
-            self._configured = False
-            self._stale = True
-        elif plan.feedthrough_init if self._initializing else plan.feedthrough:
-            self._stale = True
-
     @fmi_call
     def get_integer(self, vrs: list[int]) -> list[int]:
-        return [int(getattr(self, name)) for name, _, _ in self._plan(vrs, "Integer").runs]
+        return self._get_others(self._plan(vrs, "Integer"))
 
     @fmi_call
     def set_integer(self, vrs: list[int], values: list[int]) -> None:
-        names = [name for name, _, _ in self._plan(vrs, "Integer").runs]
-        raise KeyError(f"{self.instance_name}: {', '.join(names)}: structural constants, fixed when the FMU is built")
+        self._set_others(self._plan(vrs, "Integer"), values)
 
     @fmi_call
     def get_string(self, vrs: list[int]) -> list[str]:
-        return [str(getattr(self, name)) for name, _, _ in self._plan(vrs, "String").runs]
+        return self._get_others(self._plan(vrs, "String"))
 
     @fmi_call
     def set_string(self, vrs: list[int], values: list[str]) -> None:
-        plan = self._plan(vrs, "String")
-        for (name, _, _), value in zip(plan.runs, values):
-            setattr(self, name, str(value))
-        self._touch(plan)
-
-    # ---- FMU state -------------------------------------------------------------------
-    _NOT_STATE: ClassVar[frozenset[str]] = frozenset(
-        {"vars", "log_queue", "resources", "visible", "guid", "instance_name", "structure",
-         "_vars", "_refs", "_vr_base", "_parameters", "_has_outputs", "_plans", "_last_get", "_last_set",
-         "_feedthrough", "_feedthrough_init", "logger", "_offset", "_kernel_args"})
-
-    @fmi_call
-    def _get_fmu_state(self) -> dict[str, Any]:
-        # the vector attributes are views of _store, which the state holds once
-        return copy.deepcopy({k: v for k, v in self.__dict__.items()
-                              if k not in self._NOT_STATE and k not in self._offset})
-
-    @fmi_call
-    def _set_fmu_state(self, state: dict[str, Any]) -> None:
-        state = copy.deepcopy(state)
-        self._store[:] = state.pop("_store")  # in place: the views stay attached
-        self.__dict__.update(state)
-        if self._configured:
-            self.bind_kernels()  # the restored arrays are new objects
-
-    @staticmethod
-    def _fmu_state_to_bytes(state: dict[str, Any]) -> bytes:
-        return pickle.dumps(state)
-
-    @staticmethod
-    def _fmu_state_from_bytes(state: bytes) -> dict[str, Any]:
-        return pickle.loads(state)
-
-    # ---- model hooks -----------------------------------------------------------------
-    def configure(self) -> None:
-        """Check the parameters (raise ParameterError) and build the model objects."""
-
-    def bind_kernels(self) -> None:
-        """Prepare the arguments of per-step compiled kernels once (after configure, and after a state is
-        restored): the vectors are views of the store, so the same objects serve every step."""
-
-    def start(self) -> None:
-        """Commit the initial state at exitInitializationMode (inputs are known then)."""
-
-    def compute_outputs(self) -> None:
-        """Set the outputs for the inputs and state at self.time."""
-
-    def advance(self, t: float, h: float) -> None:
-        """Advance the state from t to t + h with the inputs held."""
+        self._set_others(self._plan(vrs, "String"), values)
 
 
-def _indices(ks: list[int] | None) -> slice | np.ndarray | None:
-    """A slice for consecutive element indices (a view), else an index array; None for a scalar."""
-    if ks is None:
-        return None
-    if ks == list(range(ks[0], ks[0] + len(ks))):
-        return slice(ks[0], ks[0] + len(ks))
-    return np.array(ks)
-
-
-def all_finite(*arrays: np.ndarray) -> bool:
-    """Whether every value is finite.
-
-    A finite sum means finite elements (a NaN or an infinity makes the sum non-finite). Summed as
-    Python floats it costs 0.3 us for 16 values against 1.0 us for np.isfinite(a).all() and, unlike
-    numpy's sum, warns of no overflow; only when the sum is not finite is each element checked.
-    """
-    for a in arrays:
-        if not (math.isfinite(sum(a.ravel().tolist())) or np.isfinite(a).all()):
-            return False
-    return True
-
-
-def require(condition: bool, name: str, why: str) -> None:
-    """Raise ParameterError(name, why) unless condition holds."""
-    if not condition:
-        raise ParameterError(name, why)
-
-
-def positive(name: str, value: Any) -> None:
-    require(bool(np.all(np.asarray(value) > 0.0)), name, f"must be > 0, got {np.asarray(value).tolist()}")
-
-
-__all__ = ["HsiSlave", "ParameterError", "Var", "all_finite", "positive", "require", "robot_labels"]
+__all__ = ["HsiSlave", "ParameterError", "Status", "Var", "all_finite", "positive", "require", "robot_labels"]

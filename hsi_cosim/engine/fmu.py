@@ -1,9 +1,16 @@
 """FMU files and instances: an FMU's declared interface, and one instance driven through FMPy.
 
 :func:`interface` reads a modelDescription once per file version. An
-:class:`FmuInstance` drives fmpy.fmi2.FMU2Slave. Value references are resolved once; each batched getReal/setReal reuses
-preallocated ctypes buffers. Log messages of the FMU are collected per
-instance so that a failure can be reported with the FMU's own words.
+:class:`FmuInstance` drives fmpy.fmi2.FMU2Slave, an :class:`Fmu3Instance`
+fmpy.fmi3.FMU3Slave. Value references are resolved once; each batched
+getReal/setReal (getFloat64/setFloat64) reuses preallocated ctypes buffers. Log
+messages of the FMU are collected per instance so that a failure can be
+reported with the FMU's own words.
+
+The rest of hsi-cosim sees scalar variables only, whatever the FMI version: an
+FMI 3.0 array variable ``q_r`` of dimension 16 is the scalars ``q_r[1]`` ..
+``q_r[16]`` (the names FMI 2.0 gives them), each knowing its array's
+valueReference and its position in it.
 """
 from __future__ import annotations
 
@@ -48,6 +55,8 @@ class VariableInfo:
     unit: str | None
     description: str | None
     min: str | None
+    offset: int = -1  # FMI 3.0: the element's position in its array variable (-1: a scalar variable)
+    size: int = 1  # FMI 3.0: the number of elements of the variable it belongs to
 
 
 @dataclass(frozen=True)
@@ -106,33 +115,60 @@ def interface(path: str | Path) -> FmuInterface:
     return _interface(path, Path(path).stat().st_mtime_ns)
 
 
+# FMI 3.0 types as the FMI 2.0 type names used throughout hsi-cosim.
+_TYPES3 = {"Float64": "Real", "Float32": "Real", "Int8": "Integer", "UInt8": "Integer", "Int16": "Integer",
+           "UInt16": "Integer", "Int32": "Integer", "UInt32": "Integer", "Int64": "Integer", "UInt64": "Integer"}
+
+
+def _scalars(md: ModelDescription) -> dict[str, VariableInfo]:
+    """The scalar variables of a modelDescription; an FMI 3.0 array variable becomes one per element."""
+    out: dict[str, VariableInfo] = {}
+    for v in md.modelVariables:
+        vtype = _TYPES3.get(v.type, v.type)
+        shape = [int(d.start) if d.start is not None else 1 for d in getattr(v, "dimensions", None) or []]
+        if not shape:
+            out[v.name] = VariableInfo(v.name, v.valueReference, vtype, v.causality, v.variability, v.start,
+                                       v.unit, v.description, v.min)
+            continue
+        size = int(np.prod(shape))
+        starts = str(v.start).split() if v.start is not None else [None] * size
+        for k in range(size):
+            name = f"{v.name}[{k + 1}]"
+            out[name] = VariableInfo(name, v.valueReference, vtype, v.causality, v.variability, starts[k], v.unit,
+                                     v.description, v.min, k, size)
+    return out
+
+
 @cache
 def _interface(path: str, mtime_ns: int) -> FmuInterface:
     md = read_model_description(path)
-    variables = {v.name: VariableInfo(v.name, v.valueReference, v.type, v.causality, v.variability, v.start,
-                                      v.unit, v.description, v.min) for v in md.modelVariables}
+    variables = _scalars(md)
     groups: dict[str, list[tuple[int, str]]] = {}
     for name in variables:
         base, index = split_element(name)
         groups.setdefault(base, []).append((index or 0, name))
     vectors = {base: [name for _, name in sorted(items)] for base, items in groups.items()}
-    return FmuInterface(path, md, variables, vectors, _dependencies(md, initial=False),
-                        _dependencies(md, initial=True))
+    return FmuInterface(path, md, variables, vectors, _dependencies(md, variables, initial=False),
+                        _dependencies(md, variables, initial=True))
 
 
-def _dependencies(md: ModelDescription, initial: bool) -> dict[str, list[str]]:
-    inputs = [v.name for v in md.modelVariables if v.causality == "input"]
+def _dependencies(md: ModelDescription, variables: dict[str, VariableInfo], initial: bool) -> dict[str, list[str]]:
+    """Output -> the scalar inputs it depends on directly (an FMI 3.0 array's dependencies hold for each element)."""
+    elements: dict[str, list[str]] = {}
+    for name in variables:
+        elements.setdefault(split_element(name)[0] if variables[name].offset >= 0 else name, []).append(name)
+    inputs = [n for n, v in variables.items() if v.causality == "input"]
     deps: dict[str, list[str]] = {}
     for u in md.initialUnknowns if initial else md.outputs:
         if u.variable.causality != "output":
             continue
-        if u.dependencies is None:
-            deps[u.variable.name] = list(inputs)
-        else:
-            deps[u.variable.name] = [d.name for d in u.dependencies if d.causality == "input"]
-    for v in md.modelVariables:
+        names = list(inputs) if u.dependencies is None else \
+            [e for d in u.dependencies if d.causality == "input" for e in elements[d.name]]
+        for e in elements[u.variable.name]:
+            deps[e] = names
+    for n, v in variables.items():
         if v.causality == "output":
-            deps.setdefault(v.name, [] if initial else list(inputs))
+            deps.setdefault(n, [] if initial else list(inputs))
     return deps
 
 
@@ -287,6 +323,170 @@ class FmuInstance:
         self.time = t + h
 
 
+@dataclass(frozen=True)
+class ValueBuffers3(ValueBuffers):
+    """Buffers for one batched fmi3GetFloat64 or fmi3SetFloat64 of whole array variables.
+
+    value_references: the arrays (in the order their elements come); values: all their elements; view: the
+    elements asked for, which is a view of values where they are exactly all of them in order (then positions
+    is None) and a copy otherwise, with their positions in values. count: the number of valueReferences.
+    """
+
+    positions: np.ndarray | None = None
+    count: int = 0
+
+
+class Fmu3Instance(FmuInstance):
+    """An instantiated FMI 3.0 co-simulation FMU with the interface of :class:`FmuInstance` (scalar names).
+
+    An array input is always set whole: the instance keeps the last value of every element it has set
+    (``_inputs``, from the start values on), so a buffer that sets some elements of an array sends the
+    others unchanged.
+    """
+
+    def __init__(self, name: str, path: str, unzip_dir: str) -> None:
+        from fmpy.fmi3 import FMU3Slave, fmi3Boolean, fmi3Float64
+
+        self.interface = interface(path)
+        md = self.interface.model_description
+        if md.coSimulation is None:
+            raise ValueError(f"{path} is not a co-simulation FMU")
+        self.name, self.path, self.time = name, path, 0.0
+        self.vars = self.interface.variables
+        self.messages = []
+        self.slave = FMU3Slave(guid=md.guid, unzipDirectory=unzip_dir,
+                               modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
+        self._instantiated = False
+        self.fatal = False
+        self._experiment: tuple[float, float | None] = (0.0, None)
+        # the last value set of every element of the Real inputs, by array valueReference
+        self._inputs: dict[int, np.ndarray] = {}
+        for v in self.vars.values():
+            if v.causality == "input" and v.type == "Real":
+                self._inputs.setdefault(v.valueReference, np.zeros(v.size))[max(v.offset, 0)] = \
+                    float(v.start or 0.0)
+        self._flags = [fmi3Boolean() for _ in range(3)]
+        self._last_time = fmi3Float64()
+        self._in = self._out = self.buffers([])
+
+    def _log(self, env, status, category, message) -> None:  # noqa: ANN001 - ctypes callback
+        text = message.decode("utf-8", "replace") if isinstance(message, bytes) else str(message)
+        self.messages.append(f"[{STATUS.get(status, status)}] {text}")
+
+    def instantiate(self, start_time: float, stop_time: float | None) -> None:
+        self.call("fmi3InstantiateCoSimulation", self.slave.instantiate, False, True, False, False, self._log)
+        self._instantiated = True
+        dll, self._component = self.slave.dll, self.slave.component
+        self._set_real, self._get_real, self._do_step = (getattr(dll, f) for f in ("fmi3SetFloat64",
+                                                                                    "fmi3GetFloat64", "fmi3DoStep"))
+        self.time = start_time
+        self._experiment = (start_time, stop_time)  # FMI 3.0 takes them at fmi3EnterInitializationMode
+
+    def set_start_values(self, values: dict[str, float | str]) -> None:
+        arrays: dict[int, np.ndarray] = {}
+        strings: list[tuple[int, str]] = []
+        for k, value in values.items():
+            v = self.vars[k]
+            if v.type == "String":
+                strings.append((v.valueReference, str(value)))
+            elif v.type == "Real":
+                if v.valueReference not in arrays:
+                    current = self._inputs.get(v.valueReference)
+                    arrays[v.valueReference] = current if current is not None else np.array(
+                        [float(self.vars[e].start or 0.0) for e in self._elements(v)])
+                arrays[v.valueReference][max(v.offset, 0)] = float(value)
+            else:
+                raise self.failure(f"setting {k}", ValueError(f"{v.type} variables are structural constants"))
+        if arrays:
+            self.call("fmi3SetFloat64", self.slave.setFloat64, list(arrays),
+                      [x for a in arrays.values() for x in a.tolist()])
+        if strings:
+            self.call("fmi3SetString", self.slave.setString, [r for r, _ in strings], [v for _, v in strings])
+
+    def _elements(self, v: VariableInfo) -> list[str]:
+        if v.offset < 0:
+            return [v.name]
+        return self.interface.vectors[split_element(v.name)[0]]
+
+    def enter_initialization(self) -> None:
+        t0, t1 = self._experiment
+        self.call("fmi3EnterInitializationMode", self.slave.enterInitializationMode, None, t0, t1)
+
+    def exit_initialization(self) -> None:
+        self.call("fmi3ExitInitializationMode", self.slave.exitInitializationMode)
+
+    def close(self) -> None:
+        if self._instantiated:
+            if not self.fatal:
+                try:
+                    self.slave.terminate()
+                except Exception:  # noqa: BLE001
+                    pass
+            try:
+                self.slave.fmi3FreeInstance(self.slave.component)  # the library stays loaded (see FmuInstance)
+            except Exception:  # noqa: BLE001
+                pass
+            self._instantiated = False
+
+    def buffers(self, names: list[str]) -> ValueBuffers3:
+        """Buffers for some Real scalars: whole arrays go to and from the FMU (see the class)."""
+        refs: list[int] = []
+        for n in names:
+            if self.vars[n].valueReference not in refs:
+                refs.append(self.vars[n].valueReference)
+        first = {vr: self.vars[n] for n in reversed(names) for vr in [self.vars[n].valueReference]}
+        sizes = [first[vr].size for vr in refs]
+        starts = np.cumsum([0] + sizes)
+        total = int(starts[-1])
+        positions = np.array([int(starts[refs.index(self.vars[n].valueReference)]) + max(self.vars[n].offset, 0)
+                              for n in names], dtype=np.intp)
+        values = (fmi2Real * total)()
+        full = np.frombuffer(values, dtype=np.float64) if total else np.zeros(0)
+        whole = len(names) == total and bool(np.all(positions == np.arange(total)))
+        view = full if whole else np.zeros(len(names))
+        return ValueBuffers3((fmi2ValueReference * len(refs))(*refs), values, view, total,
+                             None if whole else positions, len(refs))
+
+    def send(self, buf: ValueBuffers3) -> None:
+        if not buf.size:
+            return
+        full = np.frombuffer(buf.values, dtype=np.float64)
+        if buf.positions is not None:  # complete the arrays from the values last set
+            first = 0
+            for vr in buf.value_references:
+                current = self._inputs[vr]
+                full[first:first + current.size] = current
+                first += current.size
+            full[buf.positions] = buf.view
+        first = 0
+        for vr in buf.value_references:
+            current = self._inputs[vr]
+            current[:] = full[first:first + current.size]
+            first += current.size
+        status = self._set_real(self._component, buf.value_references, buf.count, buf.values, buf.size)
+        if status > 1:
+            raise self.failure("fmi3SetFloat64", FMICallException("fmi3SetFloat64", status)) from None
+
+    def get_outputs(self) -> np.ndarray:
+        buf = self._out
+        if buf.size:
+            status = self._get_real(self._component, buf.value_references, buf.count, buf.values, buf.size)
+            if status > 1:
+                raise self.failure("fmi3GetFloat64", FMICallException("fmi3GetFloat64", status)) from None
+            if buf.positions is not None:
+                np.frombuffer(buf.values, dtype=np.float64).take(buf.positions, out=buf.view)
+        return buf.view
+
+    def do_step(self, t: float, h: float) -> None:
+        event, terminate, early = self._flags
+        status = self._do_step(self._component, t, h, True, ctypes.byref(event), ctypes.byref(terminate),
+                               ctypes.byref(early), ctypes.byref(self._last_time))
+        if status > 1:
+            self.time = t
+            raise self.failure(f"fmi3DoStep({t:.6g}, {h:.6g})", FMICallException("fmi3DoStep", status)) from None
+        self.time = t + h
+
+
 _EXTRACTED: dict[tuple[str, int], str] = {}
 
 
@@ -308,4 +508,5 @@ def open_instance(name: str, path: str) -> FmuInstance:
     key = (path, Path(path).stat().st_mtime_ns)  # a rebuilt FMU is extracted afresh
     if key not in _EXTRACTED:
         _EXTRACTED[key] = extract(path)
-    return FmuInstance(name, path, _EXTRACTED[key])
+    cls = Fmu3Instance if interface(path).model_description.fmiVersion.startswith("3") else FmuInstance
+    return cls(name, path, _EXTRACTED[key])

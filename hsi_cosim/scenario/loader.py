@@ -8,7 +8,8 @@ file, the path inside it and what was expected (:class:`InputError`):
 
 1. the JSON Schema (unknown keys, wrong types, missing fields);
 2. the experiment (stop after start, stop - start a multiple of the step, ...);
-3. each instance's FMU (a built-in type, built on demand, or a .fmu file
+3. each instance's FMU (a built-in type, built on demand as FMI 2.0 or, with
+   ``fmi_version: 3`` for the scenario or the instance, FMI 3.0; or a .fmu file
    relative to the scenario), its structure, and its parameters against the
    modelDescription (name, causality, type, vector length, ``min``);
 4. connections (known instances and variables, output to input, equal widths,
@@ -127,7 +128,7 @@ def from_dict(raw: dict[str, Any], source: str, base_dir: Path, overrides: dict[
     _check_memory(source, raw["instances"])
     instances, types = [], {}
     for name, spec in raw["instances"].items():
-        fmu_path, fmu_type = _resolve_fmu(source, base_dir, name, spec, fmu_dir)
+        fmu_path, fmu_type = _resolve_fmu(source, base_dir, name, spec, fmu_dir, raw.get("fmi_version", 2))
         types[name] = fmu_type
         instances.append(InstanceSetup(name, fmu_path, _parameters(source, name, fmu_path, spec.get("parameters", {})),
                                        _multiple(source, name, spec, experiment)))
@@ -195,7 +196,7 @@ def _check_memory(source: str, instances: dict[str, Any]) -> None:
 
 
 def _resolve_fmu(source: str, base_dir: Path, name: str, spec: dict[str, Any],
-                 fmu_dir: str | Path | None) -> tuple[str, str]:
+                 fmu_dir: str | Path | None, fmi_version: int) -> tuple[str, str]:
     from fmu_build import DEFAULT_FMU_DIR, FMU_TYPES, build_fmu
 
     fmu = spec["fmu"]
@@ -203,15 +204,17 @@ def _resolve_fmu(source: str, base_dir: Path, name: str, spec: dict[str, Any],
     if fmu in FMU_TYPES:
         folder = Path(fmu_dir or DEFAULT_FMU_DIR)
         try:
-            return str(build_fmu(fmu, folder, spec.get("structure"))), fmu
+            return str(build_fmu(fmu, folder, spec.get("structure"),
+                                 fmi_version=spec.get("fmi_version", fmi_version))), fmu
         except ValueError as exc:
             raise InputError(source, f"{where}.structure", str(exc)) from None
         except OSError as exc:
             raise InputError("--fmu-dir (or $HSI_COSIM_FMU_DIR)", str(folder),
                              f"cannot hold the built FMUs: {exc.strerror or exc}") from None
-    if "structure" in spec:
-        raise InputError(source, f"{where}.structure", f"only built-in FMU types ({', '.join(FMU_TYPES)}) take "
-                         "a structure; an FMU file has its structure fixed")
+    for key in ("structure", "fmi_version"):
+        if key in spec:
+            raise InputError(source, f"{where}.{key}", f"only built-in FMU types ({', '.join(FMU_TYPES)}) take "
+                             f"a {key.replace('_', ' ')}; an FMU file has its {key.replace('_', ' ')} fixed")
     path = (base_dir / fmu).resolve()
     if not fmu.endswith(".fmu") or not path.is_file():
         raise InputError(source, f"{where}.fmu", f"expected a built-in FMU type ({', '.join(FMU_TYPES)}) or an "

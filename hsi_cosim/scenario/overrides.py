@@ -1,6 +1,7 @@
 """Overrides of a scenario document: the one mechanism behind command-line options and sweep cases.
 
-A key is "experiment.field", "instance.parameter" or "instance.structure.key";
+A key is "experiment.field", "instance.parameter", "instance.structure.key" or
+"fmi_version";
 a value of None leaves the document as it is. When an override changes
 experiment.step and none sets experiment.output_interval, the output interval
 becomes the whole multiple of the new step nearest to the old interval, so
@@ -13,7 +14,8 @@ from typing import Any
 
 from hsi_cosim.errors import InputError
 
-KEY_FORMS = "'instance.parameter', 'instance.structure.key' or 'experiment.field' with a known instance"
+KEY_FORMS = ("'instance.parameter', 'instance.structure.key', 'experiment.field' (with a known instance) or "
+             "'fmi_version'")
 
 
 def apply(raw: dict[str, Any], overrides: dict[str, Any], source: str) -> dict[str, Any]:
@@ -36,7 +38,9 @@ def _number(x: Any) -> bool:
 def _set(raw: dict[str, Any], key: str, value: Any, source: str) -> None:
     parts = key.split(".") if isinstance(key, str) else []
     instances = raw.get("instances") if isinstance(raw.get("instances"), dict) else {}
-    if len(parts) == 2 and parts[0] == "experiment":
+    if key == "fmi_version":
+        raw["fmi_version"] = value
+    elif len(parts) == 2 and parts[0] == "experiment":
         exp = raw.setdefault("experiment", {})
         if not isinstance(exp, dict):
             raise InputError(source, "experiment", "expected an object")
