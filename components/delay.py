@@ -4,8 +4,15 @@ The buffer holds the samples u(t_k) taken at the communication points. A query
 at tau returns the sample at tau when tau is a sample time (so a delay that is a
 multiple of the communication step is exact), the linear interpolation between
 the two neighbouring samples otherwise, the first sample for tau before it (the
-history before the start is the first input), and the latest sample for tau
-after it (no extrapolation: a delay shorter than one step acts as one step).
+history before the start is the input given at reset, i.e. in Initialization
+Mode), and the latest sample for tau after it (no extrapolation: a delay shorter
+than one step acts as one step).
+
+The first sample pushed at the start time does not replace the history: a host
+that sets inputs of 0 before the first step (FMPy's simulate_ssp) then disturbs
+the received signal for one step, at t0 + T, instead of for all of [t0, t0 + T].
+Where the first input equals the initialization input (a consistent start, as
+hsi-cosim's master makes), both are the same.
 """
 from __future__ import annotations
 
@@ -29,12 +36,14 @@ class DelayBuffer:
         self.times: list[float] = []
         self._rows = np.zeros((64, width))  # self._rows[:len(self.times)] are the samples
         self._read = 0  # index of the newest sample not after the last query
+        self._history = False
 
     def reset(self, t0: float, u0: np.ndarray) -> None:
         """Start the history at t0 with value u0 (also used for all tau < t0)."""
         self.times = [float(t0)]
         self._rows[0] = u0
         self._read = 0
+        self._history = True  # row 0 is the history before t0; the first push at t0 is a sample of its own
 
     def push(self, t: float, u: np.ndarray) -> None:
         """Append the sample u(t); a repeated time overwrites the newest sample."""
@@ -43,8 +52,10 @@ class DelayBuffer:
         if n and t <= times[-1] + 1e-12 * max(1.0, abs(t)):
             if t < times[-1] - 1e-12 * max(1.0, abs(t)):
                 raise ValueError(f"sample time {t} is before the newest sample {times[-1]}")
-            self._rows[n - 1] = u
-            return
+            if not (self._history and n == 1):
+                self._rows[n - 1] = u
+                return
+        self._history = False
         if n == len(self._rows):
             self._rows = np.concatenate([self._rows, np.zeros_like(self._rows)])
         self._rows[n] = u

@@ -3,6 +3,7 @@
 Table-driven: each case writes its input into a fresh folder and runs the command in-process.
 """
 import json
+import re
 import subprocess
 import sys
 import tempfile
@@ -111,7 +112,7 @@ CASES = [  # label, input, command (in-process argv), expected text of the one l
      RUN, "annotation org.hsi-cosim: invalid JSON"),
     ("missing .ssv", ssp_with(lambda t: t.replace("<ssd:ParameterBinding>", '<ssd:ParameterBinding source="x.ssv">',
                                                   1)), RUN, "x.ssv: no such file in the SSP"),
-    ("component without source", ssp_with(lambda t: t.replace(' source="resources/HumanOperator.fmu"', "")),
+    ("component without source", ssp_with(lambda t: re.sub(r' source="resources/HumanOperator[^"]*"', "", t)),
      RUN, "Component human: a Component needs a name and a source"),
     ("NaN in JSON", write("s.json", paper().replace('"output_interval": 0.05', '"output_interval": NaN')),
      RUN, "NaN is not a JSON number"),

@@ -65,7 +65,7 @@ def test_ssp_export_is_valid_ssp_1_0(fmu_dir, tmp_path):
                                                       "delay_r2l", "swarm_ctrl", "swarm"}
     names = zipfile.ZipFile(path).namelist()
     assert "SystemStructure.ssd" in names
-    assert sum(n.startswith("resources/") for n in names) == 6  # the two delay lines share one FMU
+    assert sum(n.startswith("resources/") for n in names) == 7  # one per instance: its values are start values
     text = zipfile.ZipFile(path).read("SystemStructure.ssd").decode()
     assert "<ssd:System " in text and "ssv:ParameterSet" in text and 'baseStepSize="0.005"' in text
 
@@ -209,26 +209,31 @@ def test_ssp_import_reads_ssv_files_with_a_prefix(tmp_path):
     assert raw["experiment"] == {"start_time": 0.5, "stop_time": 2.5} and raw["connections"] == []
 
 
-def test_fmpy_simulate_ssp_runs_the_master_side(fmu_dir, tmp_path):
-    """FMPy's minimal master: connectors start at 0 and only the FMUs' defaults are used as parameters."""
+def test_fmpy_simulate_ssp_runs_the_whole_system(fmu_dir, tmp_path):
+    """FMPy's minimal master applies no parameter bindings and sets every input to 0.0 before the first step.
+
+    The export's FMUs carry the scenario's values and consistent inputs as start values, so the system is the
+    paper's; what remains is the one step of zero inputs: the swarm controller sees all robots at the origin
+    (J_r loses rank; the pseudo-inverse law gives X_r = 0 and u_r = 0 for that step), the DelayLines receive
+    one zero sample (felt once, at t0 + T), and the adaptive estimates keep a small kick from it.
+    """
     from fmpy.ssp.simulation import simulate_ssp
 
-    raw = json.loads((SCENARIOS / "paper.json").read_text())
-    keep = {"human", "master_arm", "master_ctrl"}
-    raw["instances"] = {k: v for k, v in raw["instances"].items() if k in keep}
-    raw["connections"] = [c for c in raw["connections"] if {c[0].split(".")[0], c[1].split(".")[0]} <= keep]
-    raw["record"], raw["name"] = ["master_arm.X_l"], "master_side"
-    raw.pop("analysis")
-    raw["experiment"].update(stop_time=30.0, algorithm="jacobi", output_interval=STEP)
-    sc = scenario.from_dict(raw, "master_side", SCENARIOS, None, fmu_dir)
-    archive = ssp_write.export(sc, tmp_path / "master_side.ssp")
-    res = simulate_ssp(str(archive), stop_time=30.0, step_size=STEP)
-    theirs = np.column_stack([res[f"master_arm.X_l[{i}]"] for i in (1, 2, 3)])
-    mine = simulate(sc).values
-    d = np.abs(mine[1:len(theirs) + 1] - theirs[: len(mine) - 1])
-    # A start-up difference (FMPy starts every connector at 0) that peaks in the first 2 s and dies out.
-    assert 1e-3 < d.max() < 0.05 and int(np.argmax(d.max(axis=1))) < 2.0 / STEP
-    assert d[-1].max() < 1e-4 * d.max()
+    stop = 60.0
+    sc = scenario.load(SCENARIOS / "paper.json", {"experiment.algorithm": "jacobi", "experiment.stop_time": stop},
+                       fmu_dir)
+    sc.output_interval = STEP
+    archive = ssp_write.export(sc, tmp_path / "paper.ssp")
+    res = simulate_ssp(str(archive), stop_time=stop, step_size=STEP)
+    cols = [f"{i}.{v}" for i, v in SIGNALS]
+    theirs = np.column_stack([res[c] for c in cols])  # row k: after the step from t_k, i.e. our point k + 1
+    mine = simulate(sc)
+    ours = mine.values[:, [mine.columns.index(c) for c in cols]]
+    assert np.all(theirs[0, 3:] == 0.0)  # X_r of the first step: all robots at the origin
+    rel = np.abs(theirs[1:-1] - ours[2:len(theirs)]) / np.ptp(ours, axis=0)
+    # relative to each signal's range: measured 0.012 largest (in the first seconds), 2.9e-4 at 60 s
+    assert rel.max() < 0.05
+    assert rel[-1].max() < 1e-3
 
 
 def test_swapping_the_human_for_a_recorded_force_reproduces_the_run(fmu_dir, tmp_path):

@@ -20,10 +20,11 @@ class NotInstalled(importlib.abc.MetaPathFinder):
 if "--without-project" in sys.argv:
     sys.meta_path.insert(0, NotInstalled())
 import fmpy
+import numpy
 for path in [a for a in sys.argv[1:] if not a.startswith("--")]:
     r = fmpy.simulate_fmu(path, stop_time=0.05, output_interval=0.01)
     name = r.dtype.names[1]
-    print(path.rsplit("/", 1)[-1], len(r), name, repr(float(r[name][-1])))
+    print(path.rsplit("/", 1)[-1], len(r), name, repr(float(numpy.ravel(r[name][-1])[0])))  # FMI 3.0: an array
 # pythonfmu 0.7.0's exit-time finalizer (finalizePythonInterpreter, in each FMU's library) reads freed memory
 # during a Python host's normal exit and can abort it after all work is done (docs/fmus.md): leave as
 # hsi-cosim does, without the interpreter's teardown.
@@ -46,6 +47,22 @@ def test_every_fmu_type_one_after_another_without_the_project(fmu_dir):
     assert [line.split()[0] for line in lines] == [p.name for p in paths] + [paths[0].name]
     assert all(line.split()[1] == "6" for line in lines)  # 0 .. 0.05 s every 0.01 s
     assert len(paths) == len(FMU_TYPES)
+
+
+def test_fmi2_and_fmi3_builds_side_by_side_without_the_project(fmu_dir):
+    fmi2, fmi3 = build_all(fmu_dir), build_all(fmu_dir, fmi_version=3)
+    interleaved = [p for pair in zip(fmi3, fmi2) for p in pair]
+    done = host("--without-project", *interleaved)
+    assert done.returncode == 0, done.stderr[-2000:]
+    lines = done.stdout.splitlines()
+    assert [line.split()[0] for line in lines] == [p.name for p in interleaved]
+    assert all(line.split()[1] == "6" for line in lines)
+    # each FMI 3.0 build's first output ends where its FMI 2.0 twin's first element does
+    first = {line.split()[0]: (line.split()[2], line.split()[3]) for line in lines}
+    for a, b in zip(fmi3, fmi2):
+        name3, value3 = first[a.name]
+        name2, value2 = first[b.name]
+        assert value3 == value2 and name2.startswith(name3), (a.name, name3, name2)
 
 
 def changed_components(tmp_path: Path, old: str, new: str) -> Path:

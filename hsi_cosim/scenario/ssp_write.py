@@ -11,6 +11,14 @@ roles) travel in an annotation of type "org.hsi-cosim", so nothing is dropped.
 native format) and the FMUs; OSP's fixedStep algorithm is Jacobi, so a
 Gauss-Seidel scenario is refused.
 
+The FMUs of built-in types are built for the export with the scenario's
+values as their start values (``fmu_build``), one FMU per instance: a host
+that applies no parameter bindings (FMPy's ``simulate_ssp``, which also cannot
+set Strings) still simulates the scenario. The bindings are written as well,
+with the same values. Each connected input's start value is its source's
+output after our initialization, so the system starts consistently from the
+start values alone (a DelayLine takes its history before t0 from them).
+
 ``ssp_read`` reads such an archive back as a scenario.
 """
 from __future__ import annotations
@@ -23,6 +31,7 @@ from pathlib import Path
 from typing import Any
 from xml.etree import ElementTree as ET
 
+from hsi_cosim.engine.master import CoSimulation, InstanceSetup
 from hsi_cosim.errors import InputError
 from hsi_cosim.scenario.loader import Scenario
 from hsi_cosim.scenario.ssp_read import ANNOTATION, NS
@@ -64,10 +73,11 @@ def export(sc: Scenario, target: Path, fmt: str = "ssp") -> Path:
         root = Path(tmp) / "system"
         (root / "resources").mkdir(parents=True)
         sources = {}
+        initial = _initial_inputs(sc)
         for setup in sc.instances:
-            name = Path(setup.path).name
-            shutil.copy2(setup.path, root / "resources" / name)
-            sources[setup.name] = f"resources/{name}"
+            path = _with_start_values(sc, setup, initial[setup.name])
+            shutil.copy2(path, root / "resources" / path.name)
+            sources[setup.name] = f"resources/{path.name}"
         if fmt == "ssp":
             _write_ssd(sc, sources, root / "SystemStructure.ssd")
             partial = target.with_name(f".{target.name}.partial")
@@ -83,6 +93,33 @@ def export(sc: Scenario, target: Path, fmt: str = "ssp") -> Path:
                 shutil.rmtree(target)
             shutil.copytree(root, target)
     return target
+
+
+def _initial_inputs(sc: Scenario) -> dict[str, dict[str, float]]:
+    """Each instance's connected inputs after our master's initialization (the consistent start)."""
+    sim = CoSimulation(sc.instances, sc.connections, sc.experiment)
+    try:
+        sim.initialize()
+        values: dict[str, dict[str, float]] = {s.name: {} for s in sc.instances}
+        for c in sc.connections:
+            values[c.dst][c.target.variable] = float(sim.y[sim.index[c.source]])
+        return values
+    finally:
+        for inst in sim.instances.values():
+            inst.close()
+
+
+def _with_start_values(sc: Scenario, setup: InstanceSetup, inputs: dict[str, float]) -> Path:
+    """The instance's FMU, built (for a built-in type) with the scenario's values and consistent inputs as
+    start values."""
+    from fmu_build import FMU_TYPES, build_fmu
+
+    spec = sc.raw["instances"][setup.name]
+    if spec["fmu"] not in FMU_TYPES:
+        return Path(setup.path)
+    version = spec.get("fmi_version", sc.raw.get("fmi_version", 2))
+    return build_fmu(spec["fmu"], Path(setup.path).parent, spec.get("structure"), fmi_version=version,
+                     start={**inputs, **setup.start_values})
 
 
 def _check_target(target: Path, fmt: str) -> None:
