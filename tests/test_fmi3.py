@@ -103,3 +103,27 @@ def test_ecos_loads_fmi3_fmus_but_not_their_array_variables(fmu_dir, tmp_path):
         sim.step()
     sim.terminate()
     sim.free()
+
+
+def test_the_master_sets_some_elements_of_an_array_and_keeps_the_others(fmus3):
+    """FMI 3.0 sets an array whole: elements not in a buffer keep the value last set (the start values first)."""
+    from hsi_cosim.engine.fmu import Fmu3Instance, open_instance
+
+    inst = open_instance("delay", str(fmus3["DelayLine"]))
+    assert isinstance(inst, Fmu3Instance)
+    try:
+        inst.bind([], ["y[6]", "y[1]", "y[3]"])
+        inst.instantiate(0.0, 1.0)
+        inst.set_start_values({"T": 0.0, "u[2]": 7.0})
+        inst.enter_initialization()
+        inst.exit_initialization()
+        some = inst.buffers(["u[5]", "u[1]"])
+        inst.set_inputs(np.array([5.0, 1.0]), some)
+        inst.do_step(0.0, 0.01)
+        assert inst.get_outputs().tolist() == [0.0, 1.0, 0.0]
+        inst.set_inputs(np.array([6.0, 3.0]), inst.buffers(["u[6]", "u[3]"]))
+        inst.do_step(0.01, 0.01)
+        assert inst.get_outputs().tolist() == [6.0, 1.0, 3.0]  # u[1] kept from the first buffer
+        assert inst._inputs[inst.vars["u[1]"].valueReference].tolist() == [1.0, 7.0, 3.0, 0.0, 5.0, 6.0]
+    finally:
+        inst.close()

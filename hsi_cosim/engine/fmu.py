@@ -430,16 +430,12 @@ class Fmu3Instance(FmuInstance):
 
     def buffers(self, names: list[str]) -> ValueBuffers3:
         """Buffers for some Real scalars: whole arrays go to and from the FMU (see the class)."""
-        refs: list[int] = []
-        for n in names:
-            if self.vars[n].valueReference not in refs:
-                refs.append(self.vars[n].valueReference)
-        first = {vr: self.vars[n] for n in reversed(names) for vr in [self.vars[n].valueReference]}
-        sizes = [first[vr].size for vr in refs]
-        starts = np.cumsum([0] + sizes)
-        total = int(starts[-1])
-        positions = np.array([int(starts[refs.index(self.vars[n].valueReference)]) + max(self.vars[n].offset, 0)
-                              for n in names], dtype=np.intp)
+        size = {self.vars[n].valueReference: self.vars[n].size for n in names}  # of each array, in order
+        refs = list(size)
+        starts = dict(zip(refs, np.cumsum([0] + list(size.values())).tolist()))
+        total = sum(size.values())
+        positions = np.array([starts[self.vars[n].valueReference] + max(self.vars[n].offset, 0) for n in names],
+                             dtype=np.intp)
         values = (fmi2Real * total)()
         full = np.frombuffer(values, dtype=np.float64) if total else np.zeros(0)
         whole = len(names) == total and bool(np.all(positions == np.arange(total)))
