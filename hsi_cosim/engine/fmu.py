@@ -193,13 +193,8 @@ class FmuInstance:
     """An instantiated FMU with batched, preallocated Real access."""
 
     def __init__(self, name: str, path: str, unzip_dir: str) -> None:
-        self.interface = interface(path)
+        self._open(name, path)
         md = self.interface.model_description
-        if md.coSimulation is None:
-            raise ValueError(f"{path} is not a co-simulation FMU")
-        self.name, self.path, self.time = name, path, 0.0
-        self.vars = self.interface.variables
-        self.messages: list[str] = []
         self._callbacks = fmi2CallbackFunctions()
         self._callbacks.logger = fmi2CallbackLoggerTYPE(self._log)
         self._callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
@@ -209,6 +204,14 @@ class FmuInstance:
         self._instantiated = False
         self.fatal = False  # after fmi2Fatal the FMI 2.0 standard allows only fmi2FreeInstance
         self._in = self._out = ValueBuffers.of([])
+
+    def _open(self, name: str, path: str) -> None:
+        self.interface = interface(path)
+        if self.interface.model_description.coSimulation is None:
+            raise ValueError(f"{path} is not a co-simulation FMU")
+        self.name, self.path, self.time = name, path, 0.0
+        self.vars = self.interface.variables
+        self.messages: list[str] = []
 
     # ---- logging and errors -----------------------------------------------------------
     def _log(self, env, instance, status, category, message) -> None:  # noqa: ANN001 - ctypes callback
@@ -277,10 +280,13 @@ class FmuInstance:
                 # fmi2FreeInstance without FMPy's dlclose: a pythonfmu library is kept loaded for the life of
                 # the process (its code may still be referenced from the shared interpreter), and the next
                 # instance of the same extracted FMU reuses it.
-                self.slave.fmi2FreeInstance(self.slave.component)
+                self._free()
             except Exception:  # noqa: BLE001
                 pass
             self._instantiated = False
+
+    def _free(self) -> None:
+        self.slave.fmi2FreeInstance(self.slave.component)
 
     # ---- batched real access ----------------------------------------------------------
     def bind(self, inputs: list[str], outputs: list[str]) -> None:
@@ -347,13 +353,8 @@ class Fmu3Instance(FmuInstance):
     def __init__(self, name: str, path: str, unzip_dir: str) -> None:
         from fmpy.fmi3 import FMU3Slave, fmi3Boolean, fmi3Float64
 
-        self.interface = interface(path)
+        self._open(name, path)
         md = self.interface.model_description
-        if md.coSimulation is None:
-            raise ValueError(f"{path} is not a co-simulation FMU")
-        self.name, self.path, self.time = name, path, 0.0
-        self.vars = self.interface.variables
-        self.messages = []
         self.slave = FMU3Slave(guid=md.guid, unzipDirectory=unzip_dir,
                                modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
         self._instantiated = False
@@ -415,18 +416,8 @@ class Fmu3Instance(FmuInstance):
     def exit_initialization(self) -> None:
         self.call("fmi3ExitInitializationMode", self.slave.exitInitializationMode)
 
-    def close(self) -> None:
-        if self._instantiated:
-            if not self.fatal:
-                try:
-                    self.slave.terminate()
-                except Exception:  # noqa: BLE001
-                    pass
-            try:
-                self.slave.fmi3FreeInstance(self.slave.component)  # the library stays loaded (see FmuInstance)
-            except Exception:  # noqa: BLE001
-                pass
-            self._instantiated = False
+    def _free(self) -> None:
+        self.slave.fmi3FreeInstance(self.slave.component)
 
     def buffers(self, names: list[str]) -> ValueBuffers3:
         """Buffers for some Real scalars: whole arrays go to and from the FMU (see the class)."""
