@@ -336,10 +336,14 @@ class ValueBuffers3(ValueBuffers):
     value_references: the arrays (in the order their elements come); values: all their elements; view: the
     elements asked for, which is a view of values where they are exactly all of them in order (then positions
     is None) and a copy otherwise, with their positions in values. count: the number of valueReferences.
+    full: values as numpy; inputs: for a buffer of inputs, where its values lie in the instance's record of
+    the inputs last set (None for outputs).
     """
 
     positions: np.ndarray | None = None
     count: int = 0
+    full: np.ndarray | None = None
+    inputs: np.ndarray | None = None
 
 
 class Fmu3Instance(FmuInstance):
@@ -360,12 +364,14 @@ class Fmu3Instance(FmuInstance):
         self._instantiated = False
         self.fatal = False
         self._experiment: tuple[float, float | None] = (0.0, None)
-        # the last value set of every element of the Real inputs, by array valueReference
+        # the last value set of every element of the Real inputs: one record, a view of it per array
+        inputs = [v for v in self.vars.values() if v.causality == "input" and v.type == "Real"]
+        self._input_record = np.array([float(v.start or 0.0) for v in inputs])
+        self._input_at = {(v.valueReference, max(v.offset, 0)): i for i, v in enumerate(inputs)}
         self._inputs: dict[int, np.ndarray] = {}
-        for v in self.vars.values():
-            if v.causality == "input" and v.type == "Real":
-                self._inputs.setdefault(v.valueReference, np.zeros(v.size))[max(v.offset, 0)] = \
-                    float(v.start or 0.0)
+        for i, v in enumerate(inputs):
+            if v.offset <= 0:  # arrays' elements come in order (see _scalars)
+                self._inputs[v.valueReference] = self._input_record[i:i + v.size]
         self._flags = [fmi3Boolean() for _ in range(3)]
         self._last_time = fmi3Float64()
         self._in = self._out = self.buffers([])
@@ -431,25 +437,18 @@ class Fmu3Instance(FmuInstance):
         full = np.frombuffer(values, dtype=np.float64) if total else np.zeros(0)
         whole = len(names) == total and bool(np.all(positions == np.arange(total)))
         view = full if whole else np.zeros(len(names))
+        at = [self._input_at.get((vr, k)) for vr in refs for k in range(size[vr])]
+        inputs = None if None in at else np.array(at, dtype=np.intp)
         return ValueBuffers3((fmi2ValueReference * len(refs))(*refs), values, view, total,
-                             None if whole else positions, len(refs))
+                             None if whole else positions, len(refs), full, inputs)
 
     def send(self, buf: ValueBuffers3) -> None:
         if not buf.size:
             return
-        full = np.frombuffer(buf.values, dtype=np.float64)
         if buf.positions is not None:  # complete the arrays from the values last set
-            first = 0
-            for vr in buf.value_references:
-                current = self._inputs[vr]
-                full[first:first + current.size] = current
-                first += current.size
-            full[buf.positions] = buf.view
-        first = 0
-        for vr in buf.value_references:
-            current = self._inputs[vr]
-            current[:] = full[first:first + current.size]
-            first += current.size
+            buf.full[:] = self._input_record[buf.inputs]
+            buf.full[buf.positions] = buf.view
+        self._input_record[buf.inputs] = buf.full
         status = self._set_real(self._component, buf.value_references, buf.count, buf.values, buf.size)
         if status > 1:
             raise self.failure("fmi3SetFloat64", FMICallException("fmi3SetFloat64", status)) from None
@@ -461,7 +460,7 @@ class Fmu3Instance(FmuInstance):
             if status > 1:
                 raise self.failure("fmi3GetFloat64", FMICallException("fmi3GetFloat64", status)) from None
             if buf.positions is not None:
-                np.frombuffer(buf.values, dtype=np.float64).take(buf.positions, out=buf.view)
+                buf.full.take(buf.positions, out=buf.view)
         return buf.view
 
     def do_step(self, t: float, h: float) -> None:
