@@ -18,6 +18,7 @@ import importlib.util
 import os
 import sys
 import tempfile
+import threading
 from pathlib import Path
 from types import ModuleType
 
@@ -41,8 +42,15 @@ def load() -> ModuleType | None:
     code = SOURCE.read_bytes()
     digest = hashlib.sha256(code).hexdigest()[:16]
     name = f"hsi_kernels_{digest}"
-    if name in sys.modules:  # another FMU of the same build already loaded it
-        return sys.modules[name]
+    # Every FMU carries its own copy of this module, and FMUs may be instantiated from several threads at once
+    # (libcosim does): one lock for all copies, kept in sys, so that none sees another's half-imported kernels.
+    with vars(sys).setdefault("_hsi_cosim_kernels_lock", threading.RLock()):
+        if name in sys.modules:  # another FMU of the same build already loaded it
+            return sys.modules[name]
+        return _import(name, code, digest)
+
+
+def _import(name: str, code: bytes, digest: str) -> ModuleType | None:
     try:
         folder = cache_root() / digest
         folder.mkdir(parents=True, exist_ok=True)

@@ -29,6 +29,7 @@ import zipfile
 from pathlib import Path
 
 import components
+from fmu_build import native
 from components.fmus import FMU_MODULES
 
 COMPONENTS_DIR = Path(components.__file__).resolve().parent
@@ -119,13 +120,16 @@ def source_hash(components_dir: Path = COMPONENTS_DIR, fmi_version: int = 2) -> 
     return digest.hexdigest()
 
 
-def _build_info(fmu_type: str, structure: dict[str, int], components_dir: Path, fmi_version: int = 2,
+def _build_info(fmu_type: str, structure: dict[str, int], source: str, fmi_version: int = 2,
                 start: dict[str, float | str] | None = None) -> dict:
-    info = {"type": fmu_type, "structure": structure, "source_hash": source_hash(components_dir, fmi_version)}
+    info = {"type": fmu_type, "structure": structure, "source_hash": source}
     if fmi_version != 2:
         info["fmi_version"] = fmi_version
     if start:
         info["start"] = dict(start)
+    loader = native.stamp()
+    if loader:
+        info["native"] = loader
     return info
 
 
@@ -165,7 +169,7 @@ def build_fmu(fmu_type: str, out_dir: Path | str = DEFAULT_FMU_DIR, structure: d
     out_dir, components_dir = Path(out_dir), Path(components_dir)
     target = out_dir / fmu_filename(fmu_type, full, fmi_version, start)
     script = components_dir / "fmus" / f"{FMU_MODULES[fmu_type]}.py"
-    info = _build_info(fmu_type, full, components_dir, fmi_version, start)
+    info = _build_info(fmu_type, full, source_hash(components_dir, fmi_version), fmi_version, start)
     return _build(script, target, info, force, components_dir)
 
 
@@ -176,12 +180,8 @@ def build_script(script: Path | str, out_dir: Path | str, force: bool = False, f
     """
     _check_version(fmi_version)
     script = check_script(script).resolve()
-    info = {"type": script.stem, "structure": {}, "source_hash": source_hash(fmi_version=fmi_version)
-            + _file_hash(script)}
-    name = f"{script.stem}.fmu"
-    if fmi_version != 2:
-        info["fmi_version"] = fmi_version
-        name = f"{script.stem}_fmi{fmi_version}.fmu"
+    info = _build_info(script.stem, {}, source_hash(fmi_version=fmi_version) + _file_hash(script), fmi_version)
+    name = f"{script.stem}.fmu" if fmi_version == 2 else f"{script.stem}_fmi{fmi_version}.fmu"
     return _build(script, Path(out_dir) / name, info, force, COMPONENTS_DIR)
 
 
@@ -197,6 +197,9 @@ def _file_hash(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
+# Appended to an FMI 2.0 build's script: pythonfmu 0.7.0 re-runs the script at every instantiation and then
+# releases a reference to its globals that it never took; the appended line, run then too, takes one.
+_KEEP_GLOBALS = "\nfrom components.fmus.slave_base import keep_globals\nkeep_globals(globals())\n"
 _BASE_IMPORT = re.compile(r"^(\s*from\s+components\.fmus\.)slave_base(\s+import\b)", re.MULTILINE)
 
 
@@ -230,6 +233,8 @@ def _build(script: Path, target: Path, info: dict, force: bool, components_dir: 
             _rewrite_imports(path, package)
         private_script = src / f"{private}.py"
         text = fmi3_script(script.read_text(), script) if fmi3 else script.read_text()
+        if not fmi3:
+            text += _KEEP_GLOBALS
         private_script.write_text(_IMPORT.sub(rf"\g<1>{package}", text))
         structure_file = Path(tmp) / f"{private}.structure.json"
         structure_file.write_text(json.dumps(info, indent=1))
@@ -250,7 +255,7 @@ def _build(script: Path, target: Path, info: dict, force: bool, components_dir: 
             sys.path[:] = saved_path
             for name in [m for m in sys.modules if m == private or m == package or m.startswith(package + ".")]:
                 del sys.modules[name]  # the build's copies live in a folder that is about to go
-        _strip_caches(partial)
+        _finish_archive(partial, info.get("fmi_version", 2))
         os.replace(partial, target)  # never leave a half-written FMU
     return target
 
@@ -263,12 +268,13 @@ def _rewrite_imports(path: Path, package: str) -> None:
         path.write_text(new)
 
 
-def _strip_caches(path: Path) -> None:
-    """Drop byte-code caches and the nested copy of the FMU scripts' __pycache__ from the archive."""
+def _finish_archive(path: Path, fmi_version: int) -> None:
+    """Drop byte-code caches and the nested copy of the FMU scripts' __pycache__ from the archive, and put the
+    native loader in front of pythonfmu's Linux binary (fmu_build.native)."""
     with zipfile.ZipFile(path) as zf:
         items = [(i, zf.read(i)) for i in zf.infolist() if "__pycache__" not in i.filename]
     with zipfile.ZipFile(path, "w", zipfile.ZIP_DEFLATED) as zf:
-        for item, data in items:
+        for item, data in native.install(items, fmi_version):
             zf.writestr(item, data)
 
 

@@ -8,6 +8,7 @@ per scalar. The FMU scripts import their base class from here;
 """
 from __future__ import annotations
 
+import ctypes
 import datetime
 import uuid
 from xml.etree.ElementTree import Element, SubElement
@@ -28,6 +29,17 @@ from components.fmus.model_base import (
     require,
     robot_labels,
 )
+
+
+def keep_globals(namespace: dict) -> None:
+    """One reference more to an FMU script's globals, taken each time the script runs (fmu_build appends the call).
+
+    pythonfmu 0.7.0's findClass runs the script's text again at every instantiation and then releases the
+    module's dict, a borrowed reference (PyModule_GetDict): one reference lost per instance, so that the dict
+    is freed while the module still holds it when the interpreter tears modules down.
+    """
+    if pythonfmu.__version__ == "0.7.0":
+        ctypes.pythonapi.Py_IncRef(ctypes.py_object(namespace))
 
 
 class HsiSlave(HsiModel, _PythonFmuSlave):

@@ -1,0 +1,195 @@
+/* A minimal native FMI co-simulation host with no Python in it (tests/test_native.py), compiled as an
+ * FMI 2.0 host (-DHOST_FMI_VERSION=2) or an FMI 3.0 one (-DHOST_FMI_VERSION=3).
+ *
+ * usage: fmi_host [--runs K] [--threads] FMU_DIR MODEL_ID GUID STEPS H VR[:N][,VR[:N]...] [FMU_DIR ...]
+ *
+ * Each FMU (an extracted folder) is loaded with dlopen(RTLD_NOW | RTLD_LOCAL), as FMI tools do; K times it
+ * is instantiated, initialized at t = 0, stepped STEPS times by H, its Real (FMI 3.0: Float64) variables VR
+ * read (N values of an FMI 3.0 array), terminated and freed. With --threads every FMU runs in a thread of its
+ * own, all at once (libcosim steps its slaves so). Prints "MODEL_ID run value ..." per run (%.17g) and the
+ * FMUs' log on stderr. Exit status 0, or 1 when an FMI call failed; an instantiation that returns NULL is
+ * reported on stderr and the host goes on with the next run.
+ */
+#include <dlfcn.h>
+#include <pthread.h>
+#include <stdarg.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#define MAX_VALUES 256
+
+typedef struct {
+    const char *dir, *id, *guid;
+    int steps, runs, nvr, nvalues, failed;
+    double h;
+    unsigned vr[MAX_VALUES];
+    size_t count[MAX_VALUES];
+    char out[16384];
+    size_t used;
+} Job;
+
+typedef int Status; /* OK, Warning, Discard, Error, Fatal (, Pending) */
+
+static void *lib_symbol(void *lib, const char *name, Job *job)
+{
+    void *f = dlsym(lib, name);
+    if (!f) { fprintf(stderr, "%s: no %s\n", job->id, name); job->failed = 1; }
+    return f;
+}
+
+#define SYMBOL(type, name) __typeof__(type) name = (__typeof__(type))lib_symbol(lib, #name, job)
+#define CHECK(call)                                                                                 \
+    do {                                                                                            \
+        Status s_ = (call);                                                                         \
+        if (s_ > 1) { fprintf(stderr, "%s: %s returned %d\n", job->id, #call, s_); job->failed = 1; return; } \
+    } while (0)
+
+static void print_values(Job *job, int run, const double *values)
+{
+    job->used += snprintf(job->out + job->used, sizeof job->out - job->used, "%s %d", job->id, run);
+    for (int i = 0; i < job->nvalues; i++)
+        job->used += snprintf(job->out + job->used, sizeof job->out - job->used, " %.17g", values[i]);
+    job->used += snprintf(job->out + job->used, sizeof job->out - job->used, "\n");
+}
+
+#if HOST_FMI_VERSION == 2
+static void logger(void *env, const char *name, Status status, const char *category, const char *message, ...)
+{
+    (void)env;
+    va_list args;
+    va_start(args, message);
+    fprintf(stderr, "[%s] status %d %s: ", name ? name : "?", status, category ? category : "");
+    vfprintf(stderr, message, args);
+    fputc('\n', stderr);
+    va_end(args);
+}
+
+typedef struct {
+    void (*logger)(void *, const char *, Status, const char *, const char *, ...);
+    void *(*allocateMemory)(size_t, size_t);
+    void (*freeMemory)(void *);
+    void (*stepFinished)(void *, Status);
+    void *componentEnvironment;
+} Callbacks;
+
+static void run(Job *job)
+{
+    char path[4096], uri[4200];
+    snprintf(path, sizeof path, "%s/binaries/linux64/%s.so", job->dir, job->id);
+    snprintf(uri, sizeof uri, "file://%s/resources", job->dir);
+    void *lib = dlopen(path, RTLD_NOW | RTLD_LOCAL);
+    if (!lib) { fprintf(stderr, "dlopen: %s\n", dlerror()); job->failed = 1; return; }
+    SYMBOL(void *(*)(const char *, int, const char *, const char *, const Callbacks *, int, int), fmi2Instantiate);
+    SYMBOL(Status (*)(void *, int, double, double, int, double), fmi2SetupExperiment);
+    SYMBOL(Status (*)(void *), fmi2EnterInitializationMode);
+    SYMBOL(Status (*)(void *), fmi2ExitInitializationMode);
+    SYMBOL(Status (*)(void *, double, double, int), fmi2DoStep);
+    SYMBOL(Status (*)(void *, const unsigned *, size_t, double *), fmi2GetReal);
+    SYMBOL(Status (*)(void *), fmi2Terminate);
+    SYMBOL(void (*)(void *), fmi2FreeInstance);
+    if (job->failed) return;
+    Callbacks callbacks = {logger, calloc, free, NULL, NULL};
+    for (int r = 0; r < job->runs; r++) {
+        void *c = fmi2Instantiate(job->id, 1 /* fmi2CoSimulation */, job->guid, uri, &callbacks, 0, 1);
+        if (!c) { fprintf(stderr, "%s: fmi2Instantiate returned NULL\n", job->id); continue; }
+        CHECK(fmi2SetupExperiment(c, 0, 0.0, 0.0, 0, 0.0));
+        CHECK(fmi2EnterInitializationMode(c));
+        CHECK(fmi2ExitInitializationMode(c));
+        for (int k = 0; k < job->steps; k++) CHECK(fmi2DoStep(c, k * job->h, job->h, 1));
+        double values[MAX_VALUES];
+        CHECK(fmi2GetReal(c, job->vr, (size_t)job->nvr, values));
+        print_values(job, r, values);
+        CHECK(fmi2Terminate(c));
+        fmi2FreeInstance(c);
+    }
+}
+#elif HOST_FMI_VERSION == 3
+static void logger(void *env, Status status, const char *category, const char *message)
+{
+    fprintf(stderr, "[%s] status %d %s: %s\n", (const char *)env, status, category ? category : "", message);
+}
+
+static void run(Job *job)
+{
+    char path[4096], resources[4200];
+    snprintf(path, sizeof path, "%s/binaries/x86_64-linux/%s.so", job->dir, job->id);
+    snprintf(resources, sizeof resources, "%s/resources/", job->dir);
+    void *lib = dlopen(path, RTLD_NOW | RTLD_LOCAL);
+    if (!lib) { fprintf(stderr, "dlopen: %s\n", dlerror()); job->failed = 1; return; }
+    typedef void (*Log)(void *, Status, const char *, const char *);
+    SYMBOL(void *(*)(const char *, const char *, const char *, int, int, int, int, const unsigned *, size_t, void *,
+                     Log, void *), fmi3InstantiateCoSimulation);
+    SYMBOL(Status (*)(void *, int, double, double, int, double), fmi3EnterInitializationMode);
+    SYMBOL(Status (*)(void *), fmi3ExitInitializationMode);
+    SYMBOL(Status (*)(void *, double, double, int, int *, int *, int *, double *), fmi3DoStep);
+    SYMBOL(Status (*)(void *, const unsigned *, size_t, double *, size_t), fmi3GetFloat64);
+    SYMBOL(Status (*)(void *), fmi3Terminate);
+    SYMBOL(void (*)(void *), fmi3FreeInstance);
+    if (job->failed) return;
+    for (int r = 0; r < job->runs; r++) {
+        void *c = fmi3InstantiateCoSimulation(job->id, job->guid, resources, 0, 1, 0, 0, NULL, 0, (void *)job->id,
+                                              logger, NULL);
+        if (!c) { fprintf(stderr, "%s: fmi3InstantiateCoSimulation returned NULL\n", job->id); continue; }
+        CHECK(fmi3EnterInitializationMode(c, 0, 0.0, 0.0, 0, 0.0));
+        CHECK(fmi3ExitInitializationMode(c));
+        for (int k = 0; k < job->steps; k++) {
+            int event = 0, stop = 0, early = 0;
+            double last = 0.0;
+            CHECK(fmi3DoStep(c, k * job->h, job->h, 1, &event, &stop, &early, &last));
+        }
+        double values[MAX_VALUES];
+        CHECK(fmi3GetFloat64(c, job->vr, (size_t)job->nvr, values, (size_t)job->nvalues));
+        print_values(job, r, values);
+        CHECK(fmi3Terminate(c));
+        fmi3FreeInstance(c);
+    }
+}
+#else
+#error HOST_FMI_VERSION must be 2 or 3
+#endif
+
+static void *thread_main(void *job) { run(job); return NULL; }
+
+int main(int argc, char **argv)
+{
+    int runs = 1, threads = 0, a = 1;
+    for (; a < argc && strncmp(argv[a], "--", 2) == 0; a++) {
+        if (strcmp(argv[a], "--threads") == 0) threads = 1;
+        else if (strcmp(argv[a], "--runs") == 0 && a + 1 < argc) runs = atoi(argv[++a]);
+        else { fprintf(stderr, "unknown option %s\n", argv[a]); return 2; }
+    }
+    int n = (argc - a) / 6;
+    if (n < 1 || n > 64 || (argc - a) % 6) {
+        fprintf(stderr, "usage: fmi_host [--runs K] [--threads] DIR ID GUID STEPS H VR[:N],... [DIR ...]\n");
+        return 2;
+    }
+    Job *jobs = calloc((size_t)n, sizeof *jobs);
+    for (int j = 0; j < n; j++, a += 6) {
+        Job *job = &jobs[j];
+        job->dir = argv[a], job->id = argv[a + 1], job->guid = argv[a + 2];
+        job->steps = atoi(argv[a + 3]), job->h = atof(argv[a + 4]), job->runs = runs;
+        for (char *save = NULL, *p = strtok_r(argv[a + 5], ",", &save); p && job->nvr < MAX_VALUES;
+             p = strtok_r(NULL, ",", &save)) {
+            char *colon = strchr(p, ':');
+            job->vr[job->nvr] = (unsigned)strtoul(p, NULL, 10);
+            job->count[job->nvr] = colon ? strtoul(colon + 1, NULL, 10) : 1;
+            job->nvalues += (int)job->count[job->nvr++];
+        }
+        if (job->nvalues > MAX_VALUES) { fprintf(stderr, "at most %d values\n", MAX_VALUES); return 2; }
+    }
+    pthread_t tid[64];
+    for (int j = 0; j < n; j++) {
+        if (threads) pthread_create(&tid[j], NULL, thread_main, &jobs[j]);
+        else run(&jobs[j]);
+    }
+    int failed = 0;
+    for (int j = 0; j < n; j++) {
+        if (threads) pthread_join(tid[j], NULL);
+        fputs(jobs[j].out, stdout);
+        failed |= jobs[j].failed;
+    }
+    fflush(stdout);
+    free(jobs);
+    return failed;
+}

@@ -1,0 +1,268 @@
+"""The FMUs in native hosts: C programs with no Python in them, run in a clean environment (docs/fmus.md).
+
+The hosts (tests/native) are compiled here with the system C compiler. A clean environment is ``env -i`` with
+PATH and HOME only: no LD_PRELOAD, no PYTHONPATH, no virtual environment on PATH; each FMU's loader finds the
+Python environment it was built from.
+"""
+from __future__ import annotations
+
+import os
+import re
+import shutil
+import subprocess
+import sys
+import sysconfig
+import xml.etree.ElementTree as ET
+from pathlib import Path
+
+import numpy as np
+import pytest
+from fmpy import extract
+
+from conftest import SCENARIOS
+from fmu_build import FMU_TYPES, build_all, native
+from hsi_cosim import scenario
+from hsi_cosim.engine.fmu import interface, open_instance
+from hsi_cosim.scenario import ssp_write
+from hsi_cosim.studies.run import simulate
+
+HOSTS = Path(__file__).parent / "native"
+STEPS, H = 10, 0.01
+CLEAN = {"PATH": "/usr/bin:/bin", "HOME": os.environ.get("HOME", "/root")}
+
+
+def compile_host(source: str, out: Path, *flags: str) -> Path:
+    cc = native.compiler()
+    assert cc, "the native-host tests need a C compiler (.ci/run installs gcc)"
+    subprocess.run([cc, "-O1", "-o", str(out), str(HOSTS / source), *flags], check=True)
+    return out
+
+
+@pytest.fixture(scope="module")
+def hosts(tmp_path_factory: pytest.TempPathFactory) -> dict[int, Path]:
+    d = tmp_path_factory.mktemp("hosts")
+    return {v: compile_host("fmi_host.c", d / f"fmi{v}_host", f"-DHOST_FMI_VERSION={v}", "-ldl", "-lpthread")
+            for v in (2, 3)}
+
+
+class Case:
+    """One FMU for the host: its extracted folder, identity, and the Real outputs it reads."""
+
+    def __init__(self, path: Path, folder: Path) -> None:
+        self.path, self.iface = path, interface(path)
+        md = self.iface.model_description
+        self.fmi3 = md.fmiVersion.startswith("3")
+        self.id = md.coSimulation.modelIdentifier
+        self.guid = md.instantiationToken if self.fmi3 else md.guid
+        self.dir = Path(extract(str(path), unzipdir=str(folder / path.stem)))
+        self.outputs = [n for n, v in self.iface.variables.items() if v.causality == "output" and v.type == "Real"]
+
+    def args(self) -> list[str]:
+        """DIR ID GUID STEPS H VR[:N],...: an FMI 3.0 array is one valueReference with its element count."""
+        refs: dict[int, int] = {}
+        for name in self.outputs:
+            vr = self.iface.variables[name].valueReference
+            refs[vr] = refs.get(vr, 0) + 1
+        vrs = ",".join(f"{vr}:{n}" if self.fmi3 else str(vr) for vr, n in refs.items())
+        return [str(self.dir), self.id, self.guid, str(STEPS), repr(H), vrs]
+
+    def reference(self) -> np.ndarray:
+        """The same calls through our master's FMU instance (a Python host)."""
+        inst = open_instance("reference", str(self.path))
+        inst.instantiate(0.0, None)
+        inst.enter_initialization()
+        inst.exit_initialization()
+        inst.bind([], self.outputs)
+        for k in range(STEPS):
+            inst.do_step(k * H, H)
+        values = inst.get_outputs().copy()
+        inst.close()
+        return values
+
+
+@pytest.fixture(scope="module", params=[2, 3], ids=["fmi2", "fmi3"])
+def cases(request: pytest.FixtureRequest, fmu_dir: Path, tmp_path_factory: pytest.TempPathFactory) -> list[Case]:
+    folder = tmp_path_factory.mktemp(f"native_fmi{request.param}")
+    return [Case(p, folder) for p in build_all(fmu_dir, fmi_version=request.param)]
+
+
+def run_host(host: Path, args: list[str], env: dict[str, str] | None = None,
+             prefix: list[str] | None = None) -> subprocess.CompletedProcess:
+    return subprocess.run([*(prefix or []), str(host), *args], env=env or CLEAN, capture_output=True, text=True,
+                          timeout=600)
+
+
+def rows(stdout: str) -> dict[tuple[str, int], np.ndarray]:
+    out = {}
+    for line in stdout.splitlines():
+        ident, run, *values = line.split()
+        out[ident, int(run)] = np.array([float(v) for v in values])
+    return out
+
+
+def test_every_type_runs_twice_in_one_native_process(hosts, cases):
+    """Instantiate, initialize, step, read, free, instantiate again: every type one after another, then exit."""
+    assert len(cases) == len(FMU_TYPES)
+    done = run_host(hosts[2 if not cases[0].fmi3 else 3], ["--runs", "2", *sum((c.args() for c in cases), [])])
+    assert done.returncode == 0, done.stderr[-3000:]
+    got = rows(done.stdout)
+    for case in cases:
+        expected = case.reference()
+        for run in (0, 1):
+            assert np.array_equal(got[case.id, run], expected), (case.id, run)
+
+
+def test_every_type_at_once_from_threads_of_a_native_process(hosts, cases):
+    """Each FMU in a thread of its own, all stepping at once (libcosim steps its slaves so)."""
+    done = run_host(hosts[3 if cases[0].fmi3 else 2], ["--threads", *sum((c.args() for c in cases), [])])
+    assert done.returncode == 0, done.stderr[-3000:]
+    got = rows(done.stdout)
+    for case in cases:
+        assert np.array_equal(got[case.id, 0], case.reference()), case.id
+
+
+def test_the_loader_exports_what_pythonfmus_library_does(cases):
+    nm = shutil.which("nm")
+    assert nm, "nm (binutils) comes with the C compiler"
+    case = cases[0]
+    folder = case.dir / "binaries" / ("x86_64-linux" if case.fmi3 else "linux64")
+
+    def exported(lib: Path) -> set[str]:
+        listing = subprocess.run([nm, "-D", "--defined-only", str(lib)], capture_output=True, text=True).stdout
+        return {line.split()[-1] for line in listing.splitlines() if re.search(r" T fmi[23]", line)}
+
+    ours, theirs = exported(folder / f"{case.id}.so"), exported(folder / f"{case.id}{native.PYTHONFMU_SUFFIX}")
+    assert ours == theirs and len(ours) == (75 if case.fmi3 else 34)
+    undefined = subprocess.run([nm, "-D", "--undefined-only", str(folder / f"{case.id}.so")], capture_output=True,
+                               text=True).stdout
+    assert "Py" not in undefined  # a native host's dlopen needs no Python
+
+
+# ---- the error path: no usable Python, one line in the host's log, the host goes on ---------------------------
+
+def delay_line(fmu_dir: Path, tmp_path: Path) -> Case:
+    return Case(build_all(fmu_dir)[FMU_TYPES.index("DelayLine")], tmp_path)
+
+
+def refused(host: Path, case: Case, env: dict[str, str]) -> str:
+    """Run the host on a case that cannot start: exit 0, no values, and the one line the FMU logged."""
+    done = run_host(host, ["--runs", "2", *case.args()], env=env)
+    assert done.returncode == 0 and done.stdout == "", done.stderr
+    logged = [line for line in done.stderr.splitlines() if line.startswith("[DelayLine] status 3 logError:")]
+    assert len(logged) == 2 and "fmi2Instantiate returned NULL" in done.stderr  # one line per instantiation
+    assert len(logged[0]) < 400
+    return logged[0]
+
+
+def test_an_environment_that_is_gone_fails_instantiate_with_one_line(hosts, fmu_dir, tmp_path):
+    case = delay_line(fmu_dir, tmp_path)
+    record = case.dir / native.ENVIRONMENT_FILE
+    record.write_text(re.sub(r"executable=.*", "executable=/nowhere/bin/python", record.read_text()))
+    line = refused(hosts[2], case, CLEAN)
+    assert "/nowhere/bin/python" in line and "is gone" in line and "HSI_COSIM_PYTHON" in line
+
+
+def test_unreadable_resources_fail_instantiate_with_one_line(hosts, fmu_dir, tmp_path):
+    case = delay_line(fmu_dir, tmp_path)
+    (case.dir / native.ENVIRONMENT_FILE).unlink()
+    assert "python_environment.txt" in refused(hosts[2], case, CLEAN)
+
+
+def test_hsi_cosim_python_naming_another_version_or_nothing_is_refused(hosts, fmu_dir, tmp_path):
+    case = delay_line(fmu_dir, tmp_path)
+    other = tmp_path / "py312"
+    (other / "lib" / "python3.12").mkdir(parents=True)
+    line = refused(hosts[2], case, {**CLEAN, "HSI_COSIM_PYTHON": str(other)})
+    assert f"HSI_COSIM_PYTHON={other} holds Python 3.12" in line and f"{sys.version_info[1]}" in line
+    line = refused(hosts[2], case, {**CLEAN, "HSI_COSIM_PYTHON": str(tmp_path / "missing")})
+    assert "holds no Python" in line
+
+
+def test_an_environment_without_numpy_is_named(hosts, fmu_dir, tmp_path):
+    bare = tmp_path / "bare"
+    subprocess.run([sys.executable, "-m", "venv", "--without-pip", str(bare)], check=True)
+    case = delay_line(fmu_dir, tmp_path)
+    line = refused(hosts[2], case, {**CLEAN, "HSI_COSIM_PYTHON": str(bare)})
+    assert "cannot import numpy" in line and "No module named 'numpy'" in line
+
+
+def test_hsi_cosim_python_points_a_moved_fmu_at_an_environment(hosts, fmu_dir, tmp_path):
+    """The recorded environment gone, HSI_COSIM_PYTHON names this one (a venv): the FMU runs."""
+    case = delay_line(fmu_dir, tmp_path)
+    record = case.dir / native.ENVIRONMENT_FILE
+    record.write_text(re.sub(r"(executable|site)=.*", r"\1=/nowhere", record.read_text()))
+    done = run_host(hosts[2], case.args(), env={**CLEAN, "HSI_COSIM_PYTHON": sys.prefix})
+    assert done.returncode == 0, done.stderr
+    assert np.array_equal(rows(done.stdout)["DelayLine", 0], case.reference())
+
+
+# ---- the exit crash ---------------------------------------------------------------------------------------------
+
+def test_exit_reads_no_freed_memory(hosts, fmu_dir, tmp_path):
+    """pythonfmu's library alone (Python preloaded by hand, as the only way before) reads freed memory at exit in
+    finalizePythonInterpreter, which aborted 7 of 8 types; through the loader, valgrind finds no such read."""
+    valgrind = shutil.which("valgrind")
+    assert valgrind, "the exit test needs valgrind (.ci/run installs it)"
+    case = delay_line(fmu_dir, tmp_path)
+    command = [valgrind, "--error-limit=no", "--num-callers=20"]
+    env = {**CLEAN, "HSI_COSIM_KERNELS": "numpy"}
+    through_loader = run_host(hosts[2], ["--runs", "2", *case.args()], env=env, prefix=command)
+    assert through_loader.returncode == 0, through_loader.stderr[-3000:]
+    assert "finalizePythonInterpreter" not in through_loader.stderr
+    assert not re.search(r"Invalid (write|free)", through_loader.stderr)
+
+    bare = tmp_path / "pythonfmu_only"
+    shutil.copytree(case.dir, bare)
+    lib = bare / "binaries" / "linux64"
+    os.replace(lib / f"DelayLine{native.PYTHONFMU_SUFFIX}", lib / "DelayLine.so")
+    preloaded = {**env, "LD_PRELOAD": native.libpython(), "PYTHONHOME": sys.base_prefix,
+                 "PYTHONPATH": sysconfig.get_paths()["purelib"]}
+    alone = run_host(hosts[2], [str(bare), *case.args()[1:]], env=preloaded, prefix=command)
+    assert re.search(r"Invalid read[^\n]*\n(==\d+==\s+at[^\n]*\n)?[^\n]*finalizePythonInterpreter", alone.stderr), \
+        alone.stderr[-3000:]
+
+
+def test_fmi2_scripts_keep_the_reference_pythonfmu_releases(fmu_dir):
+    """pythonfmu 0.7.0 releases a reference to the script module's globals at every instantiation that it never
+    took (fmu_build appends keep_globals): after several instances the dict still has a reference per referrer."""
+    import gc
+
+    case_path = build_all(fmu_dir)[FMU_TYPES.index("DelayLine")]
+    instances = [open_instance(f"d{k}", str(case_path)) for k in range(4)]
+    for inst in instances:
+        inst.instantiate(0.0, None)
+    module = next(m for name, m in sys.modules.items() if name.startswith("hsi_delay_line_"))
+    namespace = vars(module)
+    assert sys.getrefcount(namespace) - 1 >= len(gc.get_referrers(namespace))
+    for inst in instances:
+        inst.close()
+
+
+# ---- libcosim's C API -------------------------------------------------------------------------------------------
+
+def test_libcosim_c_api_runs_the_paper_osp_export_and_agrees(fmu_dir, tmp_path):
+    """A C program on libcosimc (from the libcosimpy wheel) runs the paper's OSP export for 20 s, in a clean
+    environment, and reads X_l and X_r with full double precision (last-value observer)."""
+    import libcosimpy
+
+    lib = Path(libcosimpy.__file__).parent / "libcosimc"
+    host = compile_host("cosim_host.c", tmp_path / "cosim_host", str(lib / "libcosimc.so"), f"-Wl,-rpath,{lib}")
+    stop, step = 20.0, 0.005
+    sc = scenario.load(SCENARIOS / "paper.json", {"experiment.algorithm": "jacobi", "experiment.stop_time": stop},
+                       fmu_dir)
+    folder = ssp_write.export(sc, tmp_path / "paper_osp", "osp")
+    signals = [("master_arm", f"X_l[{i}]") for i in (1, 2, 3)] + [("swarm_ctrl", f"X_r[{i}]") for i in (1, 2, 3)]
+    config = folder / "OspSystemStructure.xml"
+    sources = {s.get("name"): s.get("source") for s in ET.parse(config).getroot().iter()
+               if s.tag.endswith("Simulator")}
+    refs = [f"{inst}:{interface(folder / sources[inst]).variables[var].valueReference}" for inst, var in signals]
+    done = run_host(host, [str(config), str(round(stop / step)), *refs])
+    assert done.returncode == 0, done.stderr[-3000:]
+    theirs = np.array([[float(v) for v in line.split()] for line in done.stdout.splitlines()])
+
+    sc.output_interval = step
+    result = simulate(sc)
+    ours = result.values[:, [result.columns.index(f"{i}.{v}") for i, v in signals]]
+    assert theirs.shape == (round(stop / step), 6)
+    # Both are Jacobi: libcosim's row k is after step k + 1, ours[k + 1].
+    assert np.max(np.abs(theirs - ours[1:])) < 1e-9
