@@ -1,14 +1,20 @@
-"""Cost of one doStep and one batched getReal/setReal of each FMU's interface, through FMPy.
+"""Cost of one doStep and one batched getReal/setReal of each FMU's interface, through FMPy, and of the native loader.
 
     python benchmarks/bench_fmus.py [--repeat N] [--step H]
 
 Each FMU is driven alone through hsi_cosim.engine.fmu.FmuInstance (the master's own
 calls): inputs are set to fixed plausible values, then setReal(all inputs),
 getReal(all outputs) and doStep are timed separately, averaged over N repeats.
+
+The loader's cost (fmu_build.native: the FMU's binary forwards every call to pythonfmu's
+library) is the difference between one getReal of a DelayLine through the loader and
+the same call straight into pythonfmu's library, on the same instance, timed in
+alternating blocks of calls (CPU time of this thread).
 """
 from __future__ import annotations
 
 import argparse
+import ctypes
 import os
 import sys
 import tempfile
@@ -16,7 +22,7 @@ import time
 
 import numpy as np
 
-from fmu_build import build_fmu
+from fmu_build import build_fmu, native
 from hsi_cosim.engine.fmu import interface, open_instance
 
 SWARM_Q = [40.0, 14.0, 48.0, 14.0, 56.0, 14.0, 64.0, 14.0, 40.0, 24.0, 48.0, 24.0, 56.0, 24.0, 64.0, 24.0]
@@ -66,6 +72,32 @@ def bench(fmu_type: str, fmu_dir: str, repeat: int, h: float) -> dict[str, float
             "doStep_us": t_step * scale}
 
 
+def bench_loader(fmu_dir: str, blocks: int = 60, calls: int = 2000) -> dict[str, float]:
+    """Per-call CPU time of getReal through the loader and straight into pythonfmu's library (microseconds)."""
+    path = str(build_fmu("DelayLine", fmu_dir))
+    inst = open_instance("loader", path)
+    inst.bind([], [n for n, v in interface(path).variables.items() if v.causality == "output"])
+    inst.instantiate(0.0, None)
+    folder = os.path.join(inst.slave.unzipDirectory, "binaries", "linux64")
+    direct = ctypes.CDLL(os.path.join(folder, f"DelayLine{native.PYTHONFMU_SUFFIX}")).fmi2GetReal  # the same library
+    forwarded = inst._get_real
+    direct.argtypes, direct.restype = forwarded.argtypes, forwarded.restype
+    buf = inst._out
+    args = (inst._component, buf.value_references, buf.size, buf.values)
+    times: dict[str, list[float]] = {"loader": [], "direct": []}
+    for block in range(blocks):
+        for name, fn in (("loader", forwarded), ("direct", direct))[:: 1 if block % 2 else -1]:
+            a = time.thread_time()
+            for _ in range(calls):
+                fn(*args)
+            times[name].append((time.thread_time() - a) / calls * 1e6)
+    inst.close()
+    loader, straight = np.median(times["loader"]), np.median(times["direct"])
+    diff = np.array(times["loader"]) - np.array(times["direct"])
+    return {"loader_us": loader, "direct_us": straight, "added_us": loader - straight,
+            "spread_us": float(np.std(diff) / np.sqrt(blocks))}
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--repeat", type=int, default=2000)
@@ -82,6 +114,13 @@ def main() -> None:
             print(f"{fmu_type:<18}{r['inputs']:>4}{r['outputs']:>5}{r['setReal_us']:>10.1f}{r['getReal_us']:>10.1f}"
                   f"{r['doStep_us']:>10.1f}")
         print(f"sum of one set+get+step over the six blocks of Fig. 2: {total:.1f} us")
+        if native.loader_binary(2) is None:
+            print("native loader: not built here (no C compiler)")
+        else:
+            r = bench_loader(d)
+            print(f"DelayLine getReal, CPU per call: {r['loader_us']:.3f} us through the native loader, "
+                  f"{r['direct_us']:.3f} us straight into pythonfmu's library: the loader adds "
+                  f"{r['added_us']:+.3f} us (standard error {r['spread_us']:.3f} us)")
 
 
 if __name__ == "__main__":

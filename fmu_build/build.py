@@ -29,8 +29,8 @@ import zipfile
 from pathlib import Path
 
 import components
-from fmu_build import native
 from components.fmus import FMU_MODULES
+from fmu_build import native
 
 COMPONENTS_DIR = Path(components.__file__).resolve().parent
 FMU_SOURCE_DIR = COMPONENTS_DIR / "fmus"

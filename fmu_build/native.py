@@ -30,6 +30,9 @@ ENVIRONMENT_FILE = "resources/python_environment.txt"
 PYTHONFMU_SUFFIX = "_pythonfmu.so"
 # What every FMU's bundled code imports from the environment (numba is optional: the numpy path runs without it).
 REQUIRES = ("numpy", "scipy")
+# nodelete: the loader's exit handler must stay mapped until exit; --no-undefined: a native host's dlopen must
+# find no symbol missing (the Python API is looked up with dlsym); -s: the dynamic symbols are all a host needs.
+CFLAGS = ("-shared", "-fPIC", "-O2", "-s", "-fvisibility=hidden", "-Wl,-z,nodelete", "-Wl,--no-undefined")
 # binaries/ folder of the Linux build per FMI version
 PLATFORM_FOLDER = {2: "binaries/linux64/", 3: "binaries/x86_64-linux/"}
 
@@ -66,10 +69,11 @@ def stamp() -> dict[str, str] | None:
     None when no loader can be built here."""
     if loader_binary(2) is None:
         return None
-    return {"loader": hashlib.sha256(LOADER_SOURCE.read_bytes()).hexdigest()[:16], "python": sys.executable}
+    digest = hashlib.sha256(LOADER_SOURCE.read_bytes() + " ".join(CFLAGS).encode()).hexdigest()[:16]
+    return {"loader": digest, "python": sys.executable}
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def loader_binary(fmi_version: int) -> bytes | None:
     """The compiled loader for FMI 2.0 or 3.0, once per process; None (with one warning) where it cannot be built."""
     cc = compiler()
@@ -79,9 +83,8 @@ def loader_binary(fmi_version: int) -> bytes | None:
     if not why:
         with tempfile.TemporaryDirectory(prefix="hsi_loader_") as tmp:
             out = Path(tmp) / "loader.so"
-            command = [cc, "-shared", "-fPIC", "-O2", "-s", "-fvisibility=hidden", "-Wl,-z,nodelete", "-Wl,--no-undefined",
-                       f"-DHSI_FMI_VERSION={fmi_version}", f"-I{include}", str(LOADER_SOURCE), "-o", str(out),
-                       "-ldl", "-lpthread"]
+            command = [cc, *CFLAGS, f"-DHSI_FMI_VERSION={fmi_version}", f"-I{include}", str(LOADER_SOURCE),
+                       "-o", str(out), "-ldl", "-lpthread"]
             done = subprocess.run(command, capture_output=True, text=True)
             if done.returncode == 0:
                 return out.read_bytes()

@@ -13,6 +13,7 @@ import subprocess
 import sys
 import sysconfig
 import xml.etree.ElementTree as ET
+import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -20,7 +21,7 @@ import pytest
 from fmpy import extract
 
 from conftest import SCENARIOS
-from fmu_build import FMU_TYPES, build_all, native
+from fmu_build import FMU_TYPES, build_all, build_fmu, native
 from hsi_cosim import scenario
 from hsi_cosim.engine.fmu import interface, open_instance
 from hsi_cosim.scenario import ssp_write
@@ -136,6 +137,19 @@ def test_the_loader_exports_what_pythonfmus_library_does(cases):
     undefined = subprocess.run([nm, "-D", "--undefined-only", str(folder / f"{case.id}.so")], capture_output=True,
                                text=True).stdout
     assert "Py" not in undefined  # a native host's dlopen needs no Python
+
+
+def test_without_a_compiler_the_build_says_so_and_keeps_pythonfmus_binary(tmp_path, monkeypatch):
+    monkeypatch.setattr(native, "compiler", lambda: None)
+    native.loader_binary.cache_clear()
+    try:
+        with pytest.warns(RuntimeWarning, match="no C compiler.*Python hosts only"):
+            path = build_fmu("DelayLine", tmp_path)
+    finally:
+        native.loader_binary.cache_clear()
+    names = zipfile.ZipFile(path).namelist()
+    assert "binaries/linux64/DelayLine.so" in names and native.ENVIRONMENT_FILE not in names
+    assert not any(n.endswith(native.PYTHONFMU_SUFFIX) for n in names)
 
 
 # ---- the error path: no usable Python, one line in the host's log, the host goes on ---------------------------

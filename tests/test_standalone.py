@@ -25,12 +25,7 @@ for path in [a for a in sys.argv[1:] if not a.startswith("--")]:
     r = fmpy.simulate_fmu(path, stop_time=0.05, output_interval=0.01)
     name = r.dtype.names[1]
     print(path.rsplit("/", 1)[-1], len(r), name, repr(float(numpy.ravel(r[name][-1])[0])))  # FMI 3.0: an array
-# pythonfmu 0.7.0's exit-time finalizer (finalizePythonInterpreter, in each FMU's library) reads freed memory
-# during a Python host's normal exit and can abort it after all work is done (docs/fmus.md): leave as
-# hsi-cosim does, without the interpreter's teardown.
-sys.stdout.flush()
-import os
-os._exit(0)
+# A normal exit: the FMUs' loader ends pythonfmu's exit-time finalizer safely (docs/fmus.md, Native hosts).
 '''
 
 
@@ -63,6 +58,15 @@ def test_fmi2_and_fmi3_builds_side_by_side_without_the_project(fmu_dir):
         name3, value3 = first[a.name]
         name2, value2 = first[b.name]
         assert value3 == value2 and name2.startswith(name3), (a.name, name3, name2)
+
+
+def test_a_plain_fmpy_script_running_every_type_exits_normally(fmu_dir):
+    """pythonfmu's library alone aborted 10 of 20 such exits (docs/fmus.md); through the loader none may."""
+    paths = build_all(fmu_dir)
+    for _ in range(4):
+        done = host(*paths)
+        assert done.returncode == 0, done.stderr[-2000:]
+        assert len(done.stdout.splitlines()) == len(paths)
 
 
 def changed_components(tmp_path: Path, old: str, new: str) -> Path:
