@@ -16,6 +16,7 @@ import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from components.device import DEFAULT_PORT
 from hsi_cosim.engine.interrupt import Interrupted, signals_caught
 from hsi_cosim.errors import InputError
 
@@ -53,7 +54,8 @@ def _run(args: argparse.Namespace) -> int:
     sc = _checked(scenario.load(args.scenario, overrides, args.fmu_dir))
     out = _output_folder("--out", Path(args.out) if args.out else Path("results") / sc.name)
     args.interruption.check()
-    result = simulate(sc, progress=not args.quiet, storage=args.storage, interruption=args.interruption)
+    result = simulate(sc, progress=not args.quiet, storage=args.storage, interruption=args.interruption,
+                      stop_if_link_lost=args.stop_if_link_lost, link_status=None if args.quiet else sys.stderr)
     return _finish(sc, result, out, args, "simulation")
 
 
@@ -71,28 +73,40 @@ def _live(args: argparse.Namespace) -> int:
     args.interruption.check()
     result, operator = simulate_live(sc, args.rtf, args.stop_if_late, None if args.quiet else sys.stderr, args.view,
                                      Path(args.view_snapshot) if args.view_snapshot else None, args.mouse,
-                                     args.interruption)
+                                     args.interruption, args.stop_if_link_lost)
     if operator is not None:
         write_operator(operator, out)
     return _finish(sc, result, out, args, "live run")
 
 
 def _device_emulator(args: argparse.Namespace) -> int:
+    from components import device
     from hsi_cosim import scenario
     from hsi_cosim.studies.emulator import DeviceEmulator
 
+    if not 0 <= args.port <= 65535:
+        raise InputError("--port", str(args.port), "a UDP port in 0..65535")
+    try:
+        key = device.load_key(args.key_file or "")
+    except ValueError as exc:
+        raise InputError("--key-file" if args.key_file else f"${device.KEY_VARIABLE}", "", str(exc)) from None
     sc = scenario.load(args.scenario, None, args.fmu_dir)
     try:
-        emulator = DeviceEmulator(sc, args.port, args.loss, args.reorder, args.seed)
+        emulator = DeviceEmulator(sc, args.port, args.loss, args.reorder, args.seed, args.host, key, args.u_max,
+                                  args.link_timeout)
     except OSError as exc:
         raise InputError("--port", str(args.port), f"cannot listen there: {exc}") from None
-    print(f"hsi-cosim device-emulator: the master arm of {sc.source} on udp://127.0.0.1:{emulator.port}", flush=True)
+    auth = "authenticated" if key else "unauthenticated (no device key: loopback only)"
+    print(f"hsi-cosim device-emulator: the master arm of {sc.source} on udp://{args.host}:{emulator.port}, {auth}",
+          flush=True)
     try:
         emulator.serve(lambda: args.interruption.requested)
     finally:
         emulator.close()
-    print(f"hsi-cosim device-emulator: {emulator.steps} steps, {emulator.dropped} replies dropped, "
-          f"{emulator.held_back} reordered, {emulator.bad} datagrams refused", flush=True)
+    refused = ", ".join(f"{n} {r}" for r, n in emulator.refused.items() if n) or "none"
+    print(f"hsi-cosim device-emulator: {emulator.runs} runs, {emulator.steps} steps, {emulator.dropped} replies "
+          f"dropped, {emulator.held_back} reordered, {emulator.saturated} torques saturated, {emulator.outages} "
+          f"outages; refused: {refused}", flush=True)
     return args.interruption.exit_status if args.interruption.requested else 0
 
 
@@ -272,6 +286,12 @@ def _output_options(p: argparse.ArgumentParser, default_out: str) -> None:
     p.add_argument("--quiet", action="store_true", help="no progress bar and no summary table")
 
 
+def _device_options(p: argparse.ArgumentParser) -> None:
+    """The options of runs that may hold a DeviceBridge (run, live)."""
+    p.add_argument("--stop-if-link-lost", action="store_true",
+                   help="end the run (partial results, exit 1) when a device link is lost")
+
+
 class _UsageError(Exception):
     """A command line argparse refused; its message names the option."""
 
@@ -279,6 +299,14 @@ class _UsageError(Exception):
 class _Parser(argparse.ArgumentParser):
     def error(self, message: str) -> None:  # one line, exit 2 (argparse would print the usage too)
         raise _UsageError(message)
+
+
+def _floats(text: str) -> list[float]:
+    """Comma-separated numbers (argparse refuses the option, naming it, if one is not a number)."""
+    try:
+        return [float(x) for x in text.split(",")]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected comma-separated numbers, got {text!r}") from None
 
 
 def _float(text: str) -> float:
@@ -349,6 +377,7 @@ def parser() -> argparse.ArgumentParser:
     r.add_argument("--algorithm", choices=["gauss-seidel", "jacobi"])
     r.add_argument("--step", type=_seconds, help="communication step [s]")
     r.add_argument("--storage", action="store_true", help="compute the storage function V(t) of eq. (14)")
+    _device_options(r)
     r.add_argument("--fmi-version", type=int, choices=[2, 3], help="build the FMUs as FMI 2.0 or 3.0 (overrides "
                    "the scenario's fmi_version)")
     r.set_defaults(func=_run)
@@ -362,10 +391,18 @@ def parser() -> argparse.ArgumentParser:
     lv.add_argument("--view-snapshot", metavar="PNG", help="draw the view off-screen; write its last frame here")
     lv.add_argument("--mouse", action="store_true",
                     help="with --view: drag the target in the view; the human's spring-damper pulls the arm to it")
+    _device_options(lv)
     lv.set_defaults(func=_live)
     em = sub.add_parser("device-emulator", help="the master arm and its scripted human as a UDP device")
     em.add_argument("scenario", help="a scenario whose master_arm and human roles give the arm and the human")
-    em.add_argument("--port", type=int, default=47810, help="UDP port (default: %(default)s; 0: any free port)")
+    em.add_argument("--port", type=int, default=DEFAULT_PORT, help="UDP port (default: %(default)s; 0: any free port)")
+    em.add_argument("--host", default="127.0.0.1", help="local address to listen on (default: %(default)s; "
+                    "outside loopback a key is required)")
+    em.add_argument("--key-file", help="file holding the shared key as hex (default: $HSI_COSIM_DEVICE_KEY, if set)")
+    em.add_argument("--u-max", type=_floats, default=None, metavar="U1,U2,U3",
+                    help="torque limit per joint, N.m (default: the DeviceBridge's, the Phantom Omni's)")
+    em.add_argument("--link-timeout", type=float, default=0.1,
+                    help="seconds without a valid torque after which the arm goes limp (default: %(default)s)")
     em.add_argument("--loss", type=float, default=0.0, help="probability of dropping a reply")
     em.add_argument("--reorder", type=float, default=0.0, help="probability of holding a reply back one step")
     em.add_argument("--seed", type=int, default=0)

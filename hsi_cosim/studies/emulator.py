@@ -9,95 +9,168 @@ MasterArm with its HumanOperator, and a bridge of one's own can be checked
 against it. ``loss`` drops replies; ``reorder`` holds a reply back until after
 the next one. The arm's and the human's parameters come from a scenario's
 master_arm and human roles.
+
+It checks what it is sent as the bridge does: only its host's datagrams with the
+shared key's MAC (the first valid TORQUE names the host; another host is taken
+once the host has ended its run, a TORQUE with h = 0, or with a TORQUE of sequence
+number 0 once the link has been idle for ``link_timeout``), torques saturated at
+``u_max``, steps h in (0, H_LIMIT]. Each
+run (a TORQUE of sequence number 0) starts from the scenario's initial state.
+When no valid TORQUE has come for ``link_timeout``, it applies zero torque: the
+arm goes limp until torques come back (an emulated arm moves only when stepped,
+so the outage is counted, and the torque held is zero).
 """
 from __future__ import annotations
 
 import math
-import socket
 import threading
+import time
 from collections.abc import Callable
 
 import numpy as np
 
+from components import device as link
 from components import phantom_omni as omni
-from components.device import STATE, TORQUE, DatagramError, decode, encode
+from components.fmus.hsi_device_bridge import U_MAX
 from components.integrators import rk4_integrate
 from hsi_cosim.errors import InputError
 from hsi_cosim.paper.system import PaperSystem
 from hsi_cosim.scenario.loader import Scenario
 
+H_LIMIT = 1.0  # the longest step a TORQUE may ask for (s): more is no haptic loop, and would stall the server
+REFUSALS = (*link.REFUSALS, "step", "diverged")
+
 
 class DeviceEmulator:
-    """A UDP server on 127.0.0.1 (``port`` 0: any free port, then in ``self.port``)."""
+    """A UDP server on ``host`` (loopback by default; ``port`` 0: any free port, then in ``self.port``)."""
 
-    def __init__(self, sc: Scenario, port: int = 0, loss: float = 0.0, reorder: float = 0.0, seed: int = 0) -> None:
+    def __init__(self, sc: Scenario, port: int = 0, loss: float = 0.0, reorder: float = 0.0, seed: int = 0,
+                 host: str = "127.0.0.1", key: bytes | None = None, u_max: list[float] | None = None,
+                 link_timeout: float = 0.1) -> None:
         system = PaperSystem.from_scenario(sc)
-        if system is None or system.arm is None:
-            raise InputError(sc.source, "analysis.master_arm", "the emulator needs a MasterArm instance in that role")
+        if system is None or system.arm is None or system.human is None:
+            fmu = sc.fmu_types.get(dict(sc.analysis).get("master_arm", ""), "none")
+            raise InputError(sc.source, "analysis.master_arm", f"the emulator plays a MasterArm and its "
+                             f"HumanOperator, and this scenario's master_arm is {fmu}: give the scenario the "
+                             "device stands in for (scenarios/paper.json)")
         for name, p in (("--loss", loss), ("--reorder", reorder)):
             if not 0.0 <= p <= 1.0:
                 raise InputError(name, str(p), "a probability must be in [0, 1]")
+        self.u_max = np.array(U_MAX if u_max is None else u_max, dtype=float)
+        if self.u_max.shape != (3,) or not np.all(np.isfinite(self.u_max)) or np.any(self.u_max < 0):
+            raise InputError("--u-max", ",".join(map(str, np.ravel(self.u_max))), "three finite torques >= 0")
+        if key is None and not link.is_loopback(link.resolve(host, 1)[0]):
+            raise InputError("--host", host, f"outside loopback the link needs a key (${link.KEY_VARIABLE} or "
+                             "--key-file)")
         arm = system.arm
         self.theta, self.l1, self.l2 = arm.theta_l, arm.parameters.l1, arm.parameters.l2
+        self.x0 = np.concatenate([arm.q_l_0, arm.dq_l_0])
         self.h_max = float(sc.parameter(system.roles["master_arm"], "h_max"))
         self.human = system.human
-        self.x = np.concatenate([arm.q_l_0, arm.dq_l_0])
-        self.loss, self.reorder = loss, reorder
+        self.x = self.x0.copy()
+        self.loss, self.reorder, self.link_timeout = loss, reorder, link_timeout
         self.rng = np.random.default_rng(seed)
-        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.sock.bind(("127.0.0.1", port))
-        self.sock.settimeout(0.1)
-        self.port = self.sock.getsockname()[1]
-        self.steps = self.bad = self.dropped = self.held_back = 0
+        self.endpoint = link.Endpoint((host, port), None, link.TORQUE, key)
+        self.endpoint.sock.settimeout(0.05)
+        self.port = self.endpoint.port
+        self.refused = self.endpoint.refused
+        self.refused.update({r: 0 for r in REFUSALS if r not in self.refused})
+        self.steps = self.dropped = self.held_back = self.saturated = self.runs = self.outages = 0
         self._held: tuple[bytes, tuple] | None = None
+        self._last_valid = -math.inf
+        self.limp = False
         self.stopped = threading.Event()
+
+    @property
+    def bad(self) -> int:
+        """Datagrams refused, for whatever reason."""
+        return sum(self.refused.values())
 
     def step(self, u: np.ndarray, t: float, h: float) -> np.ndarray:
         """The state at t + h from the present one, as the MasterArm FMU with its HumanOperator computes it."""
         q, dq = self.x[:3], self.x[3:]
         X, dX = omni.f_l(q, self.l1, self.l2), omni.J_l(q, self.l1, self.l2) @ dq
-        F = self.human.force(t, X, dX) if self.human is not None else np.zeros(3)
+        F = self.human.force(t, X, dX)
         th, l1, l2 = self.theta, self.l1, self.l2
-        self.x = rk4_integrate(lambda _t, x: omni.state_derivative(x, u, F, th, l1, l2), t, self.x, h, self.h_max)
-        if not np.all(np.isfinite(self.x)):
+        x = rk4_integrate(lambda _t, x: omni.state_derivative(x, u, F, th, l1, l2), t, self.x, h, self.h_max)
+        if not np.all(np.isfinite(x)):
             raise FloatingPointError(f"non-finite arm state at t = {t + h:.6g}")
-        return self.x
+        self.x = x
+        return x
 
-    def handle(self, data: bytes, addr: tuple) -> None:
-        try:
-            d = decode(data, TORQUE)
-        except DatagramError:
-            self.bad += 1
+    def _from_host(self, d: link.Datagram, sender: tuple) -> bool:
+        """Whether a valid TORQUE comes from the host (pinning the first; a new one only for a new run)."""
+        peer = self.endpoint.peer
+        idle = time.monotonic() - self._last_valid > self.link_timeout
+        if peer is not None and sender != peer and not (d.seq == 0 and idle):
+            self.endpoint.refuse("foreign", f"a TORQUE from {sender[0]}:{sender[1]}, not the host")
+            return False
+        self.endpoint.pin(sender)
+        return True
+
+    def handle(self, d: link.Datagram, sender: tuple) -> None:
+        """Answer one decoded TORQUE."""
+        if not self._from_host(d, sender):
             return
         u, h = np.array(d.values[:3]), d.values[3]
-        if not (math.isfinite(h) and h > 0 and np.all(np.isfinite(u))):
-            self.bad += 1
+        if h == 0.0:  # the host's run ended: another host may come, and the arm goes limp
+            self.endpoint.peer, self.limp = None, True
             return
-        reply = encode(STATE, d.seq, d.time + h, self.step(u, d.time, h).tolist())
+        if not (math.isfinite(h) and 0.0 < h <= H_LIMIT and math.isfinite(d.time) and not np.any(np.isnan(u))):
+            self.endpoint.refuse("step", f"a step h = {h!r} at t = {d.time!r}, or NaN torques")
+            return
+        clamped = np.clip(u, -self.u_max, self.u_max)
+        self.saturated += bool(np.any(clamped != u))
+        if d.seq == 0:  # a new run starts from the scenario's initial state
+            self.x = self.x0.copy()
+            self.runs += 1
+        try:
+            state = self.step(clamped, d.time, h)
+        except FloatingPointError as exc:
+            self.endpoint.refuse("diverged", str(exc))
+            return
+        self._last_valid, self.limp = time.monotonic(), False
+        reply = link.encode(link.STATE, d.seq, d.time + h, state.tolist(), self.endpoint.key)
         self.steps += 1
         if self.loss and self.rng.random() < self.loss:
             self.dropped += 1
             return
         if self.reorder and self._held is None and self.rng.random() < self.reorder:
-            self._held = (reply, addr)  # sent after the next reply: it arrives out of order
+            self._held = (reply, sender)  # sent after the next reply: it arrives out of order
             self.held_back += 1
             return
-        self.sock.sendto(reply, addr)
+        self.endpoint.sock.sendto(reply, sender)
         if self._held is not None:
-            self.sock.sendto(*self._held)
+            self.endpoint.sock.sendto(*self._held)
             self._held = None
+
+    def _watch(self) -> None:
+        if not self.limp and self.endpoint.peer is not None and \
+                time.monotonic() - self._last_valid > self.link_timeout:
+            self.limp = True  # zero torque until the host's torques come back
+            self.outages += 1
 
     def serve(self, stop: Callable[[], bool] | None = None) -> None:
         """Answer datagrams until ``stopped`` is set (or ``stop()`` says so)."""
+        sock = self.endpoint.sock
         while not self.stopped.is_set() and not (stop and stop()):
             try:
-                data, addr = self.sock.recvfrom(65536)
+                data, sender = sock.recvfrom(65536)
             except TimeoutError:
+                self._watch()
                 continue
             except OSError:
-                return
-            self.handle(data, addr)
+                if self.stopped.is_set() or sock.fileno() < 0:
+                    return
+                continue
+            try:
+                d = link.decode(data, link.TORQUE, self.endpoint.key)
+            except link.DatagramError as exc:
+                self.endpoint.refuse(exc.reason, str(exc))
+                continue
+            self.handle(d, sender)
+            self._watch()
 
     def close(self) -> None:
         self.stopped.set()
-        self.sock.close()
+        self.endpoint.close()

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, TextIO
 
 import numpy as np
 
@@ -16,6 +16,7 @@ from hsi_cosim.paper import analysis
 from hsi_cosim.paper.storage import StorageObserver
 from hsi_cosim.paper.system import PaperSystem
 from hsi_cosim.scenario.loader import Scenario
+from hsi_cosim.studies.device_link import DeviceLink
 
 
 @dataclass
@@ -68,11 +69,13 @@ def _metrics(summary: dict[str, Any], system: PaperSystem | None, times: np.ndar
 
 
 def simulate(sc: Scenario, progress: bool = False, extra_observers: list[Observer] = (),
-             storage: bool = False, interruption: Interruption | None = None) -> RunResult:
+             storage: bool = False, interruption: Interruption | None = None,
+             stop_if_link_lost: bool = False, link_status: TextIO | None = None) -> RunResult:
     """Run a scenario and compute its summary (no files); storage=True adds V and W of eq. (14)/(19).
 
-    A signal recorded in ``interruption`` ends the run early with what was computed (partial).
-    An extra observer with a list ``signals`` has them read at every step.
+    A signal recorded in ``interruption`` ends the run early with what was computed (partial), and so does a
+    lost device link with ``stop_if_link_lost``. An extra observer with a list ``signals`` has them read at
+    every step. ``link_status`` (a stream) is told the device links' health during the run.
     """
     vecs = _vectors(sc)
     system = PaperSystem.from_scenario(sc)
@@ -93,10 +96,15 @@ def simulate(sc: Scenario, progress: bool = False, extra_observers: list[Observe
         extra_observers = [*extra_observers, storage_obs]
     channels = analysis.ChannelStatistics([n for n, t in sc.fmu_types.items() if t == "NetworkChannel"])
     observe += channels.signals
+    bridges = [n for n, t in sc.fmu_types.items() if t == "DeviceBridge"]
+    device = DeviceLink(bridges, stop_if_link_lost, link_status) if bridges else None
+    observe += device.signals if device else []
     sim = CoSimulation(sc.instances, sc.connections, sc.experiment, observe=observe)
     observers: list[Observer] = [recorder, *([extremes] if extremes else []), *extra_observers]
     if channels.channels:
         observers.append(channels)
+    if device:
+        observers.append(device)
     if progress:
         observers.append(Progress())
     info = sim.run(observers, interruption)
@@ -110,6 +118,8 @@ def simulate(sc: Scenario, progress: bool = False, extra_observers: list[Observe
              sc.experiment.stop_time)
     if channels.channels:
         summary["channels"] = channels.summary()
+    if device:
+        summary["device"] = device.summary()
     if storage_obs is not None and len(times):
         V, W, E = values[:, -3], values[:, -2], values[:, -1]
         rise = storage_obs.max_rise

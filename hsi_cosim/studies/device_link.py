@@ -1,0 +1,88 @@
+"""The health of a run's device links (DeviceBridge instances): summary.json "device", the console, a stop.
+
+Each bridge counts what it accepted and refused (components/fmus/hsi_device_bridge.py);
+this observer reads those counts at every point, says on the console when a link is
+lost and when it is back (and every few seconds of wall time while datagrams are being
+refused or steps come late), and, asked to, ends the run when a link is lost: the
+results up to that point are kept, as for any failed run.
+"""
+from __future__ import annotations
+
+import time
+from typing import TextIO
+
+import numpy as np
+
+from hsi_cosim.engine.master import CoSimulation
+from hsi_cosim.engine.signals import Signal
+from hsi_cosim.errors import SimulationError
+
+COUNTERS = ("received", "late", "out_of_order", "future", "invalid", "bad", "forged", "foreign", "saturated",
+            "outages", "outage_time")
+REFUSED = ("out_of_order", "future", "invalid", "bad", "forged", "foreign")  # datagrams refused, by reason
+HEALTH_EVERY_S = 5.0
+
+
+class DeviceLink:
+    """Observer of the DeviceBridge instances ``bridges``; ``stop_if_lost`` ends the run at a lost link."""
+
+    def __init__(self, bridges: list[str], stop_if_lost: bool = False, status: TextIO | None = None) -> None:
+        self.bridges, self.stop_if_lost, self.status = list(bridges), stop_if_lost, status
+        self.signals = [Signal(b, v) for b in self.bridges for v in (*COUNTERS, "link_lost")]
+        self._last = np.zeros(len(self.signals))
+        self.lost_at: dict[str, float] = {}
+        self.stopped_at: tuple[str, float] | None = None
+
+    def on_start(self, sim: CoSimulation) -> None:
+        self._idx = np.array([sim.index[s] for s in self.signals], dtype=np.intp)
+        self._width = len(COUNTERS) + 1
+        self._lost = np.zeros(len(self.bridges), dtype=bool)
+        self._next_health = time.monotonic() + HEALTH_EVERY_S
+        self._shown = np.zeros(len(self.signals))
+
+    def _say(self, text: str) -> None:
+        if self.status is not None:
+            print(f"hsi-cosim: {text}", file=self.status, flush=True)
+
+    def on_step(self, t: float, y: np.ndarray) -> None:
+        y.take(self._idx, out=self._last)
+        lost = self._last[self._width - 1::self._width] > 0.5
+        for k in np.flatnonzero(lost != self._lost):
+            name = self.bridges[k]
+            if lost[k]:
+                self.lost_at.setdefault(name, t)
+                self._say(f"device link of {name} lost at t = {t:.6g} s (zero torque sent)")
+            else:
+                self._say(f"device link of {name} back at t = {t:.6g} s")
+        self._lost = lost
+        if self.stop_if_lost and lost.any():
+            name = self.bridges[int(np.argmax(lost))]
+            self.stopped_at = (name, t)
+            raise SimulationError(name, t, "the device link was lost (no valid state for link_timeout); "
+                                  "--stop-if-link-lost ends the run")
+        now = time.monotonic()
+        if self.status is not None and now >= self._next_health:
+            self._next_health = now + HEALTH_EVERY_S
+            if np.any(self._last != self._shown):
+                self._shown = self._last.copy()
+                for name, c in self.summary().items():
+                    refused = sum(c["refused"].values())
+                    if refused or c["late"]:
+                        self._say(f"device link of {name} at t = {t:.6g} s: {c['received']:.0f} states, "
+                                  f"{c['late']:.0f} late steps, {refused:.0f} datagrams refused")
+
+    def on_finish(self, sim: CoSimulation, error: SimulationError | None) -> None:
+        pass
+
+    def summary(self) -> dict[str, dict]:
+        """Every counter of every bridge at the last point reached, the refusals by reason, and the outages."""
+        out = {}
+        for k, name in enumerate(self.bridges):
+            row = dict(zip(COUNTERS, self._last[k * self._width:(k + 1) * self._width].tolist()))
+            out[name] = {**{c: row[c] for c in COUNTERS if c not in REFUSED},
+                         "refused": {c: row[c] for c in REFUSED},
+                         "link_lost_at_end": bool(self._last[(k + 1) * self._width - 1] > 0.5),
+                         "first_outage_at_s": self.lost_at.get(name)}
+            if self.stopped_at and self.stopped_at[0] == name:
+                out[name]["run_stopped_at_s"] = self.stopped_at[1]
+        return out
