@@ -151,14 +151,15 @@ class Endpoint:
 
     def __init__(self, local: tuple[str, int], peer: tuple[str, int] | None, kind: int, key: bytes | None) -> None:
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        try:
+        try:  # room for a burst of junk between two drains (the system may grant less)
+            self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
             self.sock.bind(local)
         except OSError:
             self.sock.close()
             raise
         self.peer, self.kind, self.key = peer, kind, key
         self.refused = dict.fromkeys(REFUSALS, 0)
-        self.last_error = ""
+        self._last: tuple[str, object] = ("", "")
 
     @property
     def port(self) -> int:
@@ -170,9 +171,18 @@ class Endpoint:
     def send(self, kind: int, seq: int, time: float, values: list[float] | tuple[float, ...]) -> None:
         self.sock.sendto(encode(kind, seq, time, values, self.key), self.peer)
 
-    def refuse(self, reason: str, message: str) -> None:
+    def refuse(self, reason: str, detail: object) -> None:
+        """Count a datagram refused; ``detail`` (a message, or the sender) is kept for last_error."""
         self.refused[reason] += 1
-        self.last_error = message
+        self._last = (reason, detail)
+
+    @property
+    def last_error(self) -> str:
+        """Why the last datagram was refused (formatted only when asked: a burst of junk costs no text)."""
+        reason, detail = self._last
+        if reason == "foreign":
+            return f"a datagram from {detail[0]}:{detail[1]}, not the peer"
+        return str(detail)
 
     def receive(self) -> Iterator[tuple[Datagram, tuple[str, int]]]:
         """Every datagram waiting on the socket that decodes with the key, with its sender (non-blocking).
@@ -183,11 +193,10 @@ class Endpoint:
                 data, sender = self.sock.recvfrom(65536, socket.MSG_DONTWAIT)
             except (BlockingIOError, InterruptedError):
                 return
-            except OSError as exc:  # e.g. an ICMP port-unreachable from an earlier send
-                self.last_error = str(exc)
+            except OSError:  # e.g. an ICMP port-unreachable from an earlier send
                 continue
             if self.peer is not None and sender != self.peer:
-                self.refuse("foreign", f"a datagram from {sender[0]}:{sender[1]}, not the peer")
+                self.refuse("foreign", sender)
                 continue
             try:
                 d = decode(data, self.kind, self.key)

@@ -6,7 +6,7 @@ import threading
 import numpy as np
 import pytest
 
-from components.device import KEY_VARIABLE, MAC_SIZE, STATE, TORQUE, DatagramError, Endpoint, decode, encode, load_key
+from components.device import KEY_VARIABLE, STATE, TORQUE, DatagramError, Endpoint, decode, encode, load_key
 from conftest import SCENARIOS
 from hsi_cosim import scenario
 from hsi_cosim.studies.emulator import DeviceEmulator

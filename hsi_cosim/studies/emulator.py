@@ -103,7 +103,7 @@ class DeviceEmulator:
         peer = self.endpoint.peer
         idle = time.monotonic() - self._last_valid > self.link_timeout
         if peer is not None and sender != peer and not (d.seq == 0 and idle):
-            self.endpoint.refuse("foreign", f"a TORQUE from {sender[0]}:{sender[1]}, not the host")
+            self.endpoint.refuse("foreign", sender)
             return False
         self.endpoint.pin(sender)
         return True
