@@ -13,7 +13,7 @@ import time
 
 import numpy as np
 import pytest
-from fmpy.fmi2 import FMICallException
+from fmpy.fmi1 import FMICallException
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
