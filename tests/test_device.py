@@ -1,13 +1,16 @@
 """The haptic-device path: the datagram format, the DeviceBridge FMU against the emulator on loopback."""
+import os
 import socket
 import struct
+import subprocess
+import sys
 import threading
 
 import numpy as np
 import pytest
 
 from components.device import KEY_VARIABLE, STATE, TORQUE, DatagramError, Endpoint, decode, encode, load_key
-from conftest import SCENARIOS
+from conftest import ROOT, SCENARIOS
 from hsi_cosim import scenario
 from hsi_cosim.studies.emulator import DeviceEmulator
 from hsi_cosim.studies.run import simulate
@@ -143,3 +146,48 @@ def test_the_emulator_refuses_clamps_and_keeps_running(emulator):
     assert emulator.steps == 2 and emulator.saturated == 1
     host.close()
     forger.close()
+
+
+def test_the_emulator_given_the_bridges_scenario_says_which_to_give(fmu_dir, capsys):
+    from hsi_cosim.cli import main
+
+    assert main(["--fmu-dir", str(fmu_dir), "device-emulator", str(SCENARIOS / "device_emulator.json")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "master_arm is DeviceBridge" in err and "scenarios/paper.json" in err and len(err.splitlines()) == 1
+
+
+def test_the_reference_device_side_talks_to_the_bridge(slave, tmp_path, monkeypatch):
+    """examples/device_side.py (standard library only) against the DeviceBridge: every state accepted."""
+
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    env = {**os.environ, KEY_VARIABLE: KEY.hex()}
+    device = subprocess.Popen([sys.executable, str(ROOT / "examples" / "device_side.py"), "--host", "127.0.0.1",
+                               "--port", str(port)], env=env)
+    try:
+        for _ in range(100):  # until the device listens (its port taken), at most 10 s
+            if _bound(port):
+                break
+            threading.Event().wait(0.1)
+        monkeypatch.setenv(KEY_VARIABLE, KEY.hex())
+        bridge = slave("DeviceBridge")
+        bridge.set(device_port=port, timeout=1.0, local_host="127.0.0.1")
+        bridge.init(u_l=[5.0, 0.0, 0.0])
+        for _ in range(20):
+            bridge.step(0.005)
+        counts = {n: float(bridge.get(n)[0]) for n in ("received", "late", "forged", "bad", "saturated")}
+    finally:
+        device.terminate()
+        device.wait(timeout=5)
+    assert counts == {"received": 20.0, "late": 0.0, "forged": 0.0, "bad": 0.0, "saturated": 20.0}
+
+
+def _bound(port: int) -> bool:
+    """Whether some socket holds this UDP port on loopback."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        try:
+            s.bind(("127.0.0.1", port))
+        except OSError:
+            return True
+    return False
