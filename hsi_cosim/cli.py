@@ -219,10 +219,15 @@ def _convergence(args: argparse.Namespace) -> int:
 
 
 def _sweep(args: argparse.Namespace) -> int:
-    from hsi_cosim.studies.sweep import run_sweep
+    from hsi_cosim.studies.sweep import run_sweep, security
 
+    tls = {"ca_file": args.tls_ca_file, "cert": args.tls_cert, "key": args.tls_key}
+    try:
+        security(args.scheduler, tls)
+    except ValueError as exc:
+        raise InputError("--scheduler", args.scheduler or "", str(exc)) from None
     out = _output_folder("--out", Path(args.out) if args.out else Path("results") / Path(args.sweep).stem)
-    rows, meta = run_sweep(Path(args.sweep), out, args.scheduler, args.workers, args.fmu_dir, not args.quiet)
+    rows, meta = run_sweep(Path(args.sweep), out, args.scheduler, args.workers, args.fmu_dir, not args.quiet, tls)
     print(f"{meta['cases']} cases on {meta['workers']} workers in {meta['wall_time_s']:.1f} s: "
           f"{meta['settled']} settled, {meta['failed']} failed; wrote {out}")
     if meta["failed"] == meta["cases"]:
@@ -431,7 +436,11 @@ def parser() -> argparse.ArgumentParser:
     lin.set_defaults(func=_linearize)
     sw = sub.add_parser("sweep", help="a grid or list of runs on Dask")
     sw.add_argument("sweep")
-    sw.add_argument("--scheduler", help="address of an existing Dask scheduler, e.g. tcp://host:8786")
+    sw.add_argument("--scheduler", help="address of an existing Dask scheduler, e.g. tcp://host:8786 or "
+                    "tls://host:8786 (encrypted: with the --tls-* files or Dask's distributed.comm.tls configuration)")
+    sw.add_argument("--tls-ca-file", help="PEM file of the CA that signed the scheduler's certificate")
+    sw.add_argument("--tls-cert", help="PEM file of this client's certificate (and key, if no --tls-key)")
+    sw.add_argument("--tls-key", help="PEM file of this client's private key")
     sw.add_argument("--workers", type=_count, help="local worker processes (default: the number of cores)")
     sw.add_argument("--out", help="output folder (default: results/<sweep name>)")
     sw.add_argument("--quiet", action="store_true")

@@ -179,9 +179,39 @@ def run_case(raw: dict[str, Any], blobs: dict[str, bytes], settle: float, bound:
     return out
 
 
+def security(scheduler: str | None, tls: dict[str, str | None] | None = None) -> Any:
+    """Dask's Security for a scheduler address: for tls://, the CA, certificate and key given (``tls``:
+    ca_file, cert, key), else those of Dask's configuration (distributed.comm.tls); None for another scheme.
+
+    Raises ValueError naming what is missing, or a file that cannot be read.
+    """
+    from distributed.security import Security
+
+    given = {k: v for k, v in (tls or {}).items() if v}
+    if not scheduler or not scheduler.startswith("tls://"):
+        if given:
+            raise ValueError("--tls-* options need a tls:// scheduler address")
+        return None
+    for name, file in given.items():
+        if not Path(file).is_file():
+            raise ValueError(f"--tls-{name.replace('_', '-')} {file}: no such file")
+    sec = Security(tls_ca_file=given.get("ca_file"), tls_client_cert=given.get("cert"),
+                   tls_client_key=given.get("key"), require_encryption=True)
+    missing = [f"--tls-{o}" for o, v in (("ca-file", sec.tls_ca_file), ("cert", sec.tls_client_cert)) if not v]
+    if missing:
+        raise ValueError(f"a tls:// scheduler needs {' and '.join(missing)} (and --tls-key unless the certificate "
+                         "file holds the key), or Dask's distributed.comm.tls configuration")
+    return sec
+
+
 def run_sweep(path: Path, out: Path, scheduler: str | None = None, workers: int | None = None,
-              fmu_dir: str | None = None, progress: bool = True) -> tuple[list[dict[str, Any]], dict[str, Any]]:
-    """Run every case on Dask; write sweep.csv, sweep.json and (for a 2-D grid) sweep_heatmap.png."""
+              fmu_dir: str | None = None, progress: bool = True,
+              tls: dict[str, str | None] | None = None) -> tuple[list[dict[str, Any]], dict[str, Any]]:
+    """Run every case on Dask; write sweep.csv, sweep.json and (for a 2-D grid) sweep_heatmap.png.
+
+    ``scheduler``: an existing scheduler's address (tls:// with ``tls``, see :func:`security`); else a local
+    cluster of ``workers`` processes, listening on loopback only and without a dashboard.
+    """
     import os
 
     from dask.distributed import Client, LocalCluster, as_completed
@@ -193,9 +223,10 @@ def run_sweep(path: Path, out: Path, scheduler: str | None = None, workers: int 
     bound, storage = float(spec.get("divergence_bound", 100.0)), bool(spec.get("storage", False))
     workers = workers or os.cpu_count() or 1
     t0 = time.perf_counter()
+    sec = security(scheduler, tls)
     cluster = None if scheduler else LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                                                   dashboard_address=":0")  # any free port
-    with Client(scheduler or cluster) as client:
+                                                   host="127.0.0.1", dashboard_address=None)
+    with Client(scheduler or cluster, security=sec) as client:
         blob_future = client.scatter(blobs, broadcast=True)
         futures = {client.submit(run_case, raw, blob_future, settle, bound, storage, pure=False): k
                    for k, raw in enumerate(prepared)}
@@ -210,12 +241,13 @@ def run_sweep(path: Path, out: Path, scheduler: str | None = None, workers: int 
                                                        "error": f"{type(exc).__name__}: {exc}"}
             bar.update(1)
         bar.close()
-        n_workers = len(client.scheduler_info().get("workers", {}))
+        info = client.scheduler_info()
+        n_workers, address = len(info.get("workers", {})), info.get("address")
     if cluster is not None:
         cluster.close()
     wall = time.perf_counter() - t0
     rows = [dict(case, **res) for case, res in zip(cases, results)]
-    meta = {"sweep": spec["name"], "cases": len(cases), "workers": n_workers, "wall_time_s": wall,
+    meta = {"sweep": spec["name"], "cases": len(cases), "workers": n_workers, "scheduler": address, "wall_time_s": wall,
             "failed": sum(1 for r in rows if r["error"]), "settled": sum(1 for r in rows if r["settled"]),
             "bounded": sum(1 for r in rows if r["bounded"])}
     write(rows, list(dict.fromkeys(k for case in cases for k in case)), spec, meta, out)
