@@ -33,12 +33,17 @@ def host(*args: str) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-c", HOST, *map(str, args)], capture_output=True, text=True, timeout=300)
 
 
+def results(done: subprocess.CompletedProcess) -> list[str]:
+    """The host's lines of results (simulate_fmu prints the FMUs' warnings, e.g. a DeviceBridge's, beside them)."""
+    return [line for line in done.stdout.splitlines() if line.split()[0].endswith(".fmu")]
+
+
 def test_every_fmu_type_one_after_another_without_the_project(fmu_dir):
     paths = build_all(fmu_dir)
     # The DelayLine first: FMPy deletes its folder after the run; the MasterArm must not need it.
     done = host("--without-project", *paths, paths[0])
     assert done.returncode == 0, done.stderr[-2000:]
-    lines = done.stdout.splitlines()
+    lines = results(done)
     assert [line.split()[0] for line in lines] == [p.name for p in paths] + [paths[0].name]
     assert all(line.split()[1] == "6" for line in lines)  # 0 .. 0.05 s every 0.01 s
     assert len(paths) == len(FMU_TYPES)
@@ -49,7 +54,7 @@ def test_fmi2_and_fmi3_builds_side_by_side_without_the_project(fmu_dir):
     interleaved = [p for pair in zip(fmi3, fmi2) for p in pair]
     done = host("--without-project", *interleaved)
     assert done.returncode == 0, done.stderr[-2000:]
-    lines = done.stdout.splitlines()
+    lines = results(done)
     assert [line.split()[0] for line in lines] == [p.name for p in interleaved]
     assert all(line.split()[1] == "6" for line in lines)
     # each FMI 3.0 build's first output ends where its FMI 2.0 twin's first element does
@@ -66,7 +71,7 @@ def test_a_plain_fmpy_script_running_every_type_exits_normally(fmu_dir):
     for _ in range(4):
         done = host(*paths)
         assert done.returncode == 0, done.stderr[-2000:]
-        assert len(done.stdout.splitlines()) == len(paths)
+        assert len(results(done)) == len(paths)
 
 
 def changed_components(tmp_path: Path, old: str, new: str) -> Path:
@@ -87,7 +92,7 @@ def test_two_builds_of_one_type_each_run_their_own_code(fmu_dir, tmp_path):
     theirs = build_fmu("DelayLine", tmp_path / "fmus", components_dir=offset)
     done = host("--without-project", ours, theirs, ours)
     assert done.returncode == 0, done.stderr[-2000:]
-    finals = [float(line.split()[3]) for line in done.stdout.splitlines()]
+    finals = [float(line.split()[3]) for line in results(done)]
     assert finals == [0.0, 1000.0, 0.0]
 
 
