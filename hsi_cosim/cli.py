@@ -156,6 +156,10 @@ def _print_summary(s: dict, files: list[Path]) -> None:
         if c:
             rows.append((f"channel {name}", f"delay mean {c['mean_delay_s']:.3f} s, max {c['max_delay_s']:.3f} s; "
                          f"lost {c['loss_fraction']:.2%}, longest burst {c['longest_burst']:.0f}"))
+    for name, d in s.get("device", {}).items():
+        rows.append((f"device {name}", f"{d['received']:.0f} states, {d['late']:.0f} late steps, "
+                     f"{sum(d['refused'].values()):.0f} datagrams refused, {d['saturated']:.0f} steps saturated, "
+                     f"{d['outages']:.0f} outages ({d['outage_time']:.2f} s)"))
     width = max(len(k) for k, _ in rows)
     for k, v in rows:
         print(f"{k:<{width}}  {v}")
