@@ -24,7 +24,7 @@ from collections import defaultdict
 from pathlib import Path
 
 from hsi_cosim import scenario
-from hsi_cosim.engine.fmu import FmuInstance
+from hsi_cosim.engine.fmu import Fmu2Instance, Fmu3Instance
 from hsi_cosim.studies.run import simulate
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -40,12 +40,11 @@ def plain_run(sc: scenario.Scenario) -> tuple[dict, float]:
 def timed_run(sc: scenario.Scenario) -> tuple[dict[str, float], float]:
     """(CPU seconds per instance, CPU seconds of the whole run) of one run with per-call timers."""
     spent: dict[str, float] = defaultdict(float)
-    originals = {name: getattr(FmuInstance, name) for name in ("send", "get_outputs", "do_step")}
+    originals = {(cls, name): getattr(cls, name) for cls in (Fmu2Instance, Fmu3Instance)
+                 for name in ("send", "get_outputs", "do_step")}
 
-    def wrap(name: str):  # noqa: ANN202
-        original = originals[name]
-
-        def timed(self: FmuInstance, *args):  # noqa: ANN002, ANN202
+    def wrap(original):
+        def timed(self, *args):
             t0 = time.thread_time()
             try:
                 return original(self, *args)
@@ -54,13 +53,13 @@ def timed_run(sc: scenario.Scenario) -> tuple[dict[str, float], float]:
 
         return timed
 
-    for name in originals:
-        setattr(FmuInstance, name, wrap(name))
+    for (cls, name), original in originals.items():
+        setattr(cls, name, wrap(original))
     try:
         _, cpu = plain_run(sc)
     finally:
-        for name, original in originals.items():
-            setattr(FmuInstance, name, original)
+        for (cls, name), original in originals.items():
+            setattr(cls, name, original)
     return dict(spent), cpu
 
 

@@ -7,7 +7,8 @@ Layers, each importing only those before it (tests/test_layers.py keeps it so):
 - ``scenario``: scenario files, overrides, SSP import and SSP/OSP export;
 - ``paper``: the paper's system read from a scenario, its metrics, figures,
   storage functional and monolithic reference;
-- ``studies``: a run with its files, convergence studies, sweeps;
+- ``studies``: a run with its files, convergence studies, sweeps, the
+  linearized loop, live runs and the device emulator;
 - ``info`` (FMU interface tables) and ``cli`` (the hsi-cosim command) on top.
 
 The model library (``components``) and the FMU builder (``fmu_build``) sit

@@ -490,7 +490,7 @@ def main(argv: list[str] | None = None) -> int:
             print(f"hsi-cosim: {exc} before the run; nothing written", file=sys.stderr)
             return 128 + exc.signum
         except BrokenPipeError:  # e.g. `hsi-cosim info SwarmPlant | head -5`
-            sys.stdout = open(os.devnull, "w")  # noqa: SIM115 - nothing more reaches the closed pipe
+            sys.stdout = open(os.devnull, "w")  # nothing more reaches the closed pipe
             return 0
 
 

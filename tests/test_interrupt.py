@@ -15,7 +15,7 @@ from hsi_cosim.cli import main
 def start_run(tmp_path, fmu_dir, *extra: str) -> tuple[subprocess.Popen, object]:
     env = dict(os.environ, TMPDIR=str(tmp_path / "tmp"))
     (tmp_path / "tmp").mkdir()
-    err = open(tmp_path / "stderr", "w+")  # noqa: SIM115 - read while the run goes on
+    err = open(tmp_path / "stderr", "w+")  # read while the run goes on
     proc = subprocess.Popen([sys.executable, "-m", "hsi_cosim.cli", "--fmu-dir", str(fmu_dir), "run",
                              str(SCENARIOS / "paper.json"), "--out", str(tmp_path / "out"), *extra],
                             stdout=subprocess.DEVNULL, stderr=err, env=env)

@@ -97,3 +97,12 @@ def test_a_cycle_would_be_found(tmp_path, monkeypatch):
     monkeypatch.setitem(GRAPH, "hsi_cosim.engine.graph", GRAPH["hsi_cosim.engine.graph"] | {"hsi_cosim.engine.master"})
     with pytest.raises(pytest.fail.Exception, match="import cycle"):
         test_no_import_cycle()
+
+
+def test_the_engine_imports_neither_the_builder_nor_a_later_layer():
+    """The engine drives any FMU: it knows nothing of how ours are built, of scenarios, the paper or studies."""
+    for name, targets in GRAPH.items():
+        if name.startswith("hsi_cosim.engine"):
+            banned = sorted(t for t in targets if t.startswith(("fmu_build", "hsi_cosim.scenario", "hsi_cosim.paper",
+                                                                 "hsi_cosim.studies", "components")))
+            assert not banned, f"{name} imports {banned}"

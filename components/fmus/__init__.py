@@ -1,7 +1,9 @@
-"""pythonfmu sources of the FMUs: one module per block of Fig. 2.
+"""The FMU sources: one module per block of Fig. 2, and the NetworkChannel and DeviceBridge.
 
 Each module name is unique (``hsi_<block>``) because all Python FMUs loaded in
-one process share ``sys.modules``. ``slave_base`` is the common machinery.
+one process share ``sys.modules``. ``model_base`` is the machinery every FMU
+shares, whatever the FMI version; ``slave_base`` puts it on pythonfmu (FMI 2.0)
+and ``slave_base3`` on pythonfmu3 (FMI 3.0).
 """
 
 FMU_MODULES = {

@@ -136,11 +136,11 @@ def _fmt(x: float) -> str:
     return f"{x:.16g}"
 
 
-def fmi_call(method):  # noqa: ANN001, ANN201 - decorator
+def fmi_call(method):  # decorator
     """Let an exception leave an FMI call safely (see HsiModel.DOUBLE_RELEASE_ON_ERROR); its text reaches the host."""
 
     @functools.wraps(method)
-    def wrapper(self, *args):  # noqa: ANN001, ANN202
+    def wrapper(self, *args):
         try:
             return method(self, *args)
         except Exception:
@@ -378,7 +378,7 @@ class HsiModel:
                 self.compute_outputs()
                 self._stale = False
             self.advance(current_time, step_size)
-        except Exception as exc:  # noqa: BLE001 - every failure must reach the host's logger
+        except Exception as exc:  # every failure must reach the host's logger
             self.log(f"{self.instance_name}: doStep at t={current_time:.9g}: {type(exc).__name__}: {exc}",
                      Status.error)
             return False
@@ -407,7 +407,7 @@ class HsiModel:
                 try:
                     self._ensure_configured()
                     self.compute_outputs()
-                except Exception as exc:  # noqa: BLE001 - not an error yet; doStep will raise if it persists
+                except Exception as exc:  # not an error yet; doStep will raise if it persists
                     self.log(f"{self.instance_name}: outputs not computable from the present inputs in "
                              f"Initialization Mode ({type(exc).__name__}: {exc}); left unchanged", Status.warning)
                     return

@@ -1,9 +1,12 @@
 """The co-simulation engine: FMU instances, the master algorithm and its observers.
 
-Knows nothing of scenario files, the paper or studies (a test keeps it so).
-``fmu`` (an FMU's interface and one instance through FMPy), ``signals`` (the
-Signal type and the vector shorthand), ``graph`` (evaluation order from
-connections and ModelStructure), ``master`` (the fixed-step algorithms and the
-time loop), ``observers`` (sampling, recording, progress), ``results``
-(results.csv and summary.json).
+Knows nothing of how the FMUs are built, of scenario files, the paper or studies
+(tests/test_layers.py keeps it so). ``interface`` (what an FMU file declares),
+``fmu_base``, ``fmu2`` and ``fmu3`` (one instance through FMPy: what both FMI
+versions share, and each version's calls), ``fmu`` (opening an instance of a
+file), ``signals`` (the Signal type and the vector shorthand), ``graph``
+(evaluation order from connections and ModelStructure), ``master`` (the
+fixed-step algorithms and the time loop), ``observers`` (sampling, recording,
+progress), ``pacing`` (runs paced to the wall clock), ``interrupt`` (SIGINT and
+SIGTERM as a stop between steps), ``results`` (results.csv and summary.json).
 """

@@ -73,7 +73,7 @@ def linearize(system: PaperSystem, t: float, x: np.ndarray, eps: float = 1e-6) -
     _, w_l, w_r = f(x, np.zeros(6), np.zeros(6))
     dx0, _, _ = f(x, w_l, w_r)
 
-    def jacobian(g, z: np.ndarray) -> np.ndarray:  # noqa: ANN001
+    def jacobian(g, z: np.ndarray) -> np.ndarray:
         cols = []
         for j in range(z.size):
             step = eps * max(1.0, abs(z[j]))

@@ -58,7 +58,7 @@ class StorageParameters:
         return cls(ml.alpha, ml.k_t, ml.k_d, ml.Gamma, sl.Gamma, system.arm.theta_l, system.theta_r(),
                    np.repeat(system.plant.m, system.dims), system.T_l, system.T_r)
 
-    def point_terms(self, q_l, s_l, e_l, th_l, s_r, e_r, th_r) -> float:  # noqa: ANN001
+    def point_terms(self, q_l, s_l, e_l, th_l, s_r, e_r, th_r) -> float:
         """The terms of (14) that depend on the present only."""
         a, kk = self.alpha, self.k_t * self.k_d
         tl, tr = th_l - self.theta_l, th_r - self.theta_r

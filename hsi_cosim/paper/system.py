@@ -79,7 +79,7 @@ class PaperSystem:
         def modelled(role: str) -> bool:
             return role in roles and sc.fmu_types.get(roles[role]) == MODELS[role]
 
-        def par(role: str, name: str):  # noqa: ANN202 - a float, a string or a list
+        def par(role: str, name: str):  # a float, a string or a list
             return sc.parameter(roles[role], name)
 
         def vec(role: str, name: str) -> np.ndarray:

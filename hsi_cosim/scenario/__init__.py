@@ -1,7 +1,7 @@
 """Scenarios: the system description a run is made from, and its exchange formats.
 
 ``loader`` (JSON scenarios: schema, semantic checks, resolution to FMU files
-and signals), ``overrides`` (the one way options and sweep cases change a
+and signals), ``jsonfile`` (reading a JSON file strictly), ``overrides`` (the one way options and sweep cases change a
 scenario), ``ssp_read`` (SSP 1.0 archives as scenarios), ``ssp_write`` (SSP and
 OSP export). Imports the engine, never the paper or studies layers.
 """

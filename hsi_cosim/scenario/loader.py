@@ -224,7 +224,7 @@ def _resolve_fmu(source: str, base_dir: Path, name: str, spec: dict[str, Any],
         raise InputError(source, f"{where}.fmu", f"{path}: {problem}")
     try:
         md = interface(path).model_description
-    except Exception as exc:  # noqa: BLE001 - any unreadable FMU is bad input
+    except Exception as exc:  # any unreadable FMU is bad input
         raise InputError(source, f"{where}.fmu", f"cannot read {path}: {exc}") from None
     if md.coSimulation is None:
         raise InputError(source, f"{where}.fmu", "the FMU does not support co-simulation")

@@ -109,7 +109,7 @@ class LiveView:
             self._process.terminate()
 
 
-def drag_handler(ax: Any, targets: Any, marker: Any):  # noqa: ANN201 - a matplotlib callback
+def drag_handler(ax: Any, targets: Any, marker: Any):  # a matplotlib callback
     """A mouse callback: a press or a drag with a button held in the swarm's axes sends (x, y) as the target."""
     def on_mouse(event: Any) -> None:
         if event.inaxes is ax and event.button is not None and event.xdata is not None:

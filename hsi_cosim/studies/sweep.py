@@ -173,7 +173,7 @@ def run_case(raw: dict[str, Any], blobs: dict[str, bytes], settle: float, bound:
         if "storage" in s:
             st = s["storage"]
             out.update(max_storage=st["V_max"], max_W_rise=st["max_rise_W"], supplied_energy=st["E_final"])
-    except Exception as exc:  # noqa: BLE001 - a failing case is a result, not the end of the sweep
+    except Exception as exc:  # a failing case is a result, not the end of the sweep
         out.update(bounded=False, settled=False, error=f"{type(exc).__name__}: {exc}")
     out["wall_time_s"] = time.perf_counter() - t0
     return out
@@ -236,7 +236,7 @@ def run_sweep(path: Path, out: Path, scheduler: str | None = None, workers: int 
             k = futures[future]
             try:
                 results[k] = future.result()
-            except Exception as exc:  # noqa: BLE001 - e.g. a worker that died
+            except Exception as exc:  # e.g. a worker that died
                 results[k] = dict.fromkeys(METRICS) | {"bounded": False, "settled": False,
                                                        "error": f"{type(exc).__name__}: {exc}"}
             bar.update(1)

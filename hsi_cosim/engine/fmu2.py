@@ -1,0 +1,109 @@
+"""An FMI 2.0 co-simulation instance, driven through fmpy.fmi2.FMU2Slave.
+
+Value references are resolved once; each batched getReal/setReal reuses preallocated
+ctypes buffers, and the per-step calls go straight to the library's functions
+(FMPy has set their argument types), without FMPy's Python wrapper.
+"""
+from __future__ import annotations
+
+import ctypes
+from dataclasses import dataclass
+
+import numpy as np
+from fmpy import calloc, free
+from fmpy.fmi2 import (
+    FMU2Slave,
+    fmi2CallbackAllocateMemoryTYPE,
+    fmi2CallbackFreeMemoryTYPE,
+    fmi2CallbackFunctions,
+    fmi2CallbackLoggerTYPE,
+    fmi2Real,
+    fmi2ValueReference,
+)
+
+from hsi_cosim.engine.fmu_base import FmuBase
+
+
+@dataclass(frozen=True)
+class ValueBuffers:
+    """Preallocated ctypes arrays for one batched fmi2GetReal or fmi2SetReal, and a numpy view of the values."""
+
+    value_references: ctypes.Array
+    values: ctypes.Array
+    view: np.ndarray
+    size: int
+
+    @classmethod
+    def of(cls, vrs: list[int]) -> ValueBuffers:
+        n = len(vrs)
+        values = (fmi2Real * n)()
+        return cls((fmi2ValueReference * n)(*vrs), values, np.frombuffer(values, dtype=np.float64) if n
+                   else np.zeros(0), n)
+
+
+class Fmu2Instance(FmuBase):
+    """An instantiated FMI 2.0 co-simulation FMU."""
+
+    def __init__(self, name: str, path: str, unzip_dir: str) -> None:
+        super().__init__(name, path)
+        md = self.interface.model_description
+        self._callbacks = fmi2CallbackFunctions()
+        self._callbacks.logger = fmi2CallbackLoggerTYPE(lambda env, inst, status, cat, msg: self._message(status, msg))
+        self._callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+        self._callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+        self.slave = FMU2Slave(guid=md.guid, unzipDirectory=unzip_dir,
+                               modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
+        self._in = self._out = ValueBuffers.of([])
+
+    def instantiate(self, start_time: float, stop_time: float | None) -> None:
+        self.call("fmi2Instantiate", self.slave.instantiate, False, self._callbacks, True)
+        self._instantiated = True
+        dll, self._component = self.slave.dll, self.slave.component
+        self._set_real, self._get_real, self._do_step = (getattr(dll, f) for f in ("fmi2SetReal", "fmi2GetReal",
+                                                                                    "fmi2DoStep"))
+        self.time = start_time
+        self.call("fmi2SetupExperiment", self.slave.setupExperiment, None, start_time, stop_time)
+
+    def set_start_values(self, values: dict[str, float | str]) -> None:
+        """Set parameters and start values by scalar variable name."""
+        by_type: dict[str, list[tuple[int, object]]] = {"Real": [], "String": [], "Integer": [], "Boolean": []}
+        for k, v in values.items():
+            info = self.vars[k]
+            cast = {"Real": float, "String": str, "Integer": int, "Boolean": bool}[info.type]
+            by_type[info.type].append((info.valueReference, cast(v)))
+        for kind, pairs in by_type.items():
+            if pairs:
+                self.call(f"fmi2Set{kind}", getattr(self.slave, f"set{kind}"), [r for r, _ in pairs],
+                          [v for _, v in pairs])
+
+    def enter_initialization(self) -> None:
+        self.call("fmi2EnterInitializationMode", self.slave.enterInitializationMode)
+
+    def exit_initialization(self) -> None:
+        self.call("fmi2ExitInitializationMode", self.slave.exitInitializationMode)
+
+    def _free(self) -> None:
+        self.slave.fmi2FreeInstance(self.slave.component)
+
+    def buffers(self, names: list[str]) -> ValueBuffers:
+        """Preallocated buffers for some Real variables (see set_inputs)."""
+        return ValueBuffers.of([self.vars[n].valueReference for n in names])
+
+    def send(self, buf: ValueBuffers) -> None:
+        """One batched fmi2SetReal of the values already in ``buf`` (see buffers)."""
+        if buf.size:
+            self.check("fmi2SetReal", self._set_real(self._component, buf.value_references, buf.size, buf.values))
+
+    def get_outputs(self) -> np.ndarray:
+        """One batched fmi2GetReal of the bound outputs (a view, valid until the next call)."""
+        buf = self._out
+        if buf.size:
+            self.check("fmi2GetReal", self._get_real(self._component, buf.value_references, buf.size, buf.values))
+        return buf.view
+
+    def do_step(self, t: float, h: float) -> None:
+        status = self._do_step(self._component, t, h, 1)
+        if status > 1:
+            self.time = t
+            self.check(f"fmi2DoStep({t:.6g}, {h:.6g})", status)
+        self.time = t + h
