@@ -106,3 +106,10 @@ def test_the_engine_imports_neither_the_builder_nor_a_later_layer():
             banned = sorted(t for t in targets if t.startswith(("fmu_build", "hsi_cosim.scenario", "hsi_cosim.paper",
                                                                  "hsi_cosim.studies", "components")))
             assert not banned, f"{name} imports {banned}"
+
+
+def test_the_command_line_offers_the_masters_algorithms():
+    from hsi_cosim.engine import ALGORITHM_NAMES
+    from hsi_cosim.engine.master import ALGORITHMS
+
+    assert tuple(ALGORITHMS) == ALGORITHM_NAMES

@@ -10,3 +10,7 @@ fixed-step algorithms and the time loop), ``observers`` (sampling, recording,
 progress), ``pacing`` (runs paced to the wall clock), ``interrupt`` (SIGINT and
 SIGTERM as a stop between steps), ``results`` (results.csv and summary.json).
 """
+
+# The master algorithms' names (engine.master.ALGORITHMS), here so that the command line can offer them without
+# importing the engine's numerical modules.
+ALGORITHM_NAMES = ("gauss-seidel", "jacobi")

@@ -129,6 +129,42 @@ def simulate(sc: Scenario, progress: bool = False, extra_observers: list[Observe
     return RunResult(info, summary, times, signals, values, system)
 
 
+def summary_table(s: dict[str, Any]) -> list[tuple[str, str]]:
+    """The summary of a run (summary.json) as the rows of the table the command line prints."""
+    rows = [("scenario", s["scenario"]), ("algorithm", s["algorithm"]),
+            ("step [s]", f"{s['communication_step_s'] or s.get('reference_step_s'):g}"), ("steps", s["steps"]),
+            ("wall time [s]", f"{s['wall_time_s']:.2f}"),
+            ("real-time factor", f"{s['real_time_factor']:.2f}" if s["real_time_factor"] else "-"),
+            ("partial", s["partial"])]
+    if "tracking_error_final" in s:
+        rows.append(("alpha X_l - X_r at stop", ", ".join(f"{e:+.4f}" for e in s["tracking_error_final"])))
+        for t, e in s["tracking_error_at"].items():
+            rows.append((f"  at t = {t} s", ", ".join(f"{x:+.4f}" for x in e)))
+        for o in s["min_obstacle_distance"]:
+            rows.append((f"min dist to obstacle {o['centre']}", f"{o['min_distance']:.3f} "
+                         f"(r_o = {o['r_o']:g}, R_o = {o['R_o']:g})"))
+        rows.append(("min inter-robot distance",
+                     f"{s['min_inter_robot_distance']:.3f} (r = {s['collision_radius']:g})"))
+        for name, ok in s.get("paper_checks", {}).items():
+            rows.append((f"check {name}", "pass" if ok else "FAIL"))
+    if "live" in s:
+        lv = s["live"]
+        rows.append(("live: real-time factor", f"{lv['achieved_real_time_factor'] or 0:.4f} (target "
+                                               f"{lv['target_real_time_factor']:g})"))
+        rows.append(("live: deadline misses", f"{lv['deadline_misses']} of {lv['points']}; lateness max "
+                                              f"{1e3 * lv['max_lateness_s']:.2f} ms, 99th percentile "
+                                              f"{1e3 * lv['p99_lateness_s']:.2f} ms"))
+    for name, c in s.get("channels", {}).items():
+        if c:
+            rows.append((f"channel {name}", f"delay mean {c['mean_delay_s']:.3f} s, max {c['max_delay_s']:.3f} s; "
+                         f"lost {c['loss_fraction']:.2%}, longest burst {c['longest_burst']:.0f}"))
+    for name, d in s.get("device", {}).items():
+        rows.append((f"device {name}", f"{d['received']:.0f} states, {d['late']:.0f} late steps, "
+                     f"{sum(d['refused'].values()):.0f} datagrams refused, {d['saturated']:.0f} steps saturated, "
+                     f"{d['outages']:.0f} outages ({d['outage_time']:.2f} s)"))
+    return rows
+
+
 def write_outputs(sc: Scenario, result: RunResult, out: Path, plots: bool = True) -> list[Path]:
     """results.csv, summary.json and (for a human-swarm scenario) the paper's figures."""
     out.mkdir(parents=True, exist_ok=True)

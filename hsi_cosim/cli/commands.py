@@ -1,0 +1,248 @@
+"""The command line's subcommands: one function per subcommand, given the parsed arguments, giving the exit status."""
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+from hsi_cosim.errors import InputError
+
+if TYPE_CHECKING:
+    from hsi_cosim.scenario.loader import Scenario
+    from hsi_cosim.studies.run import RunResult
+
+
+def output_folder(option: str, path: Path) -> Path:
+    """Check, before anything runs, that the results can be written to the folder ``path``."""
+    if path.exists() and not path.is_dir():
+        raise InputError(option, str(path), "exists and is not a folder")
+    existing = next((p for p in [path, *path.parents] if p.exists()), Path("."))
+    if not existing.is_dir() or not os.access(existing, os.W_OK | os.X_OK):
+        raise InputError(option, str(path), f"cannot be created: {existing} is not a writable folder")
+    return path
+
+
+def _checked(sc: Scenario) -> Scenario:
+    """A scenario that also passed every FMU's initialization and the paper system's start checks."""
+    from hsi_cosim import scenario
+    from hsi_cosim.paper.system import check_start
+
+    scenario.check_initialization(sc)
+    check_start(sc)
+    return sc
+
+
+def run(args: argparse.Namespace) -> int:
+    from hsi_cosim import scenario
+    from hsi_cosim.studies.run import simulate
+
+    overrides = {"experiment.algorithm": args.algorithm, "experiment.step": args.step,
+                 "experiment.stop_time": args.stop_time, "fmi_version": args.fmi_version}
+    sc = _checked(scenario.load(args.scenario, overrides, args.fmu_dir))
+    out = output_folder("--out", Path(args.out) if args.out else Path("results") / sc.name)
+    args.interruption.check()
+    result = simulate(sc, progress=not args.quiet, storage=args.storage, interruption=args.interruption,
+                      stop_if_link_lost=args.stop_if_link_lost, link_status=None if args.quiet else sys.stderr)
+    return _finish(sc, result, out, args, "simulation")
+
+
+def live(args: argparse.Namespace) -> int:
+    from hsi_cosim import scenario
+    from hsi_cosim.studies.live import simulate_live, write_operator
+
+    sc = _checked(scenario.load(args.scenario, {"experiment.stop_time": args.stop_time}, args.fmu_dir))
+    out = output_folder("--out", Path(args.out) if args.out else Path("results") / f"{sc.name}_live")
+    if args.mouse and not (args.view or args.view_snapshot):
+        raise InputError("--mouse", "", "needs --view (the window the mouse drags in)")
+    if args.view and sys.platform.startswith("linux") and not os.environ.get("DISPLAY"):
+        print("hsi-cosim live: no display (DISPLAY is not set): the view draws nothing on screen; "
+              "--view-snapshot PNG writes its last frame instead", file=sys.stderr)
+    args.interruption.check()
+    result, operator = simulate_live(sc, args.rtf, args.stop_if_late, None if args.quiet else sys.stderr, args.view,
+                                     Path(args.view_snapshot) if args.view_snapshot else None, args.mouse,
+                                     args.interruption, args.stop_if_link_lost)
+    if operator is not None:
+        write_operator(operator, out)
+    return _finish(sc, result, out, args, "live run")
+
+
+def device_emulator(args: argparse.Namespace) -> int:
+    from components import device
+    from hsi_cosim import scenario
+    from hsi_cosim.studies.emulator import DeviceEmulator
+
+    if not 0 <= args.port <= 65535:
+        raise InputError("--port", str(args.port), "a UDP port in 0..65535")
+    try:
+        key = device.load_key(args.key_file or "")
+    except ValueError as exc:
+        raise InputError("--key-file" if args.key_file else f"${device.KEY_VARIABLE}", "", str(exc)) from None
+    sc = scenario.load(args.scenario, None, args.fmu_dir)
+    try:
+        emulator = DeviceEmulator(sc, args.port, args.loss, args.reorder, args.seed, args.host, key, args.u_max,
+                                  args.link_timeout)
+    except OSError as exc:
+        raise InputError("--port", str(args.port), f"cannot listen there: {exc}") from None
+    auth = "authenticated" if key else "unauthenticated (no device key: loopback only)"
+    print(f"hsi-cosim device-emulator: the master arm of {sc.source} on udp://{args.host}:{emulator.port}, {auth}",
+          flush=True)
+    try:
+        emulator.serve(lambda: args.interruption.requested)
+    finally:
+        emulator.close()
+    refused = ", ".join(f"{n} {r}" for r, n in emulator.refused.items() if n) or "none"
+    print(f"hsi-cosim device-emulator: {emulator.runs} runs, {emulator.steps} steps, {emulator.dropped} replies "
+          f"dropped, {emulator.held_back} reordered, {emulator.saturated} torques saturated, {emulator.outages} "
+          f"outages; refused: {refused}", flush=True)
+    return args.interruption.exit_status if args.interruption.requested else 0
+
+
+def _finish(sc: Scenario, result: RunResult, out: Path, args: argparse.Namespace, what: str) -> int:
+    """Write a run's files, print its summary, and give the exit status."""
+    from hsi_cosim.studies.run import write_outputs
+
+    files = write_outputs(sc, result, out, plots=not args.no_plots)
+    if not args.quiet:
+        _print_summary(result.summary, files)
+    info = result.info
+    if info.error:
+        print(f"hsi-cosim: {what} failed: {info.error}; partial results in {out}", file=sys.stderr)
+        return 1
+    if info.interrupted:
+        print(f"hsi-cosim: {what} interrupted by {info.interrupted} at t = {info.time:.6g} s; partial results "
+              f"in {out}", file=sys.stderr)
+        return args.interruption.exit_status
+    return 0
+
+
+def _print_summary(s: dict, files: list[Path]) -> None:
+    from hsi_cosim.studies.run import summary_table
+
+    rows = summary_table(s)
+    width = max(len(k) for k, _ in rows)
+    for k, v in rows:
+        print(f"{k:<{width}}  {v}")
+    print("wrote " + ", ".join(str(f) for f in files))
+
+
+def reference(args: argparse.Namespace) -> int:
+    from hsi_cosim import scenario
+    from hsi_cosim.studies.run import reference
+
+    sc = _checked(scenario.load(args.scenario, {"experiment.stop_time": args.stop_time}, args.fmu_dir))
+    out = output_folder("--out", Path(args.out) if args.out else Path("results") / f"{sc.name}_reference")
+    args.interruption.check()
+    return _finish(sc, reference(sc, args.step, args.interruption), out, args, "reference")
+
+
+def linearize(args: argparse.Namespace) -> int:
+    from hsi_cosim import scenario
+    from hsi_cosim.studies import linearized
+
+    sc = _checked(scenario.load(args.scenario, {"experiment.stop_time": args.stop_time}, args.fmu_dir))
+    out = output_folder("--out", Path(args.out) if args.out else Path("results") / f"{sc.name}_linear")
+    rows, summary = linearized.study(sc, args.delays, args.pade, args.step)
+    files = linearized.write(rows, summary, out)
+    print(f"{len(rows)} cases at t = {', '.join(f'{t:g}' for t in summary['segment_ends_s'])} s: largest Re of "
+          f"the modes the delays move {summary['max_real_delayed']:.3g} 1/s ({summary['unstable_cases']} cases "
+          f"unstable); spectral abscissa per segment end "
+          f"{', '.join(f'{v:.3g}' for v in summary['max_real'].values())} 1/s, the same for every delay to "
+          f"{summary['max_real_spread']:.1g}")
+    print("wrote " + ", ".join(map(str, files)))
+    return 0
+
+
+def convergence(args: argparse.Namespace) -> int:
+    from hsi_cosim import scenario
+    from hsi_cosim.studies import convergence
+
+    steps = args.steps
+    stop = {"experiment.stop_time": args.stop_time}
+    base = scenario.load(args.scenario, stop, args.fmu_dir)  # bad input fails here, first
+    interval = convergence.common_interval([*steps, args.reference_step], base.output_interval)
+
+    def load(h: float) -> scenario.Scenario:
+        overrides = {**stop, "experiment.step": h, "experiment.output_interval": interval}
+        return scenario.load(args.scenario, overrides, args.fmu_dir)
+
+    for h in steps:
+        load(h)  # every step must give a valid scenario, before anything runs
+    out = output_folder("--out", Path(args.out) if args.out else Path("results") / "convergence")
+    rows, _ = convergence.study(load, steps, args.reference_step, args.interruption)
+    if args.interruption.requested:
+        print(f"hsi-cosim: convergence study interrupted by {args.interruption.name}; nothing written",
+              file=sys.stderr)
+        return args.interruption.exit_status
+    files = convergence.write(rows, out)
+    print(convergence.table(rows))
+    best = convergence.largest_accurate_step(rows)
+    print(f"largest step with max error below 0.5 % of every signal's range: {best if best else 'none'}")
+    print("wrote " + ", ".join(map(str, files)))
+    return 0
+
+
+def sweep(args: argparse.Namespace) -> int:
+    from hsi_cosim.studies.sweep import run_sweep, security
+
+    tls = {"ca_file": args.tls_ca_file, "cert": args.tls_cert, "key": args.tls_key}
+    try:
+        security(args.scheduler, tls)
+    except ValueError as exc:
+        raise InputError("--scheduler", args.scheduler or "", str(exc)) from None
+    out = output_folder("--out", Path(args.out) if args.out else Path("results") / Path(args.sweep).stem)
+    rows, meta = run_sweep(Path(args.sweep), out, args.scheduler, args.workers, args.fmu_dir, not args.quiet, tls)
+    print(f"{meta['cases']} cases on {meta['workers']} workers in {meta['wall_time_s']:.1f} s: "
+          f"{meta['settled']} settled, {meta['failed']} failed; wrote {out}")
+    if meta["failed"] == meta["cases"]:
+        print(f"hsi-cosim: every case of the sweep failed ({meta['failed']} of {meta['cases']}); see "
+              f"{out / 'sweep.csv'}", file=sys.stderr)
+        return 1
+    return 0
+
+
+def export(args: argparse.Namespace) -> int:
+    from hsi_cosim import scenario
+    from hsi_cosim.scenario import ssp_write
+
+    sc = scenario.load(args.scenario, {"experiment.algorithm": args.algorithm}, args.fmu_dir)
+    target = ssp_write.export(sc, Path(args.output), args.format)
+    print(f"wrote {target} ({args.format}: {len(sc.instances)} FMUs, {len(sc.connections)} connections, "
+          f"step {sc.experiment.step:g} s)")
+    return 0
+
+
+def validate(args: argparse.Namespace) -> int:
+    from hsi_cosim import scenario
+
+    sc = _checked(scenario.load(args.scenario, None, args.fmu_dir))
+    print(f"{args.scenario}: valid ({len(sc.instances)} instances, {len(sc.connections)} scalar connections, "
+          f"{sc.experiment.steps} steps of {sc.experiment.step:g} s)")
+    return 0
+
+
+def build(args: argparse.Namespace) -> int:
+    from fmu_build import DEFAULT_FMU_DIR, build_all
+
+    out = args.out or args.fmu_dir or DEFAULT_FMU_DIR
+    if args.scenario:
+        from hsi_cosim import scenario
+
+        overrides = {} if args.fmi_version is None else {"fmi_version": args.fmi_version}
+        sc = scenario.load(args.scenario, overrides, out)
+        paths = sorted({s.path for s in sc.instances})
+    else:
+        paths = [str(p) for p in build_all(out, fmi_version=args.fmi_version or 2)]
+    for p in paths:
+        print(p)
+    return 0
+
+
+def info(args: argparse.Namespace) -> int:
+    from fmu_build import FMU_TYPES
+    from hsi_cosim.info import describe
+
+    tables = [describe(fmu, args.fmu_dir, markdown=args.markdown) for fmu in args.fmu or FMU_TYPES]
+    print("\n\n".join(tables))
+    return 0

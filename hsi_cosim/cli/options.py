@@ -1,0 +1,93 @@
+"""The command line's option types and shared option groups (argparse refuses a bad value in one line)."""
+from __future__ import annotations
+
+import argparse
+import math
+
+
+def output_options(p: argparse.ArgumentParser, default_out: str) -> None:
+    """The options that run, live and reference share."""
+    p.add_argument("--out", help=f"output folder (default: {default_out})")
+    p.add_argument("--stop-time", type=time_s, help="stop time [s]")
+    p.add_argument("--no-plots", action="store_true", help="skip the figures")
+    p.add_argument("--quiet", action="store_true", help="no progress bar and no summary table")
+
+
+def device_options(p: argparse.ArgumentParser) -> None:
+    """The options of runs that may hold a DeviceBridge (run, live)."""
+    p.add_argument("--stop-if-link-lost", action="store_true",
+                   help="end the run (partial results, exit 1) when a device link is lost")
+
+
+class UsageError(Exception):
+    """A command line argparse refused; its message names the option."""
+
+
+class Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> None:  # one line, exit 2 (argparse would print the usage too)
+        raise UsageError(message)
+
+
+def numbers(text: str) -> list[float]:
+    """Comma-separated numbers (argparse refuses the option, naming it, if one is not a number)."""
+    try:
+        return [float(x) for x in text.split(",")]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected comma-separated numbers, got {text!r}") from None
+
+
+def _float(text: str) -> float:
+    """The number in text, NaN if there is none (refused by the callers as not finite)."""
+    try:
+        return float(text)
+    except ValueError:
+        return math.nan
+
+
+def seconds(text: str) -> float:
+    """A finite duration > 0 s."""
+    value = _float(text)
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"expected a finite number of seconds > 0, got {text!r}")
+    return value
+
+
+def time_s(text: str) -> float:
+    """A finite time in s."""
+    value = _float(text)
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"expected a finite time in seconds, got {text!r}")
+    return value
+
+
+def durations(text: str) -> list[float]:
+    """Comma-separated durations > 0 s."""
+    try:
+        return [seconds(part) for part in text.split(",")]
+    except argparse.ArgumentTypeError:
+        raise argparse.ArgumentTypeError(f"expected comma-separated numbers of seconds > 0, got {text!r}") from None
+
+
+def positive(text: str) -> float:
+    """A finite number > 0."""
+    value = _float(text)
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"expected a finite number > 0, got {text!r}")
+    return value
+
+
+def delays(text: str) -> list[float]:
+    """Comma-separated delays >= 0 s."""
+    try:
+        values = [_float(part) for part in text.split(",")]
+    except argparse.ArgumentTypeError:
+        values = []
+    if not values or not all(math.isfinite(v) and v >= 0 for v in values):
+        raise argparse.ArgumentTypeError(f"expected comma-separated delays >= 0 s, got {text!r}")
+    return values
+
+
+def count(text: str) -> int:
+    if not text.isdigit() or int(text) < 1:
+        raise argparse.ArgumentTypeError(f"expected a whole number >= 1, got {text!r}")
+    return int(text)
