@@ -13,10 +13,6 @@ from fmpy.fmi2 import FMU2Slave
 
 from fmu_build import build_all, build_fmu, build_script
 
-ROOT = Path(__file__).resolve().parents[1]
-SCENARIOS = ROOT / "scenarios"
-
-
 _EXIT: dict[str, int] = {}
 
 

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from conftest import SCENARIOS
+from helpers import SCENARIOS
 from hsi_cosim.cli import main
 
 PAPER = json.loads((SCENARIOS / "paper.json").read_text())

@@ -4,7 +4,7 @@ import json
 
 import pytest
 
-from conftest import SCENARIOS
+from helpers import SCENARIOS
 from hsi_cosim.cli import main
 
 PAPER = json.loads((SCENARIOS / "paper.json").read_text())

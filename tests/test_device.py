@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from components.device import KEY_VARIABLE, STATE, TORQUE, DatagramError, Endpoint, decode, encode, load_key
-from conftest import ROOT, SCENARIOS
+from helpers import ROOT, SCENARIOS
 from hsi_cosim import scenario
 from hsi_cosim.studies.emulator import DeviceEmulator
 from hsi_cosim.studies.run import simulate

@@ -18,7 +18,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from components.device import KEY_VARIABLE, STATE, TORQUE, DatagramError, decode, encode
-from conftest import SCENARIOS
+from helpers import SCENARIOS
 from hsi_cosim.cli import main
 from hsi_cosim.studies.emulator import DeviceEmulator
 from hsi_cosim.studies.run import simulate

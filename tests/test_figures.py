@@ -4,7 +4,7 @@ import json
 import numpy as np
 import pytest
 
-from conftest import SCENARIOS
+from helpers import SCENARIOS
 from hsi_cosim import scenario
 from hsi_cosim.paper import figures
 from hsi_cosim.studies.run import simulate, write_outputs

@@ -12,8 +12,8 @@ import pytest
 from fmpy import read_model_description
 from fmpy.validation import validate_fmu
 
-from conftest import SCENARIOS
 from fmu_build import FMU_TYPES, build_fmu
+from helpers import SCENARIOS
 from hsi_cosim import scenario
 from hsi_cosim.engine.fmu import interface
 from hsi_cosim.studies.run import simulate

@@ -11,7 +11,7 @@ import json
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from conftest import SCENARIOS
+from helpers import SCENARIOS
 from hsi_cosim.cli import main
 
 PAPER = json.loads((SCENARIOS / "paper.json").read_text())

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from fmpy.ssp.ssd import read_ssd
 
-from conftest import SCENARIOS
+from helpers import SCENARIOS
 from hsi_cosim import scenario
 from hsi_cosim.cli import main
 from hsi_cosim.errors import InputError

@@ -8,7 +8,7 @@ import time
 
 import pytest
 
-from conftest import SCENARIOS
+from helpers import SCENARIOS
 from hsi_cosim.cli import main
 
 

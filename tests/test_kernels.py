@@ -20,7 +20,7 @@ from components.compiled import KERNELS, load
 from components.controllers import MasterLaw, SwarmLaw
 from components.integrators import rk4_integrate
 from components.tasks import RANK_TOL, AutonomousTasks, J_r, distances, parse_tasks
-from conftest import SCENARIOS
+from helpers import SCENARIOS
 
 pytestmark = pytest.mark.skipif(KERNELS is None, reason="numba is not installed")
 RTOL = 1e-11

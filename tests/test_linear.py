@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from components import phantom_omni as omni
-from conftest import SCENARIOS
+from helpers import SCENARIOS
 from hsi_cosim import scenario
 from hsi_cosim.cli import main
 from hsi_cosim.engine.master import Experiment

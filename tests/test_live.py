@@ -4,7 +4,7 @@ import json
 import numpy as np
 import pytest
 
-from conftest import SCENARIOS
+from helpers import SCENARIOS
 from hsi_cosim import scenario
 from hsi_cosim.cli import main
 from hsi_cosim.engine.pacing import Pacer

@@ -20,8 +20,8 @@ import numpy as np
 import pytest
 from fmpy import extract
 
-from conftest import SCENARIOS
 from fmu_build import FMU_TYPES, build_all, build_fmu, native
+from helpers import SCENARIOS
 from hsi_cosim import scenario
 from hsi_cosim.engine.fmu import interface, open_instance
 from hsi_cosim.scenario import ssp_write
@@ -279,4 +279,5 @@ def test_libcosim_c_api_runs_the_paper_osp_export_and_agrees(fmu_dir, tmp_path):
     ours = result.values[:, [result.columns.index(f"{i}.{v}") for i, v in signals]]
     assert theirs.shape == (round(stop / step), 6)
     # Both are Jacobi: libcosim's row k is after step k + 1, ours[k + 1].
+    print(f"libcosim's C API against our Jacobi run over {stop:g} s: {np.max(np.abs(theirs - ours[1:])):.3g}")
     assert np.max(np.abs(theirs - ours[1:])) < 1e-9

@@ -8,7 +8,7 @@ from fmpy.fmi1 import FMICallException
 
 from components.delay import DelayBuffer
 from components.network import ChannelConfig, NetworkChannel, parse_trace
-from conftest import SCENARIOS
+from helpers import SCENARIOS
 from hsi_cosim import scenario
 from hsi_cosim.studies.run import simulate
 

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 from fmpy.util import read_csv
 
-from conftest import SCENARIOS
+from helpers import SCENARIOS
 from hsi_cosim.cli import main
 
 

@@ -7,7 +7,7 @@ import stat
 
 import pytest
 
-from conftest import SCENARIOS
+from helpers import SCENARIOS
 from hsi_cosim.cli import main
 from hsi_cosim.studies import sweep
 

@@ -5,7 +5,7 @@ import subprocess
 
 import pytest
 
-from conftest import SCENARIOS
+from helpers import SCENARIOS
 from hsi_cosim.cli import main
 
 

@@ -6,7 +6,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from conftest import SCENARIOS
+from helpers import SCENARIOS
 from hsi_cosim import scenario
 from hsi_cosim.cli import main
 from hsi_cosim.engine.signals import Signal
