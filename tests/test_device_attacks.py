@@ -255,13 +255,12 @@ def kernel_drops() -> int:
 
 
 BURST = """
-import socket, sys, time
-import numpy as np
-rng, port = np.random.default_rng(1), int(sys.argv[1])
+import os, socket, sys, time
+port = int(sys.argv[1])
 with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-    for _ in range(1000):  # 100,000 datagrams in bounded chunks
+    for _ in range(1000):  # 100,000 datagrams of 1 to 119 random bytes, in bounded chunks
         for _ in range(100):
-            s.sendto(rng.bytes(int(rng.integers(1, 120))), ("127.0.0.1", port))
+            s.sendto(os.urandom(1 + os.urandom(1)[0] % 119), ("127.0.0.1", port))
         time.sleep(0.0005)
 """
 
@@ -274,24 +273,26 @@ class Burst:
         self.port, self.sent = port, 100_000
 
     def on_start(self, sim):
-        self.process = subprocess.Popen([sys.executable, "-c", BURST, str(self.port)])
+        self.process = subprocess.Popen([sys.executable, "-S", "-c", BURST, str(self.port)])
 
     def on_step(self, t, y):
         pass
 
     def on_finish(self, sim, error):
-        assert self.process.wait(timeout=60) == 0
+        self.finished_in_time = self.process.poll() == 0  # sent everything while the run was still stepping
+        self.process.wait(timeout=60)
 
 
 def test_a_junk_burst_is_counted_and_changes_nothing(fmu_dir, emulator, keyed):
     from hsi_cosim import scenario
 
     port = free_port()
-    overrides = {"experiment.stop_time": 30.0, "master_arm.device_port": emulator.port, "master_arm.local_port": port}
+    overrides = {"experiment.stop_time": 60.0, "master_arm.device_port": emulator.port, "master_arm.local_port": port}
     clean_run = simulate(scenario.load(SCENARIOS / "device_emulator.json", overrides, fmu_dir))
     burst, dropped_before = Burst(port), kernel_drops()
     attacked = simulate(scenario.load(SCENARIOS / "device_emulator.json", overrides, fmu_dir), extra_observers=[burst])
     device = attacked.summary["device"]["master_arm"]
+    assert burst.finished_in_time  # else the run was too short to see the whole burst
     assert not attacked.info.partial and np.array_equal(attacked.values, clean_run.values)
     dropped = kernel_drops() - dropped_before  # datagrams the kernel dropped for a full buffer, never delivered
     assert device["refused"]["foreign"] + dropped == burst.sent == 100_000 and device["late"] == 0

@@ -22,9 +22,9 @@ from components.fmus.model_base import (
     Status,
     Var,
     _balance_release,
-    _fmt,
     all_finite,
     fmi_call,
+    fmt,
     positive,
     require,
     robot_labels,
@@ -77,11 +77,11 @@ class HsiSlave(HsiModel, _PythonFmuSlave):
                 typed: dict[str, str] = {}
                 if var.causality in ("parameter", "local", "input"):
                     start = value if var.size is None else value[k]
-                    typed["start"] = _fmt(start) if var.type == "Real" else str(start)
+                    typed["start"] = fmt(start) if var.type == "Real" else str(start)
                 if var.unit:
                     typed["unit"] = var.unit
                 if var.min is not None:
-                    typed["min"] = _fmt(var.min)
+                    typed["min"] = fmt(var.min)
                 sv = SubElement(variables, "ScalarVariable", attrs)
                 SubElement(sv, var.type, typed)
         structure = SubElement(root, "ModelStructure")

@@ -26,13 +26,13 @@ from pythonfmu3 import Fmi3Slave as _PythonFmu3Slave
 from components.fmus.model_base import (
     HsiModel,
     ParameterError,
+    Plan,
     Status,
     Var,
     _balance_release,
-    _fmt,
-    _Plan,
     all_finite,
     fmi_call,
+    fmt,
     positive,
     require,
     robot_labels,
@@ -77,7 +77,7 @@ class HsiSlave(HsiModel, _PythonFmu3Slave):
             if var.causality in ("parameter", "local", "input"):
                 value = getattr(self, var.name)
                 if var.type == "Real":
-                    start = _fmt(value) if var.size is None else " ".join(_fmt(x) for x in value.tolist())
+                    start = fmt(value) if var.size is None else " ".join(fmt(x) for x in value.tolist())
                 else:
                     start = str(value)
                 if var.type != "String":
@@ -85,7 +85,7 @@ class HsiSlave(HsiModel, _PythonFmu3Slave):
             if var.unit:
                 attrs["unit"] = var.unit
             if var.min is not None:
-                attrs["min"] = _fmt(var.min)
+                attrs["min"] = fmt(var.min)
             node = SubElement(variables, _TYPES[var.type], attrs)
             if var.size is not None:
                 SubElement(node, "Dimension", start=str(var.size))
@@ -104,7 +104,7 @@ class HsiSlave(HsiModel, _PythonFmu3Slave):
         return root
 
     # ---- FMI calls (valueReferences of whole variables) --------------------------------
-    def _plan3(self, vrs: list[int], kind: str) -> _Plan:
+    def _plan3(self, vrs: list[int], kind: str) -> Plan:
         """The plan of an FMI 3.0 valueReference list: each variable's elements, in the FMI 2.0 numbering."""
         key = (3, kind, *vrs)
         plan = self._plans.get(key)

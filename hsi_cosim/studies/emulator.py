@@ -168,7 +168,11 @@ class DeviceEmulator:
             except link.DatagramError as exc:
                 self.endpoint.refuse(exc.reason, str(exc))
                 continue
-            self.handle(d, sender)
+            try:
+                self.handle(d, sender)
+            except OSError:  # the socket closed under a reply (close() from another thread), or unreachable
+                if self.stopped.is_set():
+                    return
             self._watch()
 
     def close(self) -> None:

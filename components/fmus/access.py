@@ -1,0 +1,118 @@
+"""Value access: how a getReal/setReal (getFloat64/setFloat64) valueReference list maps onto an FMU's attributes.
+
+:class:`ValueAccess` is a mixin of :class:`~components.fmus.model_base.HsiModel`: each list's
+plan is made once, and a batched get or set of vector elements is one numpy operation on the
+contiguous store that every vector attribute is a view of.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class Plan:
+    """How a getReal/setReal valueReference list maps onto the FMU's attributes.
+
+    runs: (attribute, indices, count) per run of one variable; indices are a slice for
+    consecutive elements of a vector, an index array otherwise, None for a scalar.
+    flat: the list's vector elements as positions in the vector store (slice or index array;
+    None if there are none); scalars: (position in the list, attribute) of its scalar variables.
+    The flags say whether writing the list changes a parameter, or an input that some output
+    depends on directly while running or in Initialization Mode (only they make outputs stale).
+    """
+
+    kind: str
+    runs: list[tuple[str, Any, int]]
+    flat: slice | np.ndarray | None
+    scalars: list[tuple[int, str]]
+    parameters: bool
+    feedthrough: bool
+    feedthrough_init: bool
+
+
+class ValueAccess:
+    """Mixin: plans and batched access (needs ``_refs``, ``_offset``, ``_store``, ``_parameters`` and the
+    feedthrough sets made by HsiModel.__init__)."""
+
+    def _plan(self, vrs: list[int], kind: str) -> Plan:
+        """The plan of a valueReference list (see :class:`Plan`), made once per list."""
+        key = (kind, *vrs)
+        plan = self._plans.get(key)
+        if plan is None:
+            plan = self._plans[key] = self._make_plan(vrs, kind)
+        return plan
+
+    def _make_plan(self, vrs: list[int], kind: str) -> Plan:
+        refs = self._refs[kind]
+        runs: list[tuple[str, list[int] | None]] = []
+        for vr in vrs:
+            if not 0 <= vr < len(refs):
+                raise KeyError(f"{self.instance_name}: no {kind} variable with valueReference {vr}")
+            name, k = refs[vr]
+            if runs and runs[-1][0] == name and k >= 0:
+                runs[-1][1].append(k)
+            else:
+                runs.append((name, [k] if k >= 0 else None))
+        names = {name for name, _ in runs}
+        flat, scalars = None, []
+        if kind == "Real":
+            flat = _indices([self._offset[name] + k for name, ks in runs if ks is not None for k in ks] or None)
+            scalars = [(pos, refs[vr][0]) for pos, vr in enumerate(vrs) if refs[vr][1] < 0]
+        return Plan(kind, [(name, _indices(ks), 1 if ks is None else len(ks)) for name, ks in runs], flat, scalars,
+                     bool(names & self._parameters), bool(names & self._feedthrough),
+                     bool(names & self._feedthrough_init))
+
+    def _get_reals(self, plan: Plan) -> list[float]:
+        """The Real values of a plan's list (outputs recomputed first if stale)."""
+        if self._stale and self._has_outputs:
+            self._refresh()
+        out: list[float] = [] if plan.flat is None else self._store[plan.flat].tolist()
+        for pos, name in plan.scalars:
+            out.insert(pos, float(getattr(self, name)))
+        return out
+
+    def _set_reals(self, plan: Plan, values: list[float]) -> None:
+        if not plan.scalars:
+            if plan.flat is not None:
+                self._store[plan.flat] = values
+        else:
+            pos = 0
+            for name, ks, count in plan.runs:
+                if ks is None:
+                    setattr(self, name, float(values[pos]))
+                else:
+                    getattr(self, name)[ks] = values[pos:pos + count]
+                pos += count
+        self._touch(plan)
+
+    def _get_others(self, plan: Plan) -> list[Any]:
+        """Integer or String values of a plan's list."""
+        cast = str if plan.kind == "String" else int
+        return [cast(getattr(self, name)) for name, _, _ in plan.runs]
+
+    def _set_others(self, plan: Plan, values: list[Any]) -> None:
+        if plan.kind == "Integer":
+            names = ", ".join(name for name, _, _ in plan.runs)
+            raise KeyError(f"{self.instance_name}: {names}: structural constants, fixed when the FMU is built")
+        for (name, _, _), value in zip(plan.runs, values):
+            setattr(self, name, str(value))
+        self._touch(plan)
+
+    def _touch(self, plan: Plan) -> None:
+        if plan.parameters:
+            self._configured = False
+            self._stale = True
+        elif plan.feedthrough_init if self._initializing else plan.feedthrough:
+            self._stale = True
+
+
+def _indices(ks: list[int] | None) -> slice | np.ndarray | None:
+    """A slice for consecutive element indices (a view), else an index array; None for a scalar."""
+    if ks is None:
+        return None
+    if ks == list(range(ks[0], ks[0] + len(ks))):
+        return slice(ks[0], ks[0] + len(ks))
+    return np.array(ks)

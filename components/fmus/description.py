@@ -1,0 +1,93 @@
+"""The modelDescription's common parts, written from the :class:`~components.fmus.declarations.Var` list.
+
+:class:`Description` is a mixin of :class:`~components.fmus.model_base.HsiModel`: causality,
+variability and initial of each variable, UnitDefinitions and LogCategories, ModelStructure,
+valueReferences, the description's size, and the docstring's interface table. Each FMI version's
+slave class (``slave_base``, ``slave_base3``) writes the rest.
+"""
+from __future__ import annotations
+
+from xml.etree.ElementTree import Element, SubElement
+
+import numpy as np
+
+from components.fmus.declarations import UNITS, Var
+
+
+class Description:
+    """Mixin: the parts of the modelDescription both FMI versions share (needs ``_vars``, ``STRUCTURE``)."""
+
+    def _attributes(self, var: Var) -> dict[str, str]:
+        """causality, variability and initial of a variable (the same rules in FMI 2.0 and 3.0)."""
+        discrete = "continuous" if var.type == "Real" else "discrete"
+        return {"parameter": dict(causality="parameter", variability="fixed", initial="exact"),
+                "calculatedParameter": dict(causality="calculatedParameter", variability="fixed",
+                                            initial="calculated"),
+                "local": dict(causality="local", variability="constant", initial="exact"),
+                "input": dict(causality="input", variability=discrete),
+                "output": dict(causality="output", variability=discrete, initial="calculated"),
+                "independent": dict(causality="independent", variability="continuous")}[var.causality]
+
+    def _common_xml(self, root: Element) -> None:
+        """UnitDefinitions and LogCategories (the same elements in FMI 2.0 and 3.0)."""
+        used = sorted({v.unit for v in self._vars if v.unit})
+        if used:
+            units = SubElement(root, "UnitDefinitions")
+            for name in used:
+                SubElement(SubElement(units, "Unit", name=name), "BaseUnit",
+                           {k: str(e) for k, e in UNITS[name].items()})
+        cats = SubElement(root, "LogCategories")
+        for name, text in self.log_categories.items():
+            SubElement(cats, "Category", name=name, description=text)
+
+    def _unknowns(self) -> tuple[list[Var], list[tuple[Var, tuple[str, ...]]]]:
+        """ModelStructure: the outputs, and the initial unknowns with their inputs in Initialization Mode."""
+        outputs = [v for v in self._vars if v.causality == "output"]
+        initial = [(v, v.depends if v.init_depends is None else v.init_depends)
+                   for v in self._vars if v.causality in ("output", "calculatedParameter")]
+        return outputs, initial
+
+    def _value_references(self) -> dict[str, int]:
+        """First valueReference of each variable; Real, Integer and String count separately."""
+        base: dict[str, int] = {}
+        count = {"Real": 0, "Integer": 0, "String": 0}
+        for var in self._vars:
+            base[var.name] = count[var.type]
+            count[var.type] += len(var.elements)
+        return base
+
+    @classmethod
+    def description_size(cls, structure: dict[str, int]) -> tuple[int, int]:
+        """(scalar variables, dependency entries of ModelStructure) of the modelDescription for a structure.
+
+        The entries grow with (outputs x inputs): FMI 2 lists dependencies per scalar, so a large
+        swarm's description is large before any simulation runs.
+        """
+        vars_ = cls.interface(structure)
+        size = {v.name: len(v.elements) for v in vars_}
+        params = sum(size[v.name] for v in vars_ if v.causality == "parameter")
+        entries = 0
+        for v in vars_:
+            if v.causality in ("output", "calculatedParameter"):
+                init = v.depends if v.init_depends is None else v.init_depends
+                entries += size[v.name] * (sum(size[d] for d in v.depends) + params + sum(size[d] for d in init))
+        return sum(size.values()), entries
+
+    @classmethod
+    def interface_doc(cls, structure: dict[str, int] | None = None) -> str:
+        """The interface table of the class docstring, generated from ``interface``."""
+        st = dict(cls.STRUCTURE, **(structure or {}))
+        lines = [f"Interface (sizes for the structure {st}):", ""]
+        for var in cls.interface(st):
+            size = "" if var.size is None else f"[{var.size}]"
+            unit = f" [{var.unit}]" if var.unit else ""
+            extra = ""
+            if var.causality == "output":
+                extra = f"; feedthrough from {', '.join(var.depends)}" if var.depends else "; no direct feedthrough"
+                if var.init_depends is not None and var.init_depends != var.depends:
+                    extra += f"; at initialization from {', '.join(var.init_depends) or 'parameters only'}"
+            elif var.causality in ("parameter", "input"):
+                start = var.start if var.type == "String" or np.ndim(var.start) == 0 else list(var.start)
+                extra = f"; default {start!r}"
+            lines.append(f"- {var.causality} {var.name}{size}{unit}: {var.description}{extra}")
+        return "\n".join(lines)
