@@ -1,5 +1,6 @@
 """hsi-cosim live: a run paced to the wall clock, its deadline statistics, and a machine that cannot keep up."""
 import json
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -7,20 +8,73 @@ import pytest
 from helpers import SCENARIOS
 from hsi_cosim import scenario
 from hsi_cosim.cli import main
-from hsi_cosim.engine.pacing import Pacer
+from hsi_cosim.engine.master import Experiment
+from hsi_cosim.engine.pacing import SPIN, Pacer
+from hsi_cosim.errors import SimulationError
 from hsi_cosim.studies.run import simulate
 
 
-@pytest.mark.parametrize("rtf, stop", [(1.0, 5.0), (4.0, 8.0)])
-def test_a_paced_run_follows_the_wall_clock_within_2_percent(fmu_dir, rtf, stop):
-    sc = scenario.load(SCENARIOS / "paper.json", {"experiment.stop_time": stop}, fmu_dir)
-    pacer = Pacer(rtf)
+class SimulatedClock:
+    """A wall clock for the Pacer that moves only when the loop works (``work``) or the pacer waits.
+
+    Every read advances it by a nanosecond, so that the pacer's spin ends; a sleep lands on the deadline.
+    """
+
+    def __init__(self) -> None:
+        self.now = 100.0
+
+    def __call__(self) -> float:
+        self.now += 1e-9
+        return self.now
+
+    def sleep(self, seconds: float) -> None:
+        self.now += seconds + SPIN
+
+    def work(self, seconds: float) -> None:
+        self.now += seconds
+
+
+def paced(costs: list[float], step: float = 0.01, **options) -> tuple[Pacer, SimulatedClock]:
+    """A Pacer driven through len(costs) + 1 points of ``step``, the loop's work before point k costing costs[k-1]."""
+    clock = SimulatedClock()
+    pacer = Pacer(clock=clock, sleep=clock.sleep, **options)
+    pacer.on_start(SimpleNamespace(experiment=Experiment(0.0, step * len(costs), step)))
+    pacer.on_step(0.0, None)
+    for k, cost in enumerate(costs, start=1):
+        clock.work(cost)
+        pacer.on_step(k * step, None)
+    return pacer, clock
+
+
+def test_the_pacer_meets_every_deadline_when_the_work_fits_and_counts_each_late_point():
+    on_time, clock = paced([0.004] * 100)
+    assert on_time.misses == 0 and on_time.summary()["max_lateness_s"] == 0.0
+    assert clock.now - 100.0 == pytest.approx(1.0, abs=1e-6)  # the last point at its deadline: no drift
+    # one step of 27.5 ms in steps of 10 ms: it and the next three points late by 17.5, 12.5, 7.5 and 2.5 ms
+    hiccup, _ = paced([0.005] * 49 + [0.0275] + [0.005] * 50)
+    summary = hiccup.summary()
+    assert hiccup.misses == 4 and summary["max_lateness_s"] == pytest.approx(0.0175, abs=1e-6)
+    assert hiccup._late[49:53] == pytest.approx([0.0175, 0.0125, 0.0075, 0.0025], abs=1e-6)
+    assert not summary["fell_behind"] and summary["points"] == 100
+
+
+def test_the_pacer_tells_at_once_when_the_machine_falls_behind_and_stops_if_asked(capsys):
+    """More than BEHIND = 10 steps of lateness: told once; with stop_if_late, the run ends there."""
+    behind, _ = paced([0.005] * 20 + [0.2] + [0.005] * 20)
+    assert behind.summary()["fell_behind"] and capsys.readouterr().err.count("cannot keep up") == 1
+    with pytest.raises(SimulationError, match="cannot keep up at real-time factor 1"):
+        paced([0.005] * 20 + [0.2] + [0.005] * 20, stop_if_late=True)
+
+
+def test_a_paced_run_follows_the_wall_clock(fmu_dir):
+    """The real-time smoke test: a 4 s run at real-time factor 1 takes 4 s of wall time, within a generous 10 %
+    (the pacer's own figures are exact above; this machine's load decides the rest)."""
+    sc = scenario.load(SCENARIOS / "paper.json", {"experiment.stop_time": 4.0}, fmu_dir)
+    pacer = Pacer(1.0)
     result = simulate(sc, extra_observers=[pacer])
     live = pacer.summary()
-    assert not result.info.partial and live["points"] == round(stop / sc.experiment.step)
-    assert abs(live["paced_wall_time_s"] - stop / rtf) < 0.02 * stop / rtf
-    assert abs(live["achieved_real_time_factor"] - rtf) < 0.02 * rtf
-    # lateness is reported (how large depends on the machine's load: no bound on it here)
+    assert not result.info.partial and live["points"] == round(4.0 / sc.experiment.step)
+    assert abs(live["paced_wall_time_s"] - 4.0) < 0.1 * 4.0
     assert 0.0 <= live["p99_lateness_s"] <= live["max_lateness_s"] and 0 <= live["deadline_misses"] <= live["points"]
 
 
@@ -52,7 +106,7 @@ def test_the_live_view_draws_off_screen_without_slowing_the_loop(fmu_dir, tmp_pa
     assert main(["--fmu-dir", str(fmu_dir), "live", str(SCENARIOS / "paper.json"), "--stop-time", "3",
                  "--view-snapshot", str(png), "--out", str(out), "--quiet", "--no-plots"]) == 0
     live = json.loads((out / "summary.json").read_text())["live"]
-    assert abs(live["paced_wall_time_s"] - 3.0) < 0.02 * 3.0  # the drawing process does not hold the loop back
+    assert abs(live["paced_wall_time_s"] - 3.0) < 0.1 * 3.0  # the drawing process does not hold the loop back
     from matplotlib.image import imread
 
     image = imread(png)

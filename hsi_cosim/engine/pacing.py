@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import sys
 import time
+from collections.abc import Callable
 from typing import TextIO
 
 import numpy as np
@@ -27,12 +28,18 @@ BEHIND = 10  # communication steps of lateness that mean the machine cannot keep
 
 
 class Pacer:
-    """Holds each communication point back until its wall-clock deadline; counts the points that come late."""
+    """Holds each communication point back until its wall-clock deadline; counts the points that come late.
 
-    def __init__(self, rtf: float = 1.0, stop_if_late: bool = False, status: TextIO | None = None) -> None:
+    ``clock`` and ``sleep`` are the wall clock and its wait (time.perf_counter and time.sleep); a test gives
+    a simulated clock, so that deadlines, misses and lateness can be checked to the digit.
+    """
+
+    def __init__(self, rtf: float = 1.0, stop_if_late: bool = False, status: TextIO | None = None,
+                 clock: Callable[[], float] = time.perf_counter, sleep: Callable[[float], None] = time.sleep) -> None:
         if not rtf > 0:
             raise ValueError(f"the real-time factor must be > 0, got {rtf}")
         self.rtf, self.stop_if_late, self.status = rtf, stop_if_late, status
+        self.clock, self.sleep = clock, sleep
 
     def on_start(self, sim: CoSimulation) -> None:
         exp = sim.experiment
@@ -46,15 +53,15 @@ class Pacer:
         self.misses = 0  # deadline misses so far
 
     def on_step(self, t: float, y: np.ndarray) -> None:
-        now = time.perf_counter()
+        now = self.clock()
         if self._wall0 is None:  # the first point starts the clock
             self._wall0 = self._next_status = now
             return
         due = self._wall0 + (t - self._t0) / self.rtf
         if now < due:
             if due - now > SPIN:
-                time.sleep(due - now - SPIN)
-            while time.perf_counter() < due:
+                self.sleep(due - now - SPIN)
+            while self.clock() < due:
                 pass
         else:
             late = now - due
@@ -69,7 +76,7 @@ class Pacer:
                 print(f"hsi-cosim live: {message}; going on", file=sys.stderr)
         self._n += 1
         self._last_t = t
-        self._wall_last = time.perf_counter()  # the point's work and wait done
+        self._wall_last = self.clock()  # the point's work and wait done
         if self.status is not None and now >= self._next_status:  # about once a second
             self._next_status = now + 1.0
             late = self._late[:self._n]
@@ -83,7 +90,7 @@ class Pacer:
     @property
     def achieved(self) -> float:
         """Simulated seconds per wall-clock second since the first point."""
-        wall = time.perf_counter() - self._wall0 if self._wall0 is not None else 0.0
+        wall = self.clock() - self._wall0 if self._wall0 is not None else 0.0
         return (self._last_t - self._t0) / wall if wall > 0 else 0.0
 
     def summary(self) -> dict[str, float | int | bool]:
