@@ -10,7 +10,6 @@ from hsi_cosim import scenario
 from hsi_cosim.cli import main
 from hsi_cosim.engine.master import Experiment
 from hsi_cosim.engine.pacing import SPIN, Pacer
-from hsi_cosim.errors import SimulationError
 from hsi_cosim.studies.run import simulate
 
 
@@ -38,11 +37,15 @@ def paced(costs: list[float], step: float = 0.01, **options) -> tuple[Pacer, Sim
     """A Pacer driven through len(costs) + 1 points of ``step``, the loop's work before point k costing costs[k-1]."""
     clock = SimulatedClock()
     pacer = Pacer(clock=clock, sleep=clock.sleep, **options)
-    pacer.on_start(SimpleNamespace(experiment=Experiment(0.0, step * len(costs), step)))
+    stops: list[tuple[str, float, str]] = []
+    view = SimpleNamespace(experiment=Experiment(0.0, step * len(costs), step),
+                           stop=lambda instance, t, cause: stops.append((instance, t, cause)))
+    pacer.on_start(view)
     pacer.on_step(0.0, None)
     for k, cost in enumerate(costs, start=1):
         clock.work(cost)
         pacer.on_step(k * step, None)
+    pacer.stops = stops
     return pacer, clock
 
 
@@ -62,8 +65,10 @@ def test_the_pacer_tells_at_once_when_the_machine_falls_behind_and_stops_if_aske
     """More than BEHIND = 10 steps of lateness: told once; with stop_if_late, the run ends there."""
     behind, _ = paced([0.005] * 20 + [0.2] + [0.005] * 20)
     assert behind.summary()["fell_behind"] and capsys.readouterr().err.count("cannot keep up") == 1
-    with pytest.raises(SimulationError, match="cannot keep up at real-time factor 1"):
-        paced([0.005] * 20 + [0.2] + [0.005] * 20, stop_if_late=True)
+    assert behind.stops == []
+    stopping, _ = paced([0.005] * 20 + [0.2] + [0.005] * 20, stop_if_late=True)
+    [(instance, t, cause)] = stopping.stops  # asked once, at the point that fell behind
+    assert instance == "live pacing" and t == pytest.approx(0.21) and "cannot keep up at real-time factor 1" in cause
 
 
 def test_a_paced_run_follows_the_wall_clock(fmu_dir):
@@ -170,7 +175,7 @@ def test_the_mouse_target_pulls_the_arm_through_the_humans_spring(fmu_dir, tmp_p
             def on_finish(self, sim, error):
                 pass
 
-        result = simulate(sc, extra_observers=[Drag(), view, Pacer(3.0)])
+        result = simulate(sc, extra_observers=[Drag(), view, Pacer(3.0)], manipulators=[view])
         return result.values[-1, [result.columns.index(f"master_arm.X_l[{i}]") for i in (1, 2)]], view
 
     still, _ = run(None)

@@ -169,3 +169,57 @@ def test_a_step_multiple_must_divide_the_run(test_fmus, tmp_path):
         scenario.load(write(tmp_path, bad))
     bad["instances"]["integ"]["step_multiple"] = 4
     assert [s.multiple for s in scenario.load(write(tmp_path, bad)).instances] == [1, 4]
+
+
+class Hook:
+    """An observer and manipulator of the integrator alone: sets u = 1 before the step from t_on, and asks the
+    master to stop at t_stop (the engine's two control paths)."""
+
+    def __init__(self, t_on: float, t_stop: float = 1e300) -> None:
+        self.t_on, self.t_stop, self.seen = t_on, t_stop, []
+
+    def on_start(self, view):
+        self.view, self.set_u = view, view.input_setter("integ", ["u"])
+        self.set_u(np.zeros(1))
+
+    def before_step(self, t):
+        if abs(t - self.t_on) < 1e-9:
+            self.set_u(np.ones(1))
+
+    def on_step(self, t, y):
+        self.seen.append(t)
+        if t >= self.t_stop - 1e-9:
+            self.view.stop("integ", t, "enough seen")
+
+    def on_finish(self, view, error):
+        pass
+
+
+def integrator_alone(test_fmus, stop=1.0):
+    inst = [InstanceSetup("integ", str(test_fmus["hsi_test_integrator"]), {"x0": 0.0})]
+    return CoSimulation(inst, [], Experiment(0.0, stop, 0.01), observe=[Signal("integ", "y")])
+
+
+def test_a_manipulator_sets_an_input_before_the_step_it_names(test_fmus):
+    sim, hook = integrator_alone(test_fmus), Hook(t_on=0.5)
+    rec = Recorder([Signal("integ", "y")], 0.01)
+    info = sim.run([rec, hook], manipulators=[hook])
+    t, v = rec.data()
+    assert info.error is None and np.allclose(v[:, 0], np.maximum(t - 0.5, 0.0), atol=1e-12)
+
+
+def test_a_stop_requested_by_an_observer_ends_the_run_failed_with_what_was_seen(test_fmus):
+    sim, hook = integrator_alone(test_fmus), Hook(t_on=0.0, t_stop=0.3)
+    rec = Recorder([Signal("integ", "y")], 0.01)
+    info = sim.run([rec, hook], manipulators=[hook])
+    t, _ = rec.data()
+    assert info.partial and info.error.instance == "integ" and info.error.time == pytest.approx(0.3)
+    assert "enough seen" in str(info.error) and info.steps == 30 and len(t) == 31 and info.interrupted is None
+
+
+def test_a_co_simulation_closes_its_instances_as_a_context_manager(test_fmus):
+    with integrator_alone(test_fmus) as sim:
+        sim.initialize()
+        instances = list(sim.instances.values())
+        assert all(inst._instantiated for inst in instances)
+    assert not any(inst._instantiated for inst in instances)

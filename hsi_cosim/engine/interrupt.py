@@ -1,4 +1,4 @@
-"""Interrupts (SIGINT, SIGTERM) as a request to stop, honoured between communication steps.
+"""Interrupts (SIGINT, SIGTERM) and failures found by observers as a request to stop, honoured between steps.
 
 A signal handler that raises would raise inside whichever FMU is running (its
 Python code shares the interpreter) and turn into that FMU's failure. Instead
@@ -13,6 +13,8 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
 
+from hsi_cosim.errors import SimulationError
+
 SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
 
@@ -26,13 +28,20 @@ class Interrupted(Exception):
 
 @dataclass
 class Interruption:
-    """The first interrupting signal received, if any."""
+    """A request to stop the run at the next communication point: the first interrupting signal received, or a
+    failure that an observer found (a machine that cannot keep up, a lost device link: :meth:`fail`)."""
 
     signum: int | None = None
+    failure: SimulationError | None = None
 
     @property
     def requested(self) -> bool:
-        return self.signum is not None
+        return self.signum is not None or self.failure is not None
+
+    def fail(self, error: SimulationError) -> None:
+        """End the run as failed (partial results, exit 1) at the next communication point; the first one counts."""
+        if self.failure is None:
+            self.failure = error
 
     @property
     def name(self) -> str | None:

@@ -37,8 +37,10 @@ from __future__ import annotations
 import math
 import time as _time
 import warnings
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
+from types import MappingProxyType
 from typing import ClassVar, Protocol
 
 import numpy as np
@@ -77,14 +79,52 @@ class Experiment:
         return int(round((self.stop_time - self.start_time) / self.step))
 
 
+class RunView:
+    """What observers and manipulators see of a running co-simulation (after libcosim's observer and
+    manipulator): the experiment, where each observed signal lies in the output vector ``y``, a request to
+    end the run, and (for manipulators) setters of inputs."""
+
+    def __init__(self, sim: CoSimulation, stop: Interruption) -> None:
+        self.experiment = sim.experiment
+        self.index: Mapping[Signal, int] = MappingProxyType(sim.index)
+        self._sim, self._stop = sim, stop
+
+    def indices(self, signals: list[Signal]) -> np.ndarray:
+        """The positions of ``signals`` in y (each must be observed: an output read every step)."""
+        return np.array([self.index[s] for s in signals], dtype=np.intp)
+
+    def values(self, signals: list[Signal]) -> np.ndarray:
+        """The signals' values at the last communication point (a copy)."""
+        return self._sim.y[self.indices(signals)]
+
+    def stop(self, instance: str, t: float, cause: str) -> None:
+        """End the run as failed at the next communication point (its results up to there are kept)."""
+        self._stop.fail(SimulationError(instance, t, cause))
+
+    def input_setter(self, instance: str, variables: list[str]) -> Callable[[np.ndarray], None]:
+        """A function setting these Real inputs of an instance (one batched set a call)."""
+        inst = self._sim.instances[instance]
+        buf = inst.buffers(variables)
+        return lambda values: inst.set_inputs(values, buf)
+
+
 class Observer(Protocol):
     """Hooks called by the master; ``y`` is the vector of all outputs read this step."""
 
-    def on_start(self, sim: CoSimulation) -> None: ...
+    def on_start(self, view: RunView) -> None: ...
 
     def on_step(self, t: float, y: np.ndarray) -> None: ...
 
-    def on_finish(self, sim: CoSimulation, error: SimulationError | None) -> None: ...
+    def on_finish(self, view: RunView, error: SimulationError | None) -> None: ...
+
+
+class Manipulator(Protocol):
+    """Sets inputs between steps: ``before_step(t)`` runs before the instances step from t (after the observers
+    have seen t), with the setters of :meth:`RunView.input_setter` taken in ``on_start``."""
+
+    def on_start(self, view: RunView) -> None: ...
+
+    def before_step(self, t: float) -> None: ...
 
 
 @dataclass
@@ -239,6 +279,17 @@ class CoSimulation:
         self.run_info = RunInfo()
         self.instances: dict[str, FmuInstance] = {}
 
+    def __enter__(self) -> CoSimulation:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def close(self) -> None:
+        """Terminate and free every instance (run does it at its end; for a co-simulation only initialized)."""
+        for inst in self.instances.values():
+            inst.close()
+
     # ---- set-up -----------------------------------------------------------------------
     def transfer(self, name: str, conns: list[Connection]) -> InputTransfer | None:
         """The batched transfer into instance ``name`` of the given connections (None for none)."""
@@ -266,16 +317,18 @@ class CoSimulation:
             inst.exit_initialization()
 
     # ---- the time loop ------------------------------------------------------------------
-    def run(self, observers: list[Observer] = (), interruption: Interruption | None = None) -> RunInfo:
+    def run(self, observers: list[Observer] = (), interruption: Interruption | None = None,
+            manipulators: list[Manipulator] = ()) -> RunInfo:
         """Initialize, step to the stop time, terminate. Failures end up in RunInfo.error.
 
-        A signal recorded in ``interruption`` stops the run at the next communication point
-        (RunInfo.interrupted); everything observed until then is kept.
+        A stop requested in ``interruption`` (a signal, or a failure an observer asked for through
+        RunView.stop) ends the run at the next communication point (RunInfo.interrupted, or RunInfo.error);
+        everything observed until then is kept. ``manipulators`` set inputs before each step.
         """
         stop = interruption or Interruption()
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("default")  # each distinct warning once, instead of printed amid the run
-            info = self._run(observers, stop)
+            info = self._run(observers, manipulators, stop)
         info.warnings = [f"{w.category.__name__}: {w.message} ({Path(w.filename).name}:{w.lineno})" for w in caught]
         if info.error is not None and info.warnings:  # e.g. numpy's overflow that led to the failure
             e = info.error
@@ -283,16 +336,19 @@ class CoSimulation:
                                                              f"{'; '.join(info.warnings[:3])}")
         return info
 
-    def _run(self, observers: list[Observer], stop: Interruption) -> RunInfo:
+    def _run(self, observers: list[Observer], manipulators: list[Manipulator], stop: Interruption) -> RunInfo:
         exp, info = self.experiment, self.run_info
         wall0 = _time.perf_counter()
         t = exp.start_time
         started: list[Observer] = []
+        view = RunView(self, stop)
         try:
             self.initialize()
             for obs in observers:
-                obs.on_start(self)
+                obs.on_start(view)
                 started.append(obs)
+            for manipulator in manipulators:
+                manipulator.on_start(view)
             h, t0, steps = exp.step, exp.start_time, exp.steps
             algorithm = ALGORITHMS[exp.algorithm](self, self.order)
             period = algorithm.period
@@ -308,8 +364,10 @@ class CoSimulation:
             y = self.y
             for k in range(steps):
                 if stop.requested:
-                    info.interrupted = stop.name
+                    info.interrupted = stop.name if stop.failure is None else None
                     break
+                for manipulator in manipulators:
+                    manipulator.before_step(t)
                 if before:
                     before(k)
                 for inst, step in stepping[k % period]:
@@ -321,12 +379,13 @@ class CoSimulation:
                 info.steps, info.time = k + 1, t
                 for obs in observers:
                     obs.on_step(t, y)
+            if stop.failure is not None:  # asked for by an observer, at the last point seen
+                info.error = stop.failure
         except SimulationError as exc:
             info.error = exc
         finally:
-            for inst in self.instances.values():
-                inst.close()
+            self.close()
             info.wall_time_s = _time.perf_counter() - wall0
         for obs in started:
-            obs.on_finish(self, info.error)
+            obs.on_finish(view, info.error)
         return info

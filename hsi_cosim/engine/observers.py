@@ -6,7 +6,7 @@ import time
 
 import numpy as np
 
-from hsi_cosim.engine.master import CoSimulation
+from hsi_cosim.engine.master import RunView
 from hsi_cosim.engine.signals import Signal
 from hsi_cosim.errors import SimulationError
 
@@ -63,18 +63,18 @@ class Recorder:
         self.signals = list(signals)
         self.interval = output_interval
 
-    def on_start(self, sim: CoSimulation) -> None:
-        self._idx = np.array([sim.index[s] for s in self.signals], dtype=np.intp)
+    def on_start(self, view: RunView) -> None:
+        self._idx = view.indices(self.signals)
         self._row = np.zeros(len(self._idx))
         self._k = 0
-        self.series = SampledSeries.for_interval(self.interval, sim.experiment.step)
+        self.series = SampledSeries.for_interval(self.interval, view.experiment.step)
 
     def on_step(self, t: float, y: np.ndarray) -> None:
         y.take(self._idx, out=self._row, mode="clip")  # into a buffer (see InputTransfer)
         self.series.offer(self._k, t, self._row)
         self._k += 1  # the master offers every point in order, from k = 0
 
-    def on_finish(self, sim: CoSimulation, error: SimulationError | None) -> None:
+    def on_finish(self, view: RunView, error: SimulationError | None) -> None:
         self.series.close()
 
     def data(self) -> tuple[np.ndarray, np.ndarray]:
@@ -90,10 +90,10 @@ class Progress:
     def __init__(self, delay: float = 1.0) -> None:
         self.delay = delay
 
-    def on_start(self, sim: CoSimulation) -> None:
+    def on_start(self, view: RunView) -> None:
         from tqdm import tqdm
 
-        exp = sim.experiment
+        exp = view.experiment
         self._bar = tqdm(total=exp.stop_time - exp.start_time, unit="s sim", delay=self.delay, file=sys.stderr,
                          bar_format="{l_bar}{bar}| {n:.1f}/{total:.1f} s [{elapsed}<{remaining}]", leave=False)
         self._t0, self._shown, self._next = exp.start_time, 0.0, time.perf_counter() + 0.1
@@ -105,5 +105,5 @@ class Progress:
             self._shown = t - self._t0
             self._next = now + 0.1
 
-    def on_finish(self, sim: CoSimulation, error: SimulationError | None) -> None:
+    def on_finish(self, view: RunView, error: SimulationError | None) -> None:
         self._bar.close()

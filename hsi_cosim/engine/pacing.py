@@ -9,7 +9,7 @@ lateness (wall time after the deadline when the step's work was done) is
 recorded. The first time a point is later than BEHIND communication steps of
 wall time (a hiccup of the machine stays below that; a machine that cannot keep
 up falls further behind every step and crosses it soon) the pacer says so at
-once and keeps going, or stops the run if asked to.
+once and keeps going, or asks the master to end the run there if asked to.
 """
 from __future__ import annotations
 
@@ -20,7 +20,7 @@ from typing import TextIO
 
 import numpy as np
 
-from hsi_cosim.engine.master import CoSimulation
+from hsi_cosim.engine.master import RunView
 from hsi_cosim.errors import SimulationError
 
 SPIN = 0.0005  # s: the end of a wait is busy, so that a deadline is met to a few microseconds
@@ -41,8 +41,9 @@ class Pacer:
         self.rtf, self.stop_if_late, self.status = rtf, stop_if_late, status
         self.clock, self.sleep = clock, sleep
 
-    def on_start(self, sim: CoSimulation) -> None:
-        exp = sim.experiment
+    def on_start(self, view: RunView) -> None:
+        self._view = view
+        exp = view.experiment
         self._t0, self._behind = exp.start_time, BEHIND * exp.step / self.rtf
         self._late = np.zeros(exp.steps + 1)
         self._n = 0
@@ -72,7 +73,8 @@ class Pacer:
                 message = (f"behind the wall clock by {1e3 * late:.1f} ms at t = {t:.6g} s: this machine cannot "
                            f"keep up at real-time factor {self.rtf:g}")
                 if self.stop_if_late:
-                    raise SimulationError("live pacing", t, message)
+                    self._view.stop("live pacing", t, message)
+                    return
                 print(f"hsi-cosim live: {message}; going on", file=sys.stderr)
         self._n += 1
         self._last_t = t
@@ -83,7 +85,7 @@ class Pacer:
             print(f"\rt = {t:8.2f} s  real-time factor {self.achieved:5.2f}  deadline misses {self.misses}"
                   f"  largest lateness {1e3 * late.max(initial=0.0):6.2f} ms", end="", file=self.status, flush=True)
 
-    def on_finish(self, sim: CoSimulation, error: SimulationError | None) -> None:
+    def on_finish(self, view: RunView, error: SimulationError | None) -> None:
         if self.status is not None and self._n:
             print(file=self.status)
 

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from hsi_cosim.engine.master import CoSimulation
+from hsi_cosim.engine.master import RunView
 from hsi_cosim.engine.signals import Signal
 from hsi_cosim.errors import SimulationError
 from hsi_cosim.paper.system import PaperSystem
@@ -20,14 +20,14 @@ class Extremes:
         self.signals = signals
         self.minimum = np.full(len(signals), np.inf)
 
-    def on_start(self, sim: CoSimulation) -> None:
-        self._idx = np.array([sim.index[s] for s in self.signals], dtype=np.intp)
+    def on_start(self, view: RunView) -> None:
+        self._idx = view.indices(self.signals)
         self._row = np.zeros(len(self._idx))
 
     def on_step(self, t: float, y: np.ndarray) -> None:
         np.minimum(self.minimum, y.take(self._idx, out=self._row, mode="clip"), out=self.minimum)
 
-    def on_finish(self, sim: CoSimulation, error: SimulationError | None) -> None:
+    def on_finish(self, view: RunView, error: SimulationError | None) -> None:
         pass
 
 
@@ -47,8 +47,8 @@ class ChannelStatistics:
         self._sum, self._max, self._last = np.zeros(2 * k), np.full(k, -np.inf), np.zeros(len(self.signals))
         self._steps = 0
 
-    def on_start(self, sim: CoSimulation) -> None:
-        idx = [sim.index[s] for s in self.signals]
+    def on_start(self, view: RunView) -> None:
+        idx = [view.index[s] for s in self.signals]
         width = len(self.OUTPUTS)
         self._delays = np.array([i for j, i in enumerate(idx) if j % width < 2], dtype=np.intp)  # age, T_nominal
         self._ages = np.array(idx[::width], dtype=np.intp)
@@ -60,7 +60,7 @@ class ChannelStatistics:
         self._steps += 1
         self._y = y
 
-    def on_finish(self, sim: CoSimulation, error: SimulationError | None) -> None:
+    def on_finish(self, view: RunView, error: SimulationError | None) -> None:
         if self._steps:
             self._last = self._y[self._idx].copy()
 

@@ -22,7 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from components import phantom_omni as omni
-from hsi_cosim.engine.master import CoSimulation
+from hsi_cosim.engine.master import RunView
 from hsi_cosim.engine.observers import SampledSeries
 from hsi_cosim.engine.signals import Signal
 from hsi_cosim.errors import InputError, SimulationError
@@ -109,14 +109,14 @@ class StorageObserver:
             out += [Signal(inst, e) for name in names for e in vectors[inst][name]]
         return out
 
-    def on_start(self, sim: CoSimulation) -> None:
+    def on_start(self, view: RunView) -> None:
         def idx(role: str, name: str) -> np.ndarray:
             inst = self.roles[role]
-            return np.array([i for sig, i in sim.index.items() if sig.instance == inst and sig.base == name],
+            return np.array([i for sig, i in view.index.items() if sig.instance == inst and sig.base == name],
                             dtype=np.intp)
 
         self.idx = {name: idx(role, name) for role, names in SIGNALS.items() for name in names}
-        self.series = SampledSeries.for_interval(self.interval, sim.experiment.step)
+        self.series = SampledSeries.for_interval(self.interval, view.experiment.step)
         self.win_l, self.win_r = WindowIntegral(self.p.T_l), WindowIntegral(self.p.T_r)
         self.supplied, self._last = 0.0, None
         self.max_rise = {"V": 0.0, "W": 0.0}  # largest rise between two communication points
@@ -141,7 +141,7 @@ class StorageObserver:
         self.series.offer(self._k, t, np.array([V, W, p.alpha * self.supplied]))
         self._k += 1
 
-    def on_finish(self, sim: CoSimulation, error: SimulationError | None) -> None:
+    def on_finish(self, view: RunView, error: SimulationError | None) -> None:
         self.series.close()
 
     def data(self) -> tuple[np.ndarray, np.ndarray]:

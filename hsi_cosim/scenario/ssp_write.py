@@ -97,16 +97,12 @@ def export(sc: Scenario, target: Path, fmt: str = "ssp") -> Path:
 
 def _initial_inputs(sc: Scenario) -> dict[str, dict[str, float]]:
     """Each instance's connected inputs after our master's initialization (the consistent start)."""
-    sim = CoSimulation(sc.instances, sc.connections, sc.experiment)
-    try:
+    with CoSimulation(sc.instances, sc.connections, sc.experiment) as sim:
         sim.initialize()
         values: dict[str, dict[str, float]] = {s.name: {} for s in sc.instances}
         for c in sc.connections:
             values[c.dst][c.target.variable] = float(sim.y[sim.index[c.source]])
         return values
-    finally:
-        for inst in sim.instances.values():
-            inst.close()
 
 
 def _with_start_values(sc: Scenario, setup: InstanceSetup, inputs: dict[str, float]) -> Path:

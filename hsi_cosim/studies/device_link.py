@@ -13,7 +13,7 @@ from typing import TextIO
 
 import numpy as np
 
-from hsi_cosim.engine.master import CoSimulation
+from hsi_cosim.engine.master import RunView
 from hsi_cosim.engine.signals import Signal
 from hsi_cosim.errors import SimulationError
 
@@ -33,8 +33,9 @@ class DeviceLink:
         self.lost_at: dict[str, float] = {}
         self.stopped_at: tuple[str, float] | None = None
 
-    def on_start(self, sim: CoSimulation) -> None:
-        self._idx = np.array([sim.index[s] for s in self.signals], dtype=np.intp)
+    def on_start(self, view: RunView) -> None:
+        self._view = view
+        self._idx = view.indices(self.signals)
         self._width = len(COUNTERS) + 1
         self._lost = np.zeros(len(self.bridges), dtype=bool)
         self._next_health = time.monotonic() + HEALTH_EVERY_S
@@ -58,8 +59,9 @@ class DeviceLink:
         if self.stop_if_lost and lost.any():
             name = self.bridges[int(np.argmax(lost))]
             self.stopped_at = (name, t)
-            raise SimulationError(name, t, "the device link was lost (no valid state for link_timeout); "
-                                  "--stop-if-link-lost ends the run")
+            self._view.stop(name, t, "the device link was lost (no valid state for link_timeout); "
+                                     "--stop-if-link-lost ends the run")
+            return
         now = time.monotonic()
         if self.status is not None and now >= self._next_health:
             self._next_health = now + HEALTH_EVERY_S
@@ -71,7 +73,7 @@ class DeviceLink:
                         self._say(f"device link of {name} at t = {t:.6g} s: {c['received']:.0f} states, "
                                   f"{c['late']:.0f} late steps, {refused:.0f} datagrams refused")
 
-    def on_finish(self, sim: CoSimulation, error: SimulationError | None) -> None:
+    def on_finish(self, view: RunView, error: SimulationError | None) -> None:
         pass
 
     def summary(self) -> dict[str, dict]:

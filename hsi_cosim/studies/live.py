@@ -37,6 +37,7 @@ def simulate_live(sc: Scenario, rtf: float = 1.0, stop_if_late: bool = False, st
     """The paced run (summary["live"] holds the pacing figures) and the operator's record (None without a human)."""
     pacer = Pacer(rtf, stop_if_late, status)
     observers: list = [pacer]
+    manipulators: list = []
     if view or snapshot:
         from hsi_cosim.studies.live_view import LiveView
 
@@ -50,12 +51,15 @@ def simulate_live(sc: Scenario, rtf: float = 1.0, stop_if_late: bool = False, st
             sc.setup(human).start_values["target_source"] = "input"
         channels = [n for n, t in sc.fmu_types.items() if t == "NetworkChannel"]
         vectors = {s.name: s.interface.vectors for s in sc.instances}
-        observers.insert(0, LiveView(system, vectors, pacer, snapshot, channels, mouse))
+        live_view = LiveView(system, vectors, pacer, snapshot, channels, mouse)
+        observers.insert(0, live_view)
+        if mouse:
+            manipulators.append(live_view)  # the dragged target, set before each step
     operator = operator_recorder(sc)
     if operator is not None:
         observers.insert(0, operator)
     result = simulate(sc, extra_observers=observers, interruption=interruption,
-                      stop_if_link_lost=stop_if_link_lost, link_status=status)
+                      stop_if_link_lost=stop_if_link_lost, link_status=status, manipulators=manipulators)
     result.summary["live"] = pacer.summary()
     if operator is not None:
         result.summary["live"]["operator_record"] = "operator.csv"

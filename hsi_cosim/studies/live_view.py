@@ -23,7 +23,7 @@ from typing import Any
 
 import numpy as np
 
-from hsi_cosim.engine.master import CoSimulation
+from hsi_cosim.engine.master import RunView
 from hsi_cosim.engine.signals import Signal
 from hsi_cosim.errors import SimulationError
 from hsi_cosim.paper.analysis import vector
@@ -55,18 +55,15 @@ class LiveView:
         self.pacer = pacer
         self.targets: Any = None  # mouse targets (x, y) in the swarm's plane, from the drawing process
 
-    def on_start(self, sim: CoSimulation) -> None:
-        self._idx = np.array([sim.index[s] for s in self.signals], dtype=np.intp)
+    def on_start(self, view: RunView) -> None:
+        self._idx = view.indices(self.signals)
         ctx = mp.get_context("spawn")  # a fresh interpreter: no FMU, no shared GIL with the loop
         self._queue = ctx.Queue(maxsize=1)
         if self.human is not None:
             self.targets = ctx.Queue()
-            inst = sim.instances[self.human]
-            self._target_inst = inst
-            self._target_buf = inst.buffers([f"X_target[{i}]" for i in (1, 2, 3)])
-            self._X_l_idx = np.array([sim.index[s] for s in self.X_l], dtype=np.intp)
-            self.target = sim.y[self._X_l_idx].copy()  # no pull until the operator drags
-            inst.set_inputs(self.target, self._target_buf)
+            self._set_target = view.input_setter(self.human, [f"X_target[{i}]" for i in (1, 2, 3)])
+            self.target = view.values(self.X_l)  # no pull until the operator drags
+            self._set_target(self.target)
         self._process = ctx.Process(target=draw, args=(self._queue, self.config, self.targets), daemon=True)
         self._process.start()
         self._next = 0.0
@@ -77,8 +74,6 @@ class LiveView:
         if now < self._next:
             return
         self._next = now + 1.0 / FPS
-        if self.targets is not None:
-            self._take_targets()
         frame = (t, y[self._idx].tolist(), self.pacer.misses if self.pacer is not None else 0)
         try:
             self._queue.put_nowait(frame)
@@ -86,8 +81,11 @@ class LiveView:
         except queue.Full:  # the drawer is busy: this frame is skipped, the loop does not wait
             pass
 
-    def _take_targets(self) -> None:
-        """The newest mouse target becomes the human's X_target: X_d = (x, y) / alpha, its third task kept."""
+    def before_step(self, t: float) -> None:
+        """As a manipulator (with --mouse): the newest mouse target becomes the human's X_target before the
+        step from t: X_d = (x, y) / alpha, its third task kept."""
+        if self.targets is None:
+            return
         newest = None
         while True:
             try:
@@ -97,9 +95,9 @@ class LiveView:
         if newest is not None:
             alpha = self.config["alpha"]
             self.target[:2] = newest[0] / alpha, newest[1] / alpha
-            self._target_inst.set_inputs(self.target, self._target_buf)
+            self._set_target(self.target)
 
-    def on_finish(self, sim: CoSimulation, error: SimulationError | None) -> None:
+    def on_finish(self, view: RunView, error: SimulationError | None) -> None:
         try:
             self._queue.put(None, timeout=5.0)
         except queue.Full:

@@ -8,7 +8,7 @@ from typing import Any, TextIO
 import numpy as np
 
 from hsi_cosim.engine.interrupt import Interruption
-from hsi_cosim.engine.master import CoSimulation, Observer, RunInfo
+from hsi_cosim.engine.master import CoSimulation, Manipulator, Observer, RunInfo
 from hsi_cosim.engine.observers import Progress, Recorder
 from hsi_cosim.engine.results import write_csv, write_json
 from hsi_cosim.engine.signals import Signal
@@ -70,12 +70,14 @@ def _metrics(summary: dict[str, Any], system: PaperSystem | None, times: np.ndar
 
 def simulate(sc: Scenario, progress: bool = False, extra_observers: list[Observer] = (),
              storage: bool = False, interruption: Interruption | None = None,
-             stop_if_link_lost: bool = False, link_status: TextIO | None = None) -> RunResult:
+             stop_if_link_lost: bool = False, link_status: TextIO | None = None,
+             manipulators: list[Manipulator] = ()) -> RunResult:
     """Run a scenario and compute its summary (no files); storage=True adds V and W of eq. (14)/(19).
 
     A signal recorded in ``interruption`` ends the run early with what was computed (partial), and so does a
     lost device link with ``stop_if_link_lost``. An extra observer with a list ``signals`` has them read at
-    every step. ``link_status`` (a stream) is told the device links' health during the run.
+    every step; ``manipulators`` set inputs before each step. ``link_status`` (a stream) is told the device
+    links' health during the run.
     """
     vecs = _vectors(sc)
     system = PaperSystem.from_scenario(sc)
@@ -107,7 +109,7 @@ def simulate(sc: Scenario, progress: bool = False, extra_observers: list[Observe
         observers.append(device)
     if progress:
         observers.append(Progress())
-    info = sim.run(observers, interruption)
+    info = sim.run(observers, interruption, manipulators)
     times, values = recorder.data()
     signals = list(recorder.signals)
     if storage_obs is not None:
