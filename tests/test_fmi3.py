@@ -4,6 +4,7 @@ Each type's behaviour through fmpy.fmi3 against the model library and its state 
 ``any_slave`` tests of test_fmus.py; here: validation, the interface against the FMI 2.0 build, the
 master driving FMI 3.0 (alone and mixed with FMI 2.0), and Ecos.
 """
+import json
 import subprocess
 import sys
 
@@ -52,7 +53,7 @@ def test_a_vector_is_one_array_variable(fmus3):
 
 
 def run_paper(fmu_dir, stop, **versions):
-    raw = scenario.load(SCENARIOS / "paper.json", None, fmu_dir).raw
+    raw = json.loads((SCENARIOS / "paper.json").read_text())
     raw["experiment"]["stop_time"] = stop
     for inst, version in versions.items():
         if inst == "all":

@@ -19,17 +19,14 @@ SIGNALS = [("master_arm", f"X_l[{i}]") for i in (1, 2, 3)] + [("swarm_ctrl", f"X
 
 
 def jacobi_paper(fmu_dir):
-    overrides = {"experiment.algorithm": "jacobi", "experiment.stop_time": STOP}
-    sc = scenario.load(SCENARIOS / "paper.json", overrides, fmu_dir)
-    sc.output_interval = STEP
-    return sc
+    overrides = {"experiment.algorithm": "jacobi", "experiment.stop_time": STOP, "experiment.output_interval": STEP}
+    return scenario.load(SCENARIOS / "paper.json", overrides, fmu_dir)
 
 
 @pytest.fixture(scope="module")
 def ours_20s(fmu_dir):
-    sc = scenario.load(SCENARIOS / "paper.json", {"experiment.algorithm": "jacobi", "experiment.stop_time": 20.0},
-                       fmu_dir)
-    sc.output_interval = STEP
+    sc = scenario.load(SCENARIOS / "paper.json", {"experiment.algorithm": "jacobi", "experiment.stop_time": 20.0,
+                                                  "experiment.output_interval": STEP}, fmu_dir)
     r = simulate(sc)
     return r.values[:, [r.columns.index(f"{i}.{v}") for i, v in SIGNALS]]
 
@@ -92,9 +89,8 @@ def test_libcosim_runs_the_multirate_osp_export_and_agrees(fmu_dir, tmp_path):
     """paper_multirate.json as OSP: the slow simulators get stepSize = 5 ms (libcosim's decimation)."""
     from libcosimpy.CosimExecution import CosimExecution
 
-    overrides = {"experiment.algorithm": "jacobi", "experiment.stop_time": 1.0}
+    overrides = {"experiment.algorithm": "jacobi", "experiment.stop_time": 1.0, "experiment.output_interval": 0.001}
     sc = scenario.load(SCENARIOS / "paper_multirate.json", overrides, fmu_dir)
-    sc.output_interval = sc.experiment.step
     r = simulate(sc)
     ours = r.values[:, [r.columns.index(f"{i}.{v}") for i, v in SIGNALS]]
     folder = ssp_write.export(sc, tmp_path / "multirate_osp", "osp")
@@ -108,9 +104,8 @@ def test_libcosim_runs_the_lossy_network_export_and_agrees(fmu_dir, tmp_path, fm
     """NetworkChannel FMUs (jitter, Gilbert-Elliott loss, seeded) in libcosim: the same packets, the same run."""
     from libcosimpy.CosimExecution import CosimExecution
 
-    overrides = {"experiment.algorithm": "jacobi", "experiment.stop_time": 3.0}
+    overrides = {"experiment.algorithm": "jacobi", "experiment.stop_time": 3.0, "experiment.output_interval": 0.005}
     sc = scenario.load(SCENARIOS / "lossy_channel.json", overrides, fmu_dir)
-    sc.output_interval = sc.experiment.step
     r = simulate(sc)
     ours = r.values[:, [r.columns.index(f"{i}.{v}") for i, v in SIGNALS]]
     assert r.summary["channels"]["delay_l2r"]["packets_lost"] > 0
@@ -168,7 +163,7 @@ def test_an_ssp_archive_is_a_scenario(fmu_dir, tmp_path, capsys):
     archive = tmp_path / "paper.ssp"
     assert main(["--fmu-dir", str(fmu_dir), "export-ssp", str(SCENARIOS / "paper.json"), "-o", str(archive)]) == 0
     sc = scenario.load(archive, {"experiment.stop_time": 1.0})
-    assert sc.experiment.algorithm == "gauss-seidel" and sc.output_interval == 0.05 and sc.analysis
+    assert sc.experiment.algorithm == "gauss-seidel" and sc.experiment.interval == 0.05 and sc.analysis
     a = simulate(sc)
     b = simulate(scenario.load(SCENARIOS / "paper.json", {"experiment.stop_time": 1.0}, fmu_dir))
     assert a.columns == b.columns and np.array_equal(a.values, b.values)
@@ -220,9 +215,8 @@ def test_fmpy_simulate_ssp_runs_the_whole_system(fmu_dir, tmp_path):
     from fmpy.ssp.simulation import simulate_ssp
 
     stop = 60.0
-    sc = scenario.load(SCENARIOS / "paper.json", {"experiment.algorithm": "jacobi", "experiment.stop_time": stop},
-                       fmu_dir)
-    sc.output_interval = STEP
+    sc = scenario.load(SCENARIOS / "paper.json", {"experiment.algorithm": "jacobi", "experiment.stop_time": stop,
+                                                  "experiment.output_interval": STEP}, fmu_dir)
     archive = ssp_write.export(sc, tmp_path / "paper.ssp")
     res = simulate_ssp(str(archive), stop_time=stop, step_size=STEP)
     cols = [f"{i}.{v}" for i, v in SIGNALS]

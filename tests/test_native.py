@@ -262,8 +262,8 @@ def test_libcosim_c_api_runs_the_paper_osp_export_and_agrees(fmu_dir, tmp_path):
     lib = Path(libcosimpy.__file__).parent / "libcosimc"
     host = compile_host("cosim_host.c", tmp_path / "cosim_host", str(lib / "libcosimc.so"), f"-Wl,-rpath,{lib}")
     stop, step = 20.0, 0.005
-    sc = scenario.load(SCENARIOS / "paper.json", {"experiment.algorithm": "jacobi", "experiment.stop_time": stop},
-                       fmu_dir)
+    sc = scenario.load(SCENARIOS / "paper.json", {"experiment.algorithm": "jacobi", "experiment.stop_time": stop,
+                                                  "experiment.output_interval": step}, fmu_dir)
     folder = ssp_write.export(sc, tmp_path / "paper_osp", "osp")
     signals = [("master_arm", f"X_l[{i}]") for i in (1, 2, 3)] + [("swarm_ctrl", f"X_r[{i}]") for i in (1, 2, 3)]
     config = folder / "OspSystemStructure.xml"
@@ -274,7 +274,6 @@ def test_libcosim_c_api_runs_the_paper_osp_export_and_agrees(fmu_dir, tmp_path):
     assert done.returncode == 0, done.stderr[-3000:]
     theirs = np.array([[float(v) for v in line.split()] for line in done.stdout.splitlines()])
 
-    sc.output_interval = step
     result = simulate(sc)
     ours = result.values[:, [result.columns.index(f"{i}.{v}") for i, v in signals]]
     assert theirs.shape == (round(stop / step), 6)

@@ -167,7 +167,7 @@ def test_a_sweep_case_and_a_run_option_override_alike(tmp_path, fmu_dir):
     spec, base, cases = load_cases(sweep)
     prepared, _ = prepare(base, cases, str(fmu_dir))
     from_sweep = [raw["experiment"]["output_interval"] for raw in prepared]  # validated by prepare()
-    from_cli = [scenario.load(SCENARIOS / "paper.json", {"experiment.step": h}, fmu_dir).output_interval
+    from_cli = [scenario.load(SCENARIOS / "paper.json", {"experiment.step": h}, fmu_dir).experiment.interval
                 for h in (0.004, 0.002)]
     assert from_sweep == from_cli == [pytest.approx(0.048), pytest.approx(0.05)]
 

@@ -161,7 +161,7 @@ def convergence(args: argparse.Namespace) -> int:
     steps = args.steps
     stop = {"experiment.stop_time": args.stop_time}
     base = scenario.load(args.scenario, stop, args.fmu_dir)  # bad input fails here, first
-    interval = convergence.common_interval([*steps, args.reference_step], base.output_interval)
+    interval = convergence.common_interval([*steps, args.reference_step], base.experiment.interval)
 
     def load(h: float) -> scenario.Scenario:
         overrides = {**stop, "experiment.step": h, "experiment.output_interval": interval}

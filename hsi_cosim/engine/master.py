@@ -69,10 +69,19 @@ class InstanceSetup:
 
 @dataclass
 class Experiment:
+    """The run's times, communication step and algorithm, and the interval at which results are kept
+    (None: every step)."""
+
     start_time: float
     stop_time: float
     step: float
     algorithm: str = "gauss-seidel"
+    output_interval: float | None = None
+
+    @property
+    def interval(self) -> float:
+        """The output interval in seconds (the step when none is given)."""
+        return self.step if self.output_interval is None else self.output_interval
 
     @property
     def steps(self) -> int:

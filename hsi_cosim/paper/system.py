@@ -71,7 +71,14 @@ class PaperSystem:
 
     @classmethod
     def from_scenario(cls, sc: Scenario) -> PaperSystem | None:
-        """The system of a human-swarm scenario, or None when its analysis block lacks a required role."""
+        """The system of a human-swarm scenario, or None when its analysis block lacks a required role; read
+        once per scenario, so that a command's checks, run, metrics and figures share one."""
+        if "paper_system" not in sc.derived:
+            sc.derived["paper_system"] = cls._read(sc)
+        return sc.derived["paper_system"]
+
+    @classmethod
+    def _read(cls, sc: Scenario) -> PaperSystem | None:
         roles = dict(sc.analysis)
         if not all(k in roles for k in REQUIRED):
             return None

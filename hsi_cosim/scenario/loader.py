@@ -52,14 +52,17 @@ class Scenario:
     source: str
     name: str
     description: str
-    raw: dict[str, Any]
     experiment: Experiment
-    output_interval: float
     instances: list[InstanceSetup]
     connections: list[Connection]
     record: list[Signal]
     analysis: dict[str, str] = field(default_factory=dict)
     fmu_types: dict[str, str] = field(default_factory=dict)
+    # how each instance of a built-in type is built: {"structure": {...}, "fmi_version": 2 or 3}
+    builds: dict[str, dict[str, Any]] = field(default_factory=dict)
+    # what later layers derive from the scenario once (the paper's system): a scenario does not change after
+    # loading (overrides make a new one)
+    derived: dict[str, Any] = field(default_factory=dict, compare=False, repr=False)
 
     def setup(self, instance: str) -> InstanceSetup:
         return next(s for s in self.instances if s.name == instance)
@@ -124,12 +127,17 @@ def from_dict(raw: dict[str, Any], source: str, base_dir: Path, overrides: dict[
     if raw["name"] in (".", "..") or not raw["name"].strip("."):
         raise InputError(source, "name", f"must be a plain file name (it names the results folder), got "
                          f"{raw['name']!r}")
-    experiment, interval = _experiment(source, raw["experiment"])
+    from fmu_build import FMU_TYPES
+
+    experiment = _experiment(source, raw["experiment"])
     _check_memory(source, raw["instances"])
-    instances, types = [], {}
+    instances, types, builds = [], {}, {}
     for name, spec in raw["instances"].items():
         fmu_path, fmu_type = _resolve_fmu(source, base_dir, name, spec, fmu_dir, raw.get("fmi_version", 2))
         types[name] = fmu_type
+        if fmu_type in FMU_TYPES:
+            builds[name] = {"structure": spec.get("structure"),
+                            "fmi_version": spec.get("fmi_version", raw.get("fmi_version", 2))}
         instances.append(InstanceSetup(name, fmu_path, _parameters(source, name, fmu_path, spec.get("parameters", {})),
                                        _multiple(source, name, spec, experiment)))
     fmus = {s.name: s.interface for s in instances}
@@ -143,11 +151,11 @@ def from_dict(raw: dict[str, Any], source: str, base_dir: Path, overrides: dict[
         evaluation_order(list(fmus), connections, {n: f.dependencies for n, f in fmus.items()})
     except AlgebraicLoopError as exc:
         raise InputError(source, "connections", str(exc)) from None
-    return Scenario(source, raw["name"], raw.get("description", ""), raw, experiment, interval, instances,
-                    connections, record, analysis, types)
+    return Scenario(source, raw["name"], raw.get("description", ""), experiment, instances, connections, record,
+                    analysis, types, builds)
 
 
-def _experiment(source: str, spec: dict[str, Any]) -> tuple[Experiment, float]:
+def _experiment(source: str, spec: dict[str, Any]) -> Experiment:
     for key in ("start_time", "stop_time", "step", "output_interval"):
         if key in spec and not math.isfinite(spec[key]):
             raise InputError(source, f"experiment.{key}", f"must be a finite number, got {spec[key]!r}")
@@ -163,7 +171,7 @@ def _experiment(source: str, spec: dict[str, Any]) -> tuple[Experiment, float]:
     if interval < h or abs(k - round(k)) > 1e-6 * k:
         raise InputError(source, "experiment.output_interval",
                          f"must be a whole multiple of the step {h:g} s, got {interval:g}")
-    return Experiment(t0, t1, h, spec.get("algorithm", "gauss-seidel")), interval
+    return Experiment(t0, t1, h, spec.get("algorithm", "gauss-seidel"), interval)
 
 
 def _multiple(source: str, name: str, spec: dict[str, Any], experiment: Experiment) -> int:

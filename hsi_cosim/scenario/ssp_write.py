@@ -56,7 +56,7 @@ def _literal(value: float | str, vtype: str) -> str:
 
 def _settings(sc: Scenario) -> dict[str, Any]:
     exp = sc.experiment
-    return {"algorithm": exp.algorithm, "step": exp.step, "output_interval": sc.output_interval,
+    return {"algorithm": exp.algorithm, "step": exp.step, "output_interval": exp.interval,
             "record": [str(s) for s in sc.record], "analysis": sc.analysis,
             "step_multiples": {s.name: s.multiple for s in sc.instances if s.multiple != 1},
             "description": sc.description}
@@ -108,14 +108,13 @@ def _initial_inputs(sc: Scenario) -> dict[str, dict[str, float]]:
 def _with_start_values(sc: Scenario, setup: InstanceSetup, inputs: dict[str, float]) -> Path:
     """The instance's FMU, built (for a built-in type) with the scenario's values and consistent inputs as
     start values."""
-    from fmu_build import FMU_TYPES, build_fmu
+    from fmu_build import build_fmu
 
-    spec = sc.raw["instances"][setup.name]
-    if spec["fmu"] not in FMU_TYPES:
+    build = sc.builds.get(setup.name)
+    if build is None:  # an FMU file of one's own: exported as it is
         return Path(setup.path)
-    version = spec.get("fmi_version", sc.raw.get("fmi_version", 2))
-    return build_fmu(spec["fmu"], Path(setup.path).parent, spec.get("structure"), fmi_version=version,
-                     start={**inputs, **setup.start_values})
+    return build_fmu(sc.fmu_types[setup.name], Path(setup.path).parent, build["structure"],
+                     fmi_version=build["fmi_version"], start={**inputs, **setup.start_values})
 
 
 def _check_target(target: Path, fmt: str) -> None:

@@ -86,14 +86,14 @@ def simulate(sc: Scenario, progress: bool = False, extra_observers: list[Observe
     if system:
         record += [s for s in analysis.recorded(system, vecs) if s not in record]
         extremes = analysis.Extremes(analysis.minimum_signals(system, vecs))
-    recorder = Recorder(record, sc.output_interval)
+    recorder = Recorder(record, sc.experiment.interval)
     observe = record + (list(extremes.signals) if extremes else [])
     observe += [s for obs in extra_observers if isinstance(getattr(obs, "signals", None), list)
                 for s in obs.signals if s not in observe]
     storage_obs = None
     if storage:
         what = "the storage functional (14)"
-        storage_obs = StorageObserver(system or PaperSystem.required(sc, what), sc.output_interval)
+        storage_obs = StorageObserver(system or PaperSystem.required(sc, what), sc.experiment.interval)
         observe += storage_obs.signals(vecs)
         extra_observers = [*extra_observers, storage_obs]
     channels = analysis.ChannelStatistics([n for n, t in sc.fmu_types.items() if t == "NetworkChannel"])
@@ -194,7 +194,7 @@ def reference(sc: Scenario, h: float, interruption: Interruption | None = None) 
     vecs = _vectors(sc)
     record = list(sc.record) + [s for s in analysis.recorded(system, vecs) if s not in sc.record]
     signals = available(system, record)
-    info, times, values, minima = simulate_reference(system, sc.experiment, h, signals, sc.output_interval,
+    info, times, values, minima = simulate_reference(system, sc.experiment, h, signals, sc.experiment.interval,
                                                      analysis.minimum_signals(system, vecs), interruption)
     summary = _header(sc, info, "monolithic RK4")
     summary["communication_step_s"] = None
