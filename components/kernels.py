@@ -54,19 +54,25 @@ def _inv3(A, out):
     return det
 
 
-@njit(**_OPTIONS)
-def swarm_law(q, dq, X_l_d, dX_l_d, th, alpha, k_t, k_s, k_p, k_d, Gamma, tasks, r, w_spread, centres, R_o, r_o,
-              w_o, R_c, r_c, w_c, rank_tol, u, X, dX, e, s, p, dtheta, d_obstacle):
-    """The swarm law of SwarmLaw.evaluate into the output arrays; returns the smallest robot-robot distance,
-    or -1 (outputs incomplete) where det(J_r J_r^T) <= rank_tol times its diagonal's product.
+# The swarm law's scalar constants, packed in this order by pack_swarm_constants (by name, so that no two can
+# be swapped unnoticed) and read by these indices.
+SWARM_CONSTANTS = ("alpha", "k_t", "k_s", "k_p", "k_d", "w_spread", "R_c", "r_c", "w_c", "rank_tol")
+ALPHA, K_T, K_S, K_P, K_D, W_SPREAD, R_C, R_CC, W_C, RANK = range(len(SWARM_CONSTANTS))
+M_TASKS = 3  # the law inverts J_r J_r^T as a 3 x 3 matrix (_inv3): three tasks, as the master's X_l has
 
-    q, dq (rn); X_l_d, dX_l_d (m); th, Gamma (2 rn); tasks (m, int); centres (n_o x r); R_o, r_o, w_o (n_o).
-    Outputs: u, s (rn); X, dX, e, p (m); dtheta (2 rn); d_obstacle (n_o).
-    """
-    rn = q.size
+
+def pack_swarm_constants(**values: float) -> np.ndarray:
+    """The constants of swarm_law by name (every name of SWARM_CONSTANTS, no other)."""
+    if set(values) != set(SWARM_CONSTANTS):
+        raise KeyError(f"swarm_law takes exactly {SWARM_CONSTANTS}, got {tuple(values)}")
+    return np.array([float(values[k]) for k in SWARM_CONSTANTS])
+
+
+@njit(**_OPTIONS)
+def _teleoperation(q, dq, tasks, r, X, J, dJ):
+    """The teleoperation tasks (20), (22): X, J and dJ (tasks.teleoperation)."""
+    rn, m = q.size, tasks.size
     n = rn // r
-    m = tasks.size
-    # teleoperation tasks (20), (22): X, J, dJ (tasks.teleoperation)
     mean = np.zeros(r)
     dmean = np.zeros(r)
     for i in range(n):
@@ -76,8 +82,6 @@ def swarm_law(q, dq, X_l_d, dX_l_d, th, alpha, k_t, k_s, k_p, k_d, Gamma, tasks,
     for k in range(r):
         mean[k] /= n
         dmean[k] /= n
-    J = np.zeros((m, rn))
-    dJ = np.zeros((m, rn))
     for row in range(m):
         j = tasks[row]
         if j >= 0:
@@ -92,17 +96,25 @@ def swarm_law(q, dq, X_l_d, dX_l_d, th, alpha, k_t, k_s, k_p, k_d, Gamma, tasks,
                 J[row, c] = (2.0 / rn) * D
                 dJ[row, c] = (2.0 / rn) * (dq[c] - dmean[c % r])
             X[row] = acc / rn
-    de = np.empty(m)
-    for row in range(m):
+
+
+@njit(**_OPTIONS)
+def _task_errors(J, dq, alpha, X_l_d, dX_l_d, X, dX, e, de):
+    """dX = J dq and the errors e = alpha X_l_d - X, de of its rate (SwarmLaw.evaluate)."""
+    for row in range(X.size):
         acc = 0.0
-        for c in range(rn):
+        for c in range(dq.size):
             acc += J[row, c] * dq[c]
         dX[row] = acc
         e[row] = alpha * X_l_d[row] - X[row]
         de[row] = alpha * dX_l_d[row] - acc
-    # autonomous tasks (23), (24) and collision avoidance: G = grad f_a, dG = its rate (AutonomousTasks.evaluate)
-    G = np.zeros(rn)
-    dG = np.zeros(rn)
+
+
+@njit(**_OPTIONS)
+def _pair_terms(q, dq, r, w_spread, R_c, r_c, w_c, G, dG):
+    """The spreading task (23) over all pairs and collision avoidance (24) into G = grad f_a and its rate dG;
+    returns the smallest squared robot-robot distance (AutonomousTasks.evaluate)."""
+    n = q.size // r
     cs = w_spread * 2.0 / (n * (n - 1))
     closest = np.inf
     for i in range(n):
@@ -128,6 +140,13 @@ def swarm_law(q, dq, X_l_d, dX_l_d, th, alpha, k_t, k_s, k_p, k_d, Gamma, tasks,
                 df = q[i * r + k] - q[j * r + k]
                 G[i * r + k] += w * df
                 dG[i * r + k] += w * (dq[i * r + k] - dq[j * r + k]) + w_rate * df
+    return closest
+
+
+@njit(**_OPTIONS)
+def _obstacle_terms(q, dq, r, centres, R_o, r_o, w_o, G, dG, d_obstacle):
+    """Obstacle avoidance (24) into G and dG; the nearest robot's distance to each obstacle into d_obstacle."""
+    n = q.size // r
     for o in range(R_o.size):
         nearest = np.inf
         for i in range(n):
@@ -147,17 +166,28 @@ def swarm_law(q, dq, X_l_d, dX_l_d, th, alpha, k_t, k_s, k_p, k_d, Gamma, tasks,
                 G[i * r + k] += ko * rel
                 dG[i * r + k] += 2.0 * dko * ddo * rel + ko * dq[i * r + k]
         d_obstacle[o] = math.sqrt(nearest)
-    # the null-space law (8) and its exact rate (SwarmLaw.evaluate), psi = -G
+
+
+@njit(**_OPTIONS)
+def _gram_inverse(J, rank_tol, A_inv):
+    """A_inv = (J J^T)^-1; False where J loses row rank: det(J J^T) <= rank_tol times its diagonal's product,
+    the rule of tasks.gram_inverse (whose pseudo-inverse the caller then takes, through the numpy law)."""
+    m = J.shape[0]
     A = np.zeros((m, m))
     for a in range(m):
         for b in range(m):
             acc = 0.0
-            for c in range(rn):
+            for c in range(J.shape[1]):
                 acc += J[a, c] * J[b, c]
             A[a, b] = acc
-    A_inv = np.empty((3, 3))
-    if not _inv3(A, A_inv) > rank_tol * A[0, 0] * A[1, 1] * A[2, 2]:
-        return -1.0  # J_r loses row rank (tasks.gram_inverse): the caller evaluates SwarmLaw.evaluate instead
+    return _inv3(A, A_inv) > rank_tol * A[0, 0] * A[1, 1] * A[2, 2]
+
+
+@njit(**_OPTIONS)
+def _null_space_law(dq, th, Gamma, k, J, dJ, A_inv, e, de, G, dG, u, s, p, dtheta):
+    """The null-space law (8) with psi = -G, its exact rate, the adaptive update (13) and the torque (11)."""
+    rn, m = dq.size, e.size
+    k_t, k_s, k_p, k_d = k[K_T], k[K_S], k[K_P], k[K_D]
     rhs = np.empty(m)
     _mv(J, G, rhs)  # J psi = -J G
     for a in range(m):
@@ -198,6 +228,34 @@ def swarm_law(q, dq, X_l_d, dX_l_d, th, alpha, k_t, k_s, k_p, k_d, Gamma, tasks,
         for a in range(m):
             acc += J[a, c] * (k_d * de[a] - k_p * p[a])
         u[c] += acc
+
+
+@njit(**_OPTIONS)
+def swarm_law(q, dq, X_l_d, dX_l_d, th, Gamma, tasks, r, k, centres, R_o, r_o, w_o, u, X, dX, e, s, p, dtheta,
+              d_obstacle):
+    """The swarm law of SwarmLaw.evaluate into the output arrays, section by section as there; returns the
+    smallest robot-robot distance, or -1 (outputs incomplete: the caller evaluates SwarmLaw.evaluate) where
+    J_r loses row rank or the tasks are not M_TASKS.
+
+    q, dq (rn); X_l_d, dX_l_d (m); th, Gamma (2 rn); tasks (m, int); k: pack_swarm_constants(...);
+    centres (n_o x r); R_o, r_o, w_o (n_o). Outputs: u, s (rn); X, dX, e, p (m); dtheta (2 rn); d_obstacle (n_o).
+    """
+    rn, m = q.size, tasks.size
+    if m != M_TASKS:
+        return -1.0
+    J = np.zeros((m, rn))
+    dJ = np.zeros((m, rn))
+    _teleoperation(q, dq, tasks, r, X, J, dJ)
+    de = np.empty(m)
+    _task_errors(J, dq, k[ALPHA], X_l_d, dX_l_d, X, dX, e, de)
+    G = np.zeros(rn)
+    dG = np.zeros(rn)
+    closest = _pair_terms(q, dq, r, k[W_SPREAD], k[R_C], k[R_CC], k[W_C], G, dG)
+    _obstacle_terms(q, dq, r, centres, R_o, r_o, w_o, G, dG, d_obstacle)
+    A_inv = np.empty((3, 3))
+    if not _gram_inverse(J, k[RANK], A_inv):
+        return -1.0
+    _null_space_law(dq, th, Gamma, k, J, dJ, A_inv, e, de, G, dG, u, s, p, dtheta)
     return math.sqrt(closest)
 
 

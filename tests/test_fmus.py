@@ -101,11 +101,15 @@ def test_master_arm_against_model(any_slave):
     assert np.allclose(s.get("Theta_l"), th)
 
 
+# Distinct gains, so that two swapped on the way into a kernel cannot pass unnoticed.
+GAINS = {"alpha": 9.0, "k_t": 1.3, "k_s": 0.7, "k_p": 2.1, "k_d": 0.45}
+
+
 def test_master_controller_against_model(any_slave):
-    s = any_slave("MasterController").init()
+    s = any_slave("MasterController").init(**GAINS)
     q, dq, Xr, dXr = np.array([-0.2, 0.1, 0.2]), np.array([0.1, 0.0, -0.1]), np.array([52, 19, 52.5]), np.zeros(3)
     s.set(q_l=q, dq_l=dq, X_r_delayed=Xr, dX_r_delayed=dXr)
-    law = MasterLaw(10.0, 1.0, 1.0, 1.0, 1.0, np.full(8, 0.01), 25.0, 25.0)
+    law = MasterLaw(*GAINS.values(), np.full(8, 0.01), 25.0, 25.0)
     out = law.evaluate(q, dq, Xr, dXr, np.zeros(8))
     assert np.allclose(s.get("u_l"), out.u) and np.allclose(s.get("e_l"), out.e)
     s.step(0.01)
@@ -135,14 +139,14 @@ def test_swarm_plant_against_model(any_slave):
 
 
 def test_swarm_controller_against_model(any_slave):
-    s = any_slave("SwarmController").init()
+    s = any_slave("SwarmController").init(**GAINS, w_spread=1.7, w_c=11.0)
     dq, Xl, dXl = np.full(16, 0.1), np.array([5.0, 2.0, 4.0]), np.array([0.0, 0.1, 0.0])
     s.set(q_r=Q_R, dq_r=dq, X_l_delayed=Xl, dX_l_delayed=dXl)
-    auto = AutonomousTasks(2, 1.0, np.array([[110, 40], [75, -2], [150, -5]], float), np.array([22.0, 8, 8]),
-                           np.array([16.0, 5, 5]), np.array([228.0, 39, 39]), 5.0, 3.0, 16.0)
-    law = SwarmLaw(10.0, 1.0, 1.0, 1.0, 1.0, np.full(32, 0.01), parse_tasks("mean_x mean_y variance", 2), 2, auto)
+    auto = AutonomousTasks(2, 1.7, np.array([[110, 40], [75, -2], [150, -5]], float), np.array([22.0, 8, 8]),
+                           np.array([16.0, 5, 5]), np.array([228.0, 39, 39]), 5.0, 3.0, 11.0)
+    law = SwarmLaw(*GAINS.values(), np.full(32, 0.01), parse_tasks("mean_x mean_y variance", 2), 2, auto)
     out = law.evaluate(Q_R, dq, Xl, dXl, np.zeros(32))
-    assert np.allclose(s.get("u_r"), out.u) and np.allclose(s.get("X_r"), [52.0, 19.0, 52.5])
+    assert np.allclose(s.get("u_r"), out.u, rtol=1e-10, atol=1e-12) and np.allclose(s.get("X_r"), [52.0, 19.0, 52.5])
     assert s.get("d_robot_min")[0] == pytest.approx(8.0)
     nearest = [np.hypot(110 - 64, 40 - 24), np.hypot(75 - 64, 16), np.hypot(150 - 64, 19)]
     assert np.allclose(s.get("d_obstacle_min"), nearest)

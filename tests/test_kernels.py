@@ -51,6 +51,29 @@ def swarm_states():
     return out
 
 
+def constants(law):
+    auto = law.autonomous
+    return KERNELS.pack_swarm_constants(alpha=law.alpha, k_t=law.k_t, k_s=law.k_s, k_p=law.k_p, k_d=law.k_d,
+                                        w_spread=auto.w_spread, R_c=auto.R_c, r_c=auto.r_c, w_c=auto.w_c,
+                                        rank_tol=RANK_TOL)
+
+
+def test_the_swarm_constants_are_packed_by_name():
+    packed = KERNELS.pack_swarm_constants(**{k: float(i) for i, k in enumerate(reversed(KERNELS.SWARM_CONSTANTS))})
+    assert packed[KERNELS.ALPHA] == len(KERNELS.SWARM_CONSTANTS) - 1 and packed[KERNELS.RANK] == 0.0
+    with pytest.raises(KeyError, match="exactly"):
+        KERNELS.pack_swarm_constants(alpha=1.0)
+
+
+def test_the_swarm_law_kernel_defers_other_than_three_tasks():
+    law, q, dq, X_l_d, dX_l_d, th = swarm_states()[0]
+    auto, rn = law.autonomous, q.size
+    args = [np.empty(k) for k in (rn, 2, 2, 2, rn, 2, 2 * rn, len(auto.R_o))]
+    two = np.array([0, 1], dtype=np.int64)
+    assert KERNELS.swarm_law(q, dq, X_l_d[:2], dX_l_d[:2], th, law.Gamma, two, law.r, constants(law), auto.centres,
+                             auto.R_o, auto.r_o, auto.w_o, *args) == -1.0
+
+
 @pytest.mark.parametrize("k", range(12))
 def test_swarm_law_kernel_equals_the_numpy_law(k):
     law, q, dq, X_l_d, dX_l_d, th = swarm_states()[k]
@@ -62,9 +85,8 @@ def test_swarm_law_kernel_equals_the_numpy_law(k):
     u, s, dtheta = np.empty(rn), np.empty(rn), np.empty(2 * rn)
     X, dX, e, p, d_obstacle = np.empty(m), np.empty(m), np.empty(m), np.empty(m), np.empty(len(auto.R_o))
     codes = np.array([j if kind == "mean" else -1 for kind, j in law.tasks], dtype=np.int64)
-    d_robot = KERNELS.swarm_law(q, dq, X_l_d, dX_l_d, th, law.alpha, law.k_t, law.k_s, law.k_p, law.k_d, law.Gamma,
-                                codes, law.r, auto.w_spread, auto.centres, auto.R_o, auto.r_o, auto.w_o, auto.R_c,
-                                auto.r_c, auto.w_c, RANK_TOL, u, X, dX, e, s, p, dtheta, d_obstacle)
+    d_robot = KERNELS.swarm_law(q, dq, X_l_d, dX_l_d, th, law.Gamma, codes, law.r, constants(law), auto.centres,
+                                auto.R_o, auto.r_o, auto.w_o, u, X, dX, e, s, p, dtheta, d_obstacle)
     for got, want in ((u, ref.u), (X, ref.X), (dX, ref.dX), (e, ref.e), (s, ref.s), (p, ref.p),
                       (dtheta, ref.dtheta)):
         close(got, want)
@@ -81,9 +103,8 @@ def test_swarm_law_kernel_defers_a_rank_deficient_J_r_to_the_pseudo_inverse_law(
     q = np.zeros(rn)
     args = [np.empty(k) for k in (rn, 3, 3, 3, rn, 3, 2 * rn, len(auto.R_o))]
     codes = np.array([j if kind == "mean" else -1 for kind, j in law.tasks], dtype=np.int64)
-    assert KERNELS.swarm_law(q, q, X_l_d, dX_l_d, th, law.alpha, law.k_t, law.k_s, law.k_p, law.k_d, law.Gamma,
-                             codes, law.r, auto.w_spread, auto.centres, auto.R_o, auto.r_o, auto.w_o, auto.R_c,
-                             auto.r_c, auto.w_c, RANK_TOL, *args) == -1.0
+    assert KERNELS.swarm_law(q, q, X_l_d, dX_l_d, th, law.Gamma, codes, law.r, constants(law), auto.centres,
+                             auto.R_o, auto.r_o, auto.w_o, *args) == -1.0
     out = law.evaluate(q, q, X_l_d, dX_l_d, th)
     J = J_r(q, law.tasks, law.r)
     assert np.linalg.matrix_rank(J) == 2 and np.all(np.isfinite(out.u))

@@ -106,11 +106,15 @@ class SwarmController(Fmi2Slave):
         self._task_codes = np.array([j if kind == "mean" else -1 for kind, j in tasks], dtype=np.int64)
 
     def bind_kernels(self) -> None:
+        if KERNELS is None:
+            return
         law, auto = self.law, self.law.autonomous
+        constants = KERNELS.pack_swarm_constants(alpha=law.alpha, k_t=law.k_t, k_s=law.k_s, k_p=law.k_p,
+                                                 k_d=law.k_d, w_spread=auto.w_spread, R_c=auto.R_c, r_c=auto.r_c,
+                                                 w_c=auto.w_c, rank_tol=RANK_TOL)
         self._kernel_args = (
-            self.q_r, self.dq_r, self.X_l_delayed, self.dX_l_delayed, self.Theta_hat_r, law.alpha, law.k_t,
-            law.k_s, law.k_p, law.k_d, law.Gamma, self._task_codes, law.r, auto.w_spread, auto.centres, auto.R_o,
-            auto.r_o, auto.w_o, auto.R_c, auto.r_c, auto.w_c, RANK_TOL, self.u_r, self.X_r, self.dX_r, self.e_r,
+            self.q_r, self.dq_r, self.X_l_delayed, self.dX_l_delayed, self.Theta_hat_r, law.Gamma, self._task_codes,
+            law.r, constants, auto.centres, auto.R_o, auto.r_o, auto.w_o, self.u_r, self.X_r, self.dX_r, self.e_r,
             self.s_r, self.p_r, self.dtheta, self.d_obstacle_min)
 
     def compute_outputs(self) -> None:
