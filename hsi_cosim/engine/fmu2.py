@@ -92,13 +92,17 @@ class Fmu2Instance(FmuBase):
     def send(self, buf: ValueBuffers) -> None:
         """One batched fmi2SetReal of the values already in ``buf`` (see buffers)."""
         if buf.size:
-            self.check("fmi2SetReal", self._set_real(self._component, buf.value_references, buf.size, buf.values))
+            status = self._set_real(self._component, buf.value_references, buf.size, buf.values)
+            if status > 1:  # checked here, not in a call per step: the hot path stays a ctypes call
+                self.check("fmi2SetReal", status)
 
     def get_outputs(self) -> np.ndarray:
         """One batched fmi2GetReal of the bound outputs (a view, valid until the next call)."""
         buf = self._out
         if buf.size:
-            self.check("fmi2GetReal", self._get_real(self._component, buf.value_references, buf.size, buf.values))
+            status = self._get_real(self._component, buf.value_references, buf.size, buf.values)
+            if status > 1:
+                self.check("fmi2GetReal", status)
         return buf.view
 
     def do_step(self, t: float, h: float) -> None:

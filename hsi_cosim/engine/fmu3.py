@@ -133,14 +133,16 @@ class Fmu3Instance(FmuBase):
             buf.full[:] = self._input_record[buf.inputs]
             buf.full[buf.positions] = buf.view
         self._input_record[buf.inputs] = buf.full
-        self.check("fmi3SetFloat64", self._set_real(self._component, buf.value_references, buf.count, buf.values,
-                                                    buf.size))
+        status = self._set_real(self._component, buf.value_references, buf.count, buf.values, buf.size)
+        if status > 1:  # checked here, not in a call per step: the hot path stays a ctypes call
+            self.check("fmi3SetFloat64", status)
 
     def get_outputs(self) -> np.ndarray:
         buf = self._out
         if buf.size:
-            self.check("fmi3GetFloat64", self._get_real(self._component, buf.value_references, buf.count,
-                                                        buf.values, buf.size))
+            status = self._get_real(self._component, buf.value_references, buf.count, buf.values, buf.size)
+            if status > 1:
+                self.check("fmi3GetFloat64", status)
             if buf.positions is not None:
                 buf.full.take(buf.positions, out=buf.view)
         return buf.view
