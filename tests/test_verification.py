@@ -59,7 +59,8 @@ def test_window_integral_known_answers():
 
 
 def test_summary_metrics_known_answers():
-    system = SimpleNamespace(roles={"master_arm": "arm", "swarm_controller": "ctrl"}, alpha=10.0,
+    system = SimpleNamespace(roles={"master_arm": "arm", "swarm_controller": "ctrl", "swarm": "plant"}, alpha=10.0,
+                             dims=2,
                              segments=[(20.0, None), (50.0, None), (55.0, None)], R_o=np.array([22.0, 8.0]),
                              r_o=np.array([16.0, 5.0]), centres=np.array([[110.0, 40.0], [75.0, -2.0]]), r_c=3.0)
     times = np.arange(0.0, 61.0, 10.0)
@@ -68,7 +69,8 @@ def test_summary_metrics_known_answers():
     X_l = np.hstack([0.1 * k, 0.2 * k, np.ones_like(k)])
     err = np.hstack([k, -k, 0.5 * k])
     values = np.hstack([X_l, 10.0 * X_l - err])
-    out = analysis.summary_metrics(system, times, signals, values, np.array([20.5, 9.0, 4.25]), 60.0)
+    trajectory = analysis.Trajectory.of(system, times, signals, values)
+    out = analysis.summary_metrics(system, trajectory, np.array([20.5, 9.0, 4.25]), 60.0)
     assert out["tracking_error_final"] == pytest.approx([6, -6, 3]) and out["tracking_error_final_time"] == 60.0
     assert list(out["tracking_error_at"]) == ["50", "60"]  # 55 s is not a recorded time
     assert out["tracking_error_at"]["50"] == pytest.approx([5, -5, 2.5])

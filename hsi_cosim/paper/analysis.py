@@ -5,6 +5,8 @@ The metrics read the signals of the instances that play the roles of
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from hsi_cosim.engine.master import RunView
@@ -102,23 +104,35 @@ def columns(signals: list[Signal], instance: str, base: str) -> list[int]:
     return [i for i, s in enumerate(signals) if s.instance == instance and s.base == base]
 
 
-def tracking_error(system: PaperSystem, signals: list[Signal], values: np.ndarray) -> np.ndarray:
-    """alpha X_l - X_r over the recorded times (k x m)."""
-    X_l = values[:, columns(signals, system.roles["master_arm"], "X_l")]
-    X_r = values[:, columns(signals, system.roles["swarm_controller"], "X_r")]
-    return system.alpha * X_l - X_r
+@dataclass(frozen=True)
+class Trajectory:
+    """The paper's signals over the recorded times, taken from the results once for the metrics and figures.
+
+    t (k); X_l, X_r (k x m); error = alpha X_l - X_r (k x m); P, the robot positions (k x n x r).
+    """
+
+    t: np.ndarray
+    X_l: np.ndarray
+    X_r: np.ndarray
+    error: np.ndarray
+    P: np.ndarray
+
+    @classmethod
+    def of(cls, system: PaperSystem, times: np.ndarray, signals: list[Signal], values: np.ndarray) -> Trajectory:
+        roles = system.roles
+        X_l = values[:, columns(signals, roles["master_arm"], "X_l")]
+        X_r = values[:, columns(signals, roles["swarm_controller"], "X_r")]
+        P = values[:, columns(signals, roles["swarm"], "q_r")].reshape(len(values), -1, system.dims)
+        return cls(times, X_l, X_r, system.alpha * X_l - X_r, P)
+
+    def rows(self, keep: np.ndarray) -> Trajectory:
+        """The trajectory at the rows ``keep`` (a boolean mask or indices)."""
+        return Trajectory(self.t[keep], self.X_l[keep], self.X_r[keep], self.error[keep], self.P[keep])
 
 
-def robot_positions(system: PaperSystem, signals: list[Signal], values: np.ndarray) -> np.ndarray:
-    """Robot positions over the recorded times (k x n x r)."""
-    q = values[:, columns(signals, system.roles["swarm"], "q_r")]
-    return q.reshape(len(values), -1, system.dims)
-
-
-def summary_metrics(system: PaperSystem, times: np.ndarray, signals: list[Signal], values: np.ndarray,
-                    minima: np.ndarray, stop_time: float) -> dict:
+def summary_metrics(system: PaperSystem, trajectory: Trajectory, minima: np.ndarray, stop_time: float) -> dict:
     """The paper's figures of merit for summary.json."""
-    err = tracking_error(system, signals, values)
+    times, err = trajectory.t, trajectory.error
     out: dict = {"tracking_error_final": err[-1].tolist(), "tracking_error_final_time": float(times[-1])}
     segments = system.segments
     ends = [t for t, _ in segments[1:]] + ([stop_time] if segments else [])

@@ -10,7 +10,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from hsi_cosim.engine.signals import Signal  # noqa: E402
-from hsi_cosim.paper.analysis import columns, robot_positions, tracking_error  # noqa: E402
+from hsi_cosim.paper.analysis import Trajectory  # noqa: E402
 from hsi_cosim.paper.system import PaperSystem  # noqa: E402
 
 TASK_LABELS = ("task 1: mean x [m]", "task 2: mean y [m]", "task 3: variance [m$^2$]")
@@ -49,20 +49,12 @@ def _robust_limits(ax: plt.Axes) -> None:
     ax.set_ylim(lo - pad, hi + pad)
 
 
-def _finite_rows(t: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    keep = np.all(np.isfinite(v), axis=1) & np.isfinite(t)
-    return t[keep], v[keep]
-
-
-def task_functions(system: PaperSystem, t: np.ndarray, cols: list[Signal], v: np.ndarray, path: Path,
-                   partial: str | None = None) -> Path:
+def task_functions(system: PaperSystem, tr: Trajectory, path: Path, partial: str | None = None) -> Path:
     """Fig. 3: each task function of the master (scaled by alpha) and of the swarm."""
-    X_l = v[:, columns(cols, system.roles["master_arm"], "X_l")]
-    X_r = v[:, columns(cols, system.roles["swarm_controller"], "X_r")]
     fig, axes = plt.subplots(3, 1, figsize=(8, 7), sharex=True)
     for i, ax in enumerate(axes):
-        ax.plot(t, system.alpha * X_l[:, i], label=r"master $\alpha X_l$")
-        ax.plot(t, X_r[:, i], "--", label=r"swarm $X_r$")
+        ax.plot(tr.t, system.alpha * tr.X_l[:, i], label=r"master $\alpha X_l$")
+        ax.plot(tr.t, tr.X_r[:, i], "--", label=r"swarm $X_r$")
         ax.set_ylabel(TASK_LABELS[i])
         ax.grid(alpha=0.3)
     axes[0].legend(loc="best")
@@ -71,13 +63,11 @@ def task_functions(system: PaperSystem, t: np.ndarray, cols: list[Signal], v: np
     return _save(fig, path, partial)
 
 
-def tracking_errors(system: PaperSystem, t: np.ndarray, cols: list[Signal], v: np.ndarray, path: Path,
-                    partial: str | None = None) -> Path:
+def tracking_errors(system: PaperSystem, tr: Trajectory, path: Path, partial: str | None = None) -> Path:
     """Fig. 4: scaled tracking errors alpha X_l - X_r."""
-    err = tracking_error(system, cols, v)
     fig, ax = plt.subplots(figsize=(8, 4))
-    for i in range(err.shape[1]):
-        ax.plot(t, err[:, i], label=TASK_LABELS[i])
+    for i in range(tr.error.shape[1]):
+        ax.plot(tr.t, tr.error[:, i], label=TASK_LABELS[i])
     ax.set_xlabel("time [s]")
     ax.set_ylabel(r"$\alpha X_l - X_r$ [m; variance: m$^2$]")
     ax.grid(alpha=0.3)
@@ -92,10 +82,9 @@ def _obstacles(ax: plt.Axes, system: PaperSystem) -> None:
         ax.add_patch(plt.Circle(c[:2], R, fill=False, color="k", ls="--", lw=1.0))
 
 
-def snapshots(system: PaperSystem, t: np.ndarray, cols: list[Signal], v: np.ndarray, path: Path,
-              partial: str | None = None) -> Path:
+def snapshots(system: PaperSystem, tr: Trajectory, path: Path, partial: str | None = None) -> Path:
     """Fig. 5: the robots at several times, obstacles with r_o solid and R_o dashed."""
-    P = robot_positions(system, cols, v)
+    t, P = tr.t, tr.P
     marks = [s for s, _ in system.segments] + [t[-1]] if system.segments else list(np.linspace(t[0], t[-1], 6))
     marks = sorted({float(t[0]), *marks})
     ks = sorted({int(np.argmin(np.abs(t - m))) for m in marks})
@@ -128,10 +117,9 @@ def snapshots(system: PaperSystem, t: np.ndarray, cols: list[Signal], v: np.ndar
     return _save(fig, path, partial)
 
 
-def obstacle_distances(system: PaperSystem, t: np.ndarray, cols: list[Signal], v: np.ndarray, path: Path,
-                       partial: str | None = None) -> Path:
+def obstacle_distances(system: PaperSystem, tr: Trajectory, path: Path, partial: str | None = None) -> Path:
     """Fig. 6: each robot's distance to the largest obstacle's centre."""
-    P = robot_positions(system, cols, v)
+    t, P = tr.t, tr.P
     j = int(np.argmax(system.R_o))
     d = np.linalg.norm(P - system.centres[j], axis=2)
     fig, ax = plt.subplots(figsize=(8, 4))
@@ -161,18 +149,20 @@ def storage(t: np.ndarray, cols: list[Signal], v: np.ndarray, path: Path, partia
     return _save(fig, path, partial)
 
 
-def paper_figures(system: PaperSystem, t: np.ndarray, cols: list[Signal], v: np.ndarray, out: Path,
+def paper_figures(system: PaperSystem, trajectory: Trajectory, cols: list[Signal], v: np.ndarray, out: Path,
                   partial: str | None = None) -> list[Path]:
-    """Write Figs. 3-6 (and fig_storage.png when V was recorded) into out.
+    """Write Figs. 3-6 (and fig_storage.png when V was recorded) into out, from the run's trajectory and (for the
+    storage) its recorded values.
 
     ``partial`` describes how a run that did not complete ended; the figures say so, draw the rows
     whose values are all finite, and take their axes from the bulk of the data.
     """
-    t, v = _finite_rows(t, v)
-    extra = [storage(t, cols, v, out / "fig_storage.png", partial)] if Signal("storage", "V") in cols else []
+    keep = np.all(np.isfinite(v), axis=1) & np.isfinite(trajectory.t)
+    tr, v = trajectory.rows(keep), v[keep]
+    extra = [storage(tr.t, cols, v, out / "fig_storage.png", partial)] if Signal("storage", "V") in cols else []
     return extra + [
-        task_functions(system, t, cols, v, out / "fig3_task_functions.png", partial),
-        tracking_errors(system, t, cols, v, out / "fig4_tracking_errors.png", partial),
-        snapshots(system, t, cols, v, out / "fig5_snapshots.png", partial),
-        obstacle_distances(system, t, cols, v, out / "fig6_obstacle_distances.png", partial),
+        task_functions(system, tr, out / "fig3_task_functions.png", partial),
+        tracking_errors(system, tr, out / "fig4_tracking_errors.png", partial),
+        snapshots(system, tr, out / "fig5_snapshots.png", partial),
+        obstacle_distances(system, tr, out / "fig6_obstacle_distances.png", partial),
     ]

@@ -19,6 +19,7 @@ import multiprocessing as mp
 import queue
 import time
 from pathlib import Path
+from types import SimpleNamespace
 from typing import Any
 
 import numpy as np
@@ -117,24 +118,18 @@ def drag_handler(ax: Any, targets: Any, marker: Any):  # a matplotlib callback
     return on_mouse
 
 
-def draw(frames: Any, config: dict[str, Any], targets: Any = None) -> None:
-    """The drawing process: one figure, updated with each frame until None arrives."""
-    import matplotlib
-
-    snapshot = config["snapshot"]
-    if snapshot:
-        matplotlib.use("Agg")
+def _figure(config: dict[str, Any], targets: Any) -> SimpleNamespace:
+    """The view's figure and the artists each frame updates: the swarm's plane and the task functions."""
     import matplotlib.pyplot as plt
     from matplotlib.patches import Circle
 
-    r, alpha = config["dims"], config["alpha"]
     fig, (ax, ax_t) = plt.subplots(1, 2, figsize=(11, 4.8), gridspec_kw={"width_ratios": [1.2, 1]})
     for c, R_o, r_o in zip(config["centres"], config["R_o"], config["r_o"]):
         ax.add_patch(Circle(c[:2], R_o, fill=False, ls="--", color="0.6"))
         ax.add_patch(Circle(c[:2], r_o, color="0.75"))
-    robots = ax.scatter([], [], s=18, color="tab:blue", label="robots")
-    centroid, = ax.plot([], [], "x", color="tab:blue", ms=10, label="centroid X_r")
-    target, = ax.plot([], [], "+", color="tab:red", ms=14, mew=2, label="alpha X_l")
+    view = SimpleNamespace(fig=fig, ax=ax, ax_t=ax_t, robots=ax.scatter([], [], s=18, color="tab:blue", label="robots"))
+    view.centroid, = ax.plot([], [], "x", color="tab:blue", ms=10, label="centroid X_r")
+    view.target, = ax.plot([], [], "+", color="tab:red", ms=14, mew=2, label="alpha X_l")
     if targets is not None:
         dragged, = ax.plot([], [], "o", mfc="none", color="tab:green", ms=12, label="mouse target")
         on_mouse = drag_handler(ax, targets, dragged)
@@ -144,51 +139,67 @@ def draw(frames: Any, config: dict[str, Any], targets: Any = None) -> None:
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
     ax.legend(loc="upper left", fontsize=8)
-    lines_l = [ax_t.plot([], [], color=f"C{j}", ls="--")[0] for j in range(3)]
-    lines_r = [ax_t.plot([], [], color=f"C{j}", label=name)[0] for j, name in enumerate(("mean x", "mean y", "var"))]
+    view.lines_l = [ax_t.plot([], [], color=f"C{j}", ls="--")[0] for j in range(3)]
+    view.lines_r = [ax_t.plot([], [], color=f"C{j}", label=name)[0]
+                    for j, name in enumerate(("mean x", "mean y", "var"))]
     ax_t.set_xlabel("t [s]")
     ax_t.set_title("task functions: alpha X_l (dashed), X_r", fontsize=9)
     ax_t.legend(loc="upper left", fontsize=8)
-    status = fig.text(0.01, 0.01, "", fontsize=8, family="monospace")
-    times: list[float] = []
-    history: list[list[float]] = []
+    view.status = fig.text(0.01, 0.01, "", fontsize=8, family="monospace")
+    view.times, view.history = [], []
+    return view
+
+
+def _update(view: SimpleNamespace, frame: tuple, config: dict[str, Any]) -> None:
+    """One frame: robots, centroid and target in the plane, the last HISTORY_S of the task functions, status."""
+    r, alpha = config["dims"], config["alpha"]
+    t, values, misses = frame
+    n = len(values) - 6 - len(config["channels"])
+    q = np.array(values[:n]).reshape(-1, r)
+    X_l, X_r = np.array(values[n:n + 3]), np.array(values[n + 3:n + 6])
+    view.robots.set_offsets(q[:, :2])
+    view.centroid.set_data([X_r[0]], [X_r[1]])
+    view.target.set_data([alpha * X_l[0]], [alpha * X_l[1]])
+    view.times.append(t)
+    view.history.append([*(alpha * X_l), *X_r])
+    while view.times and view.times[0] < t - HISTORY_S:
+        view.times.pop(0)
+        view.history.pop(0)
+    h = np.array(view.history)
+    for j in range(3):
+        view.lines_l[j].set_data(view.times, h[:, j])
+        view.lines_r[j].set_data(view.times, h[:, 3 + j])
+    view.ax_t.set_xlim(max(0.0, t - HISTORY_S), max(t, HISTORY_S))
+    view.ax_t.set_ylim(h.min() - 1.0, h.max() + 1.0)
+    pts = np.vstack([q[:, :2], [alpha * X_l[:2]], np.array(config["centres"])[:, :2]])
+    lo, hi = pts.min(axis=0) - 10.0, pts.max(axis=0) + 10.0
+    view.ax.set_xlim(lo[0], hi[0])
+    view.ax.set_ylim(lo[1], hi[1])
+    ages = values[n + 6:]
+    delays = ("  ".join(f"{c} {1e3 * a:.0f} ms" for c, a in zip(config["channels"], ages)) if ages
+              else f"T_l {config['T_l']:g} s  T_r {config['T_r']:g} s")  # constant delays
+    view.status.set_text(f"t = {t:7.2f} s   deadline misses {misses}   {delays}")
+
+
+def draw(frames: Any, config: dict[str, Any], targets: Any = None) -> None:
+    """The drawing process: one figure, updated with each frame until None arrives."""
+    import matplotlib
+
+    snapshot = config["snapshot"]
+    if snapshot:
+        matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    view = _figure(config, targets)
     if not snapshot:
         plt.show(block=False)
-    last = None
-    while True:
-        frame = frames.get()
-        if frame is None:
-            break
-        last = frame
-        t, values, misses = frame
-        n = len(values) - 6 - len(config["channels"])
-        q = np.array(values[:n]).reshape(-1, r)
-        X_l, X_r = np.array(values[n:n + 3]), np.array(values[n + 3:n + 6])
-        robots.set_offsets(q[:, :2])
-        centroid.set_data([X_r[0]], [X_r[1]])
-        target.set_data([alpha * X_l[0]], [alpha * X_l[1]])
-        times.append(t)
-        history.append([*(alpha * X_l), *X_r])
-        while times and times[0] < t - HISTORY_S:
-            times.pop(0)
-            history.pop(0)
-        h = np.array(history)
-        for j in range(3):
-            lines_l[j].set_data(times, h[:, j])
-            lines_r[j].set_data(times, h[:, 3 + j])
-        ax_t.set_xlim(max(0.0, t - HISTORY_S), max(t, HISTORY_S))
-        ax_t.set_ylim(h.min() - 1.0, h.max() + 1.0)
-        pts = np.vstack([q[:, :2], [alpha * X_l[:2]], np.array(config["centres"])[:, :2]])
-        lo, hi = pts.min(axis=0) - 10.0, pts.max(axis=0) + 10.0
-        ax.set_xlim(lo[0], hi[0])
-        ax.set_ylim(lo[1], hi[1])
-        ages = values[n + 6:]
-        delays = ("  ".join(f"{c} {1e3 * a:.0f} ms" for c, a in zip(config["channels"], ages)) if ages
-                  else f"T_l {config['T_l']:g} s  T_r {config['T_r']:g} s")  # constant delays
-        status.set_text(f"t = {t:7.2f} s   deadline misses {misses}   {delays}")
+    drawn = False
+    while (frame := frames.get()) is not None:
+        _update(view, frame, config)
+        drawn = True
         if not snapshot:
-            fig.canvas.draw_idle()
-            fig.canvas.flush_events()
-    if snapshot and last is not None:
-        fig.savefig(snapshot, dpi=90)
-    plt.close(fig)
+            view.fig.canvas.draw_idle()
+            view.fig.canvas.flush_events()
+    if snapshot and drawn:
+        view.fig.savefig(snapshot, dpi=90)
+    plt.close(view.fig)

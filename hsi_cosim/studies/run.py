@@ -27,6 +27,7 @@ class RunResult:
     signals: list[Signal]
     values: np.ndarray
     system: PaperSystem | None = None
+    trajectory: analysis.Trajectory | None = None  # the paper's signals, for the metrics and figures
 
     @property
     def columns(self) -> list[str]:
@@ -60,12 +61,16 @@ def _header(sc: Scenario, info: RunInfo, algorithm: str) -> dict[str, Any]:
 
 
 def _metrics(summary: dict[str, Any], system: PaperSystem | None, times: np.ndarray, signals: list[Signal],
-             values: np.ndarray, minima: np.ndarray, stop_time: float) -> None:
-    """The paper's metrics; its checks only for a complete run with the human's schedule they are made for."""
-    if system is not None and len(times):
-        summary.update(analysis.summary_metrics(system, times, signals, values, minima, stop_time))
-        if system.segments and not summary["partial"]:
-            summary["paper_checks"] = analysis.paper_checks(summary)
+             values: np.ndarray, minima: np.ndarray, stop_time: float) -> analysis.Trajectory | None:
+    """The paper's metrics, and the trajectory they and the figures share; the checks only for a complete run
+    with the human's schedule they are made for."""
+    if system is None or not len(times):
+        return None
+    trajectory = analysis.Trajectory.of(system, times, signals, values)
+    summary.update(analysis.summary_metrics(system, trajectory, minima, stop_time))
+    if system.segments and not summary["partial"]:
+        summary["paper_checks"] = analysis.paper_checks(summary)
+    return trajectory
 
 
 def simulate(sc: Scenario, progress: bool = False, extra_observers: list[Observer] = (),
@@ -116,19 +121,23 @@ def simulate(sc: Scenario, progress: bool = False, extra_observers: list[Observe
         values = np.column_stack([values, storage_obs.data()[1]])  # the same sampling rule: the same times
         signals += list(StorageObserver.COLUMNS)
     summary = _header(sc, info, sc.experiment.algorithm)
-    _metrics(summary, system, times, signals, values, extremes.minimum if extremes else None,
+    trajectory = _metrics(summary, system, times, signals, values, extremes.minimum if extremes else None,
              sc.experiment.stop_time)
     if channels.channels:
         summary["channels"] = channels.summary()
     if device:
         summary["device"] = device.summary()
     if storage_obs is not None and len(times):
-        V, W, E = values[:, -3], values[:, -2], values[:, -1]
-        rise = storage_obs.max_rise
-        summary["storage"] = {"V_initial": V[0], "V_final": V[-1], "V_max": V.max(), "W_final": W[-1],
-                              "E_final": E[-1], "E_max": E.max(), "max_rise_V": rise["V"], "max_rise_W": rise["W"],
-                              "max_rise_V_relative": rise["V"] / V[0], "max_rise_W_relative": rise["W"] / V[0]}
-    return RunResult(info, summary, times, signals, values, system)
+        summary["storage"] = _storage_summary(values[:, -3:], storage_obs.max_rise)
+    return RunResult(info, summary, times, signals, values, system, trajectory)
+
+
+def _storage_summary(VWE: np.ndarray, rise: dict[str, float]) -> dict[str, float]:
+    """summary.json "storage": V of eq. (14), W of (19) and the supplied energy E, with their largest rises."""
+    V, W, E = VWE[:, 0], VWE[:, 1], VWE[:, 2]
+    return {"V_initial": V[0], "V_final": V[-1], "V_max": V.max(), "W_final": W[-1], "E_final": E[-1],
+            "E_max": E.max(), "max_rise_V": rise["V"], "max_rise_W": rise["W"],
+            "max_rise_V_relative": rise["V"] / V[0], "max_rise_W_relative": rise["W"] / V[0]}
 
 
 def summary_table(s: dict[str, Any]) -> list[tuple[str, str]]:
@@ -182,7 +191,7 @@ def write_outputs(sc: Scenario, result: RunResult, out: Path, plots: bool = True
             partial = f"{info.error.instance} failed at t = {info.error.time:.6g} s"
         elif info.interrupted:
             partial = f"interrupted by {info.interrupted} at t = {info.time:.6g} s"
-        files += paper_figures(result.system, result.times, result.signals, result.values, out, partial)
+        files += paper_figures(result.system, result.trajectory, result.signals, result.values, out, partial)
     return files
 
 
@@ -199,5 +208,5 @@ def reference(sc: Scenario, h: float, interruption: Interruption | None = None) 
     summary = _header(sc, info, "monolithic RK4")
     summary["communication_step_s"] = None
     summary["reference_step_s"] = h
-    _metrics(summary, system, times, signals, values, minima, sc.experiment.stop_time)
-    return RunResult(info, summary, times, signals, values, system)
+    trajectory = _metrics(summary, system, times, signals, values, minima, sc.experiment.stop_time)
+    return RunResult(info, summary, times, signals, values, system, trajectory)

@@ -152,7 +152,6 @@ def run_case(raw: dict[str, Any], blobs: dict[str, bytes], settle: float, bound:
     """Worker side: write the FMUs (once per process), run one case, return its metrics."""
     import numpy as np
 
-    from hsi_cosim.paper import analysis
     from hsi_cosim.scenario.loader import from_dict
     from hsi_cosim.studies.run import simulate
 
@@ -162,7 +161,7 @@ def run_case(raw: dict[str, Any], blobs: dict[str, bytes], settle: float, bound:
     try:
         result = simulate(from_dict(raw, "sweep case", folder), storage=storage)
         s = result.summary
-        err = np.abs(analysis.tracking_error(result.system, result.signals, result.values))
+        err = np.abs(result.trajectory.error)
         peak = float(err.max())
         out.update(bounded=bool(not s["partial"] and np.isfinite(peak) and peak <= bound),
                    final_tracking_error=float(err[-1].max()), peak_tracking_error=peak,
