@@ -18,6 +18,7 @@ class ForcePlayback(Fmi2Slave):
     """F_l(t) from a table; no inputs, so no feedthrough. Initial output: the table at the start time."""
 
     model_description = "Recorded end-effector force F_l(t), played back from a CSV table"
+    NOT_STATE = ("t_table", "F_table")  # read from the table at configure: derived, not state
 
     @classmethod
     def interface(cls, structure: dict[str, int]) -> list[Var]:

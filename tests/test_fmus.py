@@ -313,3 +313,19 @@ def test_a_three_dimensional_swarm(tmp_path, slave):
     ctrl.set(q_r=q0, dq_r=0.1, X_l_delayed=[2.0, 1.0, 5.0])
     assert np.allclose(ctrl.get("X_r")[:2], [q0[0::3].mean(), q0[2::3].mean()])
     assert np.all(np.isfinite(ctrl.get("u_r")))
+
+
+def test_the_fmu_state_is_what_the_model_declares():
+    """The state holds every variable, the life cycle and the model's STATE; pythonfmu's own attributes and the
+    model's NOT_STATE are left out, and an attribute declared in neither fails getFMUstate, naming it."""
+    from components.fmus.hsi_delay_line import DelayLine
+
+    line = DelayLine(instance_name="d", resources=None, visible=False, logger=None)
+    line.setup_experiment(0.0)
+    line.enter_initialization_mode()
+    line.exit_initialization_mode()
+    state = line._get_fmu_state()
+    assert {"buffer", "T", "width", "time", "_store"} <= set(state) and "modelName" not in state
+    line.cache = [1.0]  # made after instantiation, declared nowhere
+    with pytest.raises(TypeError, match=r"DelayLine: attributes \['cache'\] are neither in STATE nor in NOT_STATE"):
+        line._get_fmu_state()

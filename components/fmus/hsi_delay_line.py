@@ -20,6 +20,7 @@ class DelayLine(Fmi2Slave):
 
     STRUCTURE = {"width": 6}
     model_description = "Constant time delay y(t) = u(t - T) of a communication channel"
+    STATE = ("buffer",)
 
     @classmethod
     def interface(cls, structure: dict[str, int]) -> list[Var]:

@@ -44,8 +44,8 @@ class DeviceBridge(Fmi2Slave):
     """
 
     model_description = "Haptic device over UDP in place of the master arm"
-    # the link, the key and wall-clock times are not state; the counts are
-    _NOT_STATE = Fmi2Slave._NOT_STATE | {"endpoint", "key", "_last_valid", "_outage_start"}
+    STATE = ("seq", "state", "state_time", "newest")  # and the counts, which are outputs
+    NOT_STATE = ("endpoint", "key", "_last_valid", "_outage_start")  # the link, its key, wall-clock times
 
     @classmethod
     def interface(cls, structure: dict[str, int]) -> list[Var]:

@@ -25,6 +25,7 @@ class HumanOperator(Fmi2Slave):
     """
 
     model_description = "Human operator: spring-damper towards a scheduled end-effector target"
+    STATE = ("model",)
 
     @classmethod
     def interface(cls, structure: dict[str, int]) -> list[Var]:

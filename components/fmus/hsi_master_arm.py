@@ -40,6 +40,7 @@ class MasterArm(Fmi2Slave):
     """
 
     model_description = "3-DOF Phantom Omni master arm (Liu, eqs. 1-2)"
+    STATE = ("x",)
 
     @classmethod
     def interface(cls, structure: dict[str, int]) -> list[Var]:

@@ -24,6 +24,8 @@ class MasterController(Fmi2Slave):
     """
 
     model_description = "Master-side adaptive task-space controller (Liu, eqs. 7, 11, 13)"
+    STATE = ("law", "dtheta")
+    NOT_STATE = ("_kernel_args",)
 
     @classmethod
     def interface(cls, structure: dict[str, int]) -> list[Var]:

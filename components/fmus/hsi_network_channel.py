@@ -31,6 +31,7 @@ class NetworkChannel(Fmi2Slave):
 
     STRUCTURE = {"width": 6}
     model_description = "Network channel: time-varying delay, jitter and packet loss"
+    STATE = ("channel",)
 
     @classmethod
     def interface(cls, structure: dict[str, int]) -> list[Var]:

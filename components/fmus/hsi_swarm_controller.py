@@ -30,6 +30,8 @@ class SwarmController(Fmi2Slave):
 
     STRUCTURE = {"robots": 8, "dims": 2, "obstacles": 3}
     model_description = "Swarm-side adaptive task-space controller with null-space tasks (Liu, eqs. 8, 11, 13, 20-24)"
+    STATE = ("law", "dtheta", "_task_codes")
+    NOT_STATE = ("_kernel_args",)
 
     @classmethod
     def interface(cls, structure: dict[str, int]) -> list[Var]:

@@ -18,6 +18,7 @@ class SwarmPlant(Fmi2Slave):
 
     STRUCTURE = {"robots": 8, "dims": 2}
     model_description = "Swarm of fully actuated point robots (Liu, eqs. 3-4)"
+    STATE = ("q", "dq", "zoh")
 
     @classmethod
     def interface(cls, structure: dict[str, int]) -> list[Var]:

@@ -19,9 +19,11 @@ changes; ``bind_kernels()`` after each configure and after a state is restored;
 ``start()`` at exitInitializationMode. Each doStep(t, h) calls ``compute_outputs()``
 if the outputs are stale, then ``advance(t, h)``; outputs are recomputed lazily
 on the first getReal after an input changed or a step was taken. The FMU state
-(getFMUstate) is a deep copy of every attribute that is not part of the fixed
-interface description, so delay buffers, integrator states and adaptive
-estimates are included; it serializes with pickle.
+(getFMUstate) is declared: a deep copy of every variable's value, the life
+cycle, and the attributes the model names in ``STATE`` (delay buffers,
+integrator states, adaptive estimates); ``NOT_STATE`` names what a model makes
+that is derived or cannot be copied, and an attribute made after instantiation
+that is in neither fails getFMUstate, naming it. It serializes with pickle.
 
 Errors: a parameter that makes no sense raises :class:`ParameterError` when the
 FMU initializes; an exception inside doStep is logged with its text (category
@@ -192,6 +194,8 @@ class HsiModel(Description, ValueAccess):
 
     def _ensure_configured(self) -> None:
         if not self._configured:
+            if "_init_attributes" not in self.__dict__:  # before the model makes its own (see FMU state)
+                self._init_attributes = frozenset(self.__dict__) | {"_init_attributes"}
             for var in self._vars:
                 if var.causality == "parameter" and var.type == "Real":
                     value = np.asarray(getattr(self, var.name))
@@ -221,16 +225,30 @@ class HsiModel(Description, ValueAccess):
             self._stale = False
 
     # ---- FMU state -------------------------------------------------------------------
-    _NOT_STATE: ClassVar[frozenset[str]] = frozenset(
-        {"vars", "log_queue", "resources", "visible", "guid", "instance_name", "structure",
-         "_vars", "_refs", "_vr_base", "_parameters", "_has_outputs", "_plans", "_last_get", "_last_set",
-         "_feedthrough", "_feedthrough_init", "logger", "_offset", "_kernel_args", "_vr3"})
+    # The state is declared: every variable's value, the life cycle below, and the model's own STATE.
+    # A model names in NOT_STATE what it makes that is derived or cannot be copied (kernel arguments, a
+    # socket); an attribute that a model makes after instantiation and declares in neither fails
+    # getFMUstate, naming it, instead of being left out silently.
+    STATE: ClassVar[tuple[str, ...]] = ()
+    NOT_STATE: ClassVar[tuple[str, ...]] = ()
+    _LIFECYCLE: ClassVar[tuple[str, ...]] = ("time", "_configured", "_initializing", "_stale")
+
+    def _state_names(self) -> list[str]:
+        undeclared = set(self.__dict__) - self._made_at_init() - set(self.STATE) - set(self.NOT_STATE)
+        if undeclared:
+            raise TypeError(f"{type(self).__name__}: attributes {sorted(undeclared)} are neither in STATE nor in "
+                            "NOT_STATE; declare them (components/fmus/model_base.py, FMU state)")
+        scalars = [v.name for v in self._vars if v.name not in self._offset]
+        return ["_store", *self._LIFECYCLE, *scalars, *(k for k in self.STATE if k in self.__dict__)]
+
+    def _made_at_init(self) -> frozenset[str]:
+        """The attributes the instance had before the model first configured (its fixed description)."""
+        return self.__dict__.get("_init_attributes") or frozenset(self.__dict__)
 
     @fmi_call
     def _get_fmu_state(self) -> dict[str, Any]:
         # the vector attributes are views of _store, which the state holds once
-        return copy.deepcopy({k: v for k, v in self.__dict__.items()
-                              if k not in self._NOT_STATE and k not in self._offset})
+        return copy.deepcopy({k: self.__dict__[k] for k in self._state_names()})
 
     @fmi_call
     def _set_fmu_state(self, state: dict[str, Any]) -> None:

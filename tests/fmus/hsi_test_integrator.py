@@ -9,6 +9,7 @@ class TestIntegrator(Fmi2Slave):
     """Integrator with start value x0; fails in doStep once t >= fail_at (for failure tests)."""
 
     model_description = "Integrator"
+    STATE = ("x",)
 
     @classmethod
     def interface(cls, structure: dict[str, int]) -> list[Var]:
