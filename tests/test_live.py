@@ -159,8 +159,8 @@ def test_the_mouse_target_pulls_the_arm_through_the_humans_spring(fmu_dir, tmp_p
 
     # the run side: the target reaches the HumanOperator, whose spring pulls X_l towards it
     def run(target):
-        sc = scenario.load(SCENARIOS / "paper.json", {"experiment.stop_time": 6.0}, fmu_dir)
-        sc.setup("human").start_values["target_source"] = "input"
+        sc = scenario.load(SCENARIOS / "paper.json", {"experiment.stop_time": 6.0, "human.target_source": "input"},
+                           fmu_dir)
         vectors = {s.name: s.interface.vectors for s in sc.instances}
         view = LiveView(PaperSystem.from_scenario(sc), vectors, snapshot=tmp_path / "m.png", mouse=True)
 
