@@ -110,6 +110,6 @@ def test_the_engine_imports_neither_the_builder_nor_a_later_layer():
 
 def test_the_command_line_offers_the_masters_algorithms():
     from hsi_cosim.engine import ALGORITHM_NAMES
-    from hsi_cosim.engine.master import ALGORITHMS
+    from hsi_cosim.engine.algorithms import ALGORITHMS
 
     assert tuple(ALGORITHMS) == ALGORITHM_NAMES

@@ -2,7 +2,7 @@
 
 Semantics, for communication points t_k = t0 + k h:
 
-The algorithms are classes behind one small interface (:class:`Algorithm`):
+The algorithms are classes (``engine.algorithms``) behind one small interface (:class:`Algorithm`):
 ``exchange_before`` runs before every instance steps from t_k, ``exchange_after``
 once they all have reached t_(k+1) (and once at t0).
 
@@ -34,18 +34,18 @@ progress and compute metrics.
 """
 from __future__ import annotations
 
-import math
 import time as _time
 import warnings
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import MappingProxyType
-from typing import ClassVar, Protocol
+from typing import Protocol
 
 import numpy as np
 
-from hsi_cosim.engine.fmu import FmuInstance, FmuInterface, ValueBuffers, interface, open_instance
+from hsi_cosim.engine.algorithms import ALGORITHMS, Algorithm, GaussSeidel, InputTransfer
+from hsi_cosim.engine.fmu import FmuInstance, FmuInterface, interface, open_instance
 from hsi_cosim.engine.graph import Connection, evaluation_order
 from hsi_cosim.engine.interrupt import Interruption
 from hsi_cosim.engine.signals import Signal
@@ -148,109 +148,6 @@ class RunInfo:
     @property
     def partial(self) -> bool:
         return self.error is not None or self.interrupted is not None
-
-
-@dataclass(frozen=True)
-class InputTransfer:
-    """One batched fmi2SetReal: the inputs in ``buffers`` take the values y[sources]."""
-
-    instance: FmuInstance
-    sources: np.ndarray
-    buffers: ValueBuffers
-
-    def apply(self, y: np.ndarray) -> None:
-        y.take(self.sources, out=self.buffers.view, mode="clip")  # the method: np.take costs 4x; clip: unbuffered
-        self.instance.send(self.buffers)
-
-
-@dataclass(frozen=True)
-class OutputTransfer:
-    """One batched fmi2GetReal: the instance's bound outputs go to y[targets]."""
-
-    instance: FmuInstance
-    targets: slice
-
-    def apply(self, y: np.ndarray) -> None:
-        y[self.targets] = self.instance.get_outputs()
-
-
-class Algorithm:
-    """How variables are transferred around the doStep of the instances; see the module docstring.
-
-    Point k is t_k = t0 + k h on the base step h. An instance whose step multiple m divides k
-    communicates there; the schedules of the points 0 .. lcm(m) - 1 are planned once.
-    """
-
-    name: ClassVar[str]
-
-    def __init__(self, sim: CoSimulation, order: list[str]) -> None:
-        self.y = sim.y
-        self.multiple = {n: sim.setups[n].multiple for n in order}
-        self.period = math.lcm(*self.multiple.values())  # after it, every instance's points repeat
-        self.outputs = [OutputTransfer(sim.instances[n], sim.output_slice[n]) for n in order]
-
-    def at(self, k: int, n: str) -> bool:
-        """Whether instance n communicates at point k."""
-        return k % self.multiple[n] == 0
-
-    def exchange_before(self, k: int) -> None:
-        """Before the instances that communicate at point k step from t_k."""
-
-    def exchange_after(self, k: int) -> None:
-        """At point k (k = 0 once at t0; k + 1 after the steps from t_k): y holds the outputs there."""
-
-
-class GaussSeidel(Algorithm):
-    """In dependency order: each instance's early inputs, then its outputs; the late inputs after the pass."""
-
-    name = "gauss-seidel"
-
-    def __init__(self, sim: CoSimulation, order: list[str]) -> None:
-        super().__init__(sim, order)
-        pos = {n: i for i, n in enumerate(order)}
-        passes: list[tuple[str, InputTransfer | None, OutputTransfer]] = []
-        late: list[tuple[str, InputTransfer]] = []
-        for n, out in zip(order, self.outputs):
-            conns = [c for c in sim.connections if c.dst == n]
-            passes.append((n, sim.transfer(n, [c for c in conns if pos[c.src] < pos[n]]), out))
-            transfer = sim.transfer(n, [c for c in conns if pos[c.src] >= pos[n]])
-            if transfer:
-                late.append((n, transfer))
-        self.schedule = [([(e, o) for n, e, o in passes if self.at(k, n)], [t for n, t in late if self.at(k, n)])
-                         for k in range(self.period)]
-
-    def exchange_after(self, k: int) -> None:
-        y = self.y
-        passes, late = self.schedule[k % self.period]
-        for early, out in passes:
-            if early:
-                early.apply(y)
-            out.apply(y)
-        for transfer in late:
-            transfer.apply(y)
-
-
-class Jacobi(Algorithm):
-    """Every input from the outputs held at t_k, then the instances step; then the outputs at t_(k+1)."""
-
-    name = "jacobi"
-
-    def __init__(self, sim: CoSimulation, order: list[str]) -> None:
-        super().__init__(sim, order)
-        transfers = [(n, sim.transfer(n, [c for c in sim.connections if c.dst == n])) for n in order]
-        self.inputs = [[t for n, t in transfers if t and self.at(k, n)] for k in range(self.period)]
-        self.reads = [[o for n, o in zip(order, self.outputs) if self.at(k, n)] for k in range(self.period)]
-
-    def exchange_before(self, k: int) -> None:
-        for transfer in self.inputs[k % self.period]:
-            transfer.apply(self.y)
-
-    def exchange_after(self, k: int) -> None:
-        for out in self.reads[k % self.period]:
-            out.apply(self.y)
-
-
-ALGORITHMS: dict[str, type[Algorithm]] = {a.name: a for a in (GaussSeidel, Jacobi)}
 
 
 class CoSimulation:
