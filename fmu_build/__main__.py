@@ -5,18 +5,18 @@ from __future__ import annotations
 import argparse
 import sys
 
-from fmu_build.build import DEFAULT_FMU_DIR, build_all, build_script, check_script
+from fmu_build.build import DEFAULT_FMU_DIR, FMI_VERSIONS, build_all, build_script, check_script
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m fmu_build", description="Build the hsi-cosim FMUs.")
     parser.add_argument("--out", default=str(DEFAULT_FMU_DIR), help="output folder (default: %(default)s)")
-    parser.add_argument("--robots", type=int, default=8, help="number of robots n")
-    parser.add_argument("--dims", type=int, default=2, help="coordinates per robot r")
-    parser.add_argument("--obstacles", type=int, default=3, help="number of obstacles")
-    parser.add_argument("--width", type=int, default=6, help="channels of the delay line")
+    parser.add_argument("--robots", type=int, help="number of robots n (default: the paper's, as for every size)")
+    parser.add_argument("--dims", type=int, help="coordinates per robot r")
+    parser.add_argument("--obstacles", type=int, help="number of obstacles")
+    parser.add_argument("--width", type=int, help="channels of the delay line")
     parser.add_argument("--force", action="store_true", help="rebuild even when up to date")
-    parser.add_argument("--fmi-version", type=int, choices=[2, 3], default=2, help="FMI version (default: 2)")
+    parser.add_argument("--fmi-version", type=int, choices=FMI_VERSIONS, default=2, help="FMI version (default: 2)")
     parser.add_argument("--script", action="append", default=[],
                         help="also build an FMU of one's own from this script (a class deriving from HsiSlave)")
     args = parser.parse_args(argv)

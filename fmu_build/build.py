@@ -278,11 +278,14 @@ def _finish_archive(path: Path, fmi_version: int) -> None:
             zf.writestr(item, data)
 
 
-def build_all(out_dir: Path | str = DEFAULT_FMU_DIR, robots: int = 8, dims: int = 2, obstacles: int = 3,
-              width: int = 6, force: bool = False, fmi_version: int = 2) -> list[Path]:
-    """Build every FMU type for one swarm size."""
+def build_all(out_dir: Path | str = DEFAULT_FMU_DIR, robots: int | None = None, dims: int | None = None,
+              obstacles: int | None = None, width: int | None = None, force: bool = False,
+              fmi_version: int = 2) -> list[Path]:
+    """Build every FMU type for one swarm size (a size not given: each type's default, its STRUCTURE)."""
     _check_version(fmi_version)
-    sizes = {"robots": robots, "dims": dims, "obstacles": obstacles, "width": width}
-    structures = {t: resolve_structure(t, {k: sizes[k] for k in resolve_structure(t)}) for t in FMU_TYPES}
+    given = {k: v for k, v in {"robots": robots, "dims": dims, "obstacles": obstacles, "width": width}.items()
+             if v is not None}
+    structures = {t: resolve_structure(t, {k: v for k, v in given.items() if k in resolve_structure(t)})
+                  for t in FMU_TYPES}
     return [build_fmu(t, out_dir, structure, force=force, fmi_version=fmi_version)  # all checked first
             for t, structure in structures.items()]
