@@ -3,6 +3,7 @@
 Table-driven: each case writes its input into a fresh folder and runs the command in-process.
 """
 import json
+import os
 import re
 import subprocess
 import sys
@@ -97,6 +98,23 @@ def network(**parameters) -> str:
     return paper(change)
 
 
+def fifo(name: str, where: str = "."):
+    """The paper scenario, and a FIFO at ``where/name`` (a target no output may be written over)."""
+    def make(d: Path) -> Path:
+        (d / where).mkdir(exist_ok=True)
+        os.mkfifo(d / where / name)
+        (d / "s.json").write_text(paper())
+        return d / "s.json"
+    return make
+
+
+def sweep_of(**spec):
+    def make(d: Path) -> Path:
+        (d / "sweep.json").write_text(json.dumps({"name": "s", "base": str(SCENARIOS / "paper.json"), **spec}))
+        return d / "sweep.json"
+    return make
+
+
 NO_ANALYSIS = paper(lambda r: r.pop("analysis"))
 RUN = ["run", "{file}", "--out", "{out}", "--quiet"]
 CASES = [  # label, input, command (in-process argv), expected text of the one line
@@ -164,6 +182,31 @@ CASES = [  # label, input, command (in-process argv), expected text of the one l
      "delay_l2r.parameters.p_loss: refused by the FMU: a probability must be in [0, 1], got 1.5"),
     ("trace file not bundled", write("s.json", network(delay_model="trace", trace="file:mine.csv")), RUN,
      "delay_l2r.parameters.trace: refused by the FMU: no file mine.csv among the bundled traces"),
+    ("export onto a FIFO", fifo("x.ssp"), ["export-ssp", "{file}", "-o", "{dir}/x.ssp"],
+     "x.ssp: exists and is not an earlier SSP export"),
+    ("export onto another file", write("s.json", paper()), ["export-ssp", "{file}", "-o", "{file}"],
+     "s.json: exists and is not an earlier SSP export"),
+    ("results.csv a FIFO", fifo("results.csv", "res"), ["run", "{file}", "--out", "{dir}/res", "--quiet"],
+     "results.csv: exists and is not a regular file"),
+    ("step_multiple 2.0", write("s.json", paper(lambda r: r["instances"]["swarm"].__setitem__("step_multiple", 2.0))),
+     RUN, "instances.swarm.step_multiple: expected a whole number >= 1 (as 2, not 2.0), got 2.0"),
+    ("--step 1e-9", write("s.json", paper()), [*RUN, "--step", "1e-9"], "experiment.step: 1.4e+11 steps of 1e-09 s"),
+    ("--stop-time 1e12", write("s.json", paper()), [*RUN, "--stop-time", "1e12"], "to 1e+12 s; at most 1e+08"),
+    ("--pade 1000", write("s.json", paper()), ["linearize", "{file}", "--pade", "1000", "--out", "{out}"],
+     "argument --pade: expected a whole number from 1 to 20, got '1000'"),
+    ("--steps 1,1,1", write("s.json", paper()), ["convergence", "{file}", "--steps", "1,1,1", "--out", "{out}"],
+     "argument --steps: expected distinct durations, got '1,1,1'"),
+    ("--scheduler nonsense", sweep_of(cases=[{}]), ["sweep", "{file}", "--scheduler", "nonsense", "--out", "{out}"],
+     "--scheduler: nonsense: expected a Dask scheduler address scheme://host:port"),
+    ("--scheduler udp", sweep_of(cases=[{}]), ["sweep", "{file}", "--scheduler", "udp://127.0.0.1:1", "--out",
+                                               "{out}"], "unknown address scheme 'udp'"),
+    ("an empty grid", sweep_of(grid={}), ["sweep", "{file}", "--out", "{out}"],
+     "grid: expected at least one key with its values"),
+    ("a grid key with no value", sweep_of(grid={"delay_l2r.T": []}), ["sweep", "{file}", "--out", "{out}"],
+     "grid.delay_l2r.T: [] should be non-empty"),
+    ("no case", sweep_of(cases=[]), ["sweep", "{file}", "--out", "{out}"], "cases: expected at least one case"),
+    ("10^7 cases", sweep_of(grid={f"human.K{k}": list(range(10)) for k in range(7)}),
+     ["sweep", "{file}", "--out", "{out}"], "grid: 10000000 cases; at most 100000"),
 ]
 
 

@@ -329,3 +329,16 @@ def test_the_fmu_state_is_what_the_model_declares():
     line.cache = [1.0]  # made after instantiation, declared nowhere
     with pytest.raises(TypeError, match=r"DelayLine: attributes \['cache'\] are neither in STATE nor in NOT_STATE"):
         line._get_fmu_state()
+
+
+@pytest.mark.parametrize("fmu_type", ["DelayLine", "NetworkChannel"])
+def test_a_channels_initial_output_is_its_input_for_a_host_reading_after_initialization(fmu_dir, fmu_type):
+    """FMPy's simulate_fmu sets u before Initialization Mode ends and reads y only after: y(t0) = u(t0)."""
+    from fmpy import simulate_fmu
+
+    path = build_fmu(fmu_type, fmu_dir)
+    u = {f"u[{i}]": float(i) for i in range(1, 7)}
+    r = simulate_fmu(str(path), start_values={**u, "T": 0.05}, stop_time=0.03, output_interval=0.01,
+                     output=[f"y[{i}]" for i in range(1, 7)])
+    assert [float(r[f"y[{i}]"][0]) for i in range(1, 7)] == [1.0, 2.0, 3.0, 4.0, 5.0, 6.0]
+    assert [float(r[f"y[{i}]"][-1]) for i in range(1, 7)] == [1.0, 2.0, 3.0, 4.0, 5.0, 6.0]  # the history before t0

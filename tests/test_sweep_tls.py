@@ -80,3 +80,20 @@ def test_the_local_cluster_listens_on_loopback_only(tmp_path, fmu_dir):
 def test_tls_files_without_a_tls_scheduler_are_refused(tmp_path, option, capsys):
     assert main(["sweep", str(small_sweep(tmp_path)), option, str(tmp_path)]) == 2
     assert "need a tls:// scheduler" in capsys.readouterr().err
+
+
+def test_a_scheduler_that_does_not_answer_is_refused_within_seconds(tmp_path, fmu_dir, capsys):
+    import socket
+    import time
+
+    with socket.socket() as s:  # a port nobody listens on
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    out = tmp_path / "out"
+    t0 = time.perf_counter()
+    status = main(["--fmu-dir", str(fmu_dir), "sweep", str(small_sweep(tmp_path)), "--scheduler",
+                   f"tcp://127.0.0.1:{port}", "--out", str(out)])
+    err = capsys.readouterr().err.strip()
+    assert status == 2 and len(err.splitlines()) == 1 and f"tcp://127.0.0.1:{port}" in err
+    assert "no Dask scheduler answered within 5 s" in err and not out.exists()
+    assert time.perf_counter() - t0 < 60

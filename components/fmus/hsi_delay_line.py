@@ -37,6 +37,7 @@ class DelayLine(Fmi2Slave):
 
     def start(self) -> None:
         self.buffer.reset(self.time, self.u)
+        self.y[:] = self.u  # the initial output, also for a host that reads it only after Initialization Mode
 
     def compute_outputs(self) -> None:
         if not self.buffer.times:  # Initialization Mode

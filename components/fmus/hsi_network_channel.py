@@ -109,6 +109,7 @@ class NetworkChannel(Fmi2Slave):
 
     def start(self) -> None:
         self.channel.reset(self.time, self.u)
+        self.y[:] = self.u  # the initial output, also for a host that reads it only after Initialization Mode
         self._diagnostics(self.time)
 
     def compute_outputs(self) -> None:

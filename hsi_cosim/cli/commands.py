@@ -15,9 +15,17 @@ if TYPE_CHECKING:
 
 
 def output_folder(option: str, path: Path) -> Path:
-    """Check, before anything runs, that the results can be written to the folder ``path``."""
+    """Check, before anything runs, that the results can be written to the folder ``path``: a writable folder,
+    in which every result file that exists already is a regular file (never a device, a FIFO or a socket)."""
+    from hsi_cosim.studies.run import RESULT_FILES
+
     if path.exists() and not path.is_dir():
         raise InputError(option, str(path), "exists and is not a folder")
+    for name in RESULT_FILES:
+        target = path / name
+        if target.exists() and not target.is_file():
+            raise InputError(option, str(target), "exists and is not a regular file; results are written only "
+                             "over regular files")
     existing = next((p for p in [path, *path.parents] if p.exists()), Path("."))
     if not existing.is_dir() or not os.access(existing, os.W_OK | os.X_OK):
         raise InputError(option, str(path), f"cannot be created: {existing} is not a writable folder")

@@ -4,6 +4,8 @@ from __future__ import annotations
 import argparse
 import math
 
+MAX_PADE = 20  # the highest order of the delays' Padé approximants (hsi-cosim linearize --pade)
+
 
 def output_options(p: argparse.ArgumentParser, default_out: str) -> None:
     """The options that run, live and reference share."""
@@ -61,11 +63,14 @@ def time_s(text: str) -> float:
 
 
 def durations(text: str) -> list[float]:
-    """Comma-separated durations > 0 s."""
+    """Comma-separated, distinct durations > 0 s."""
     try:
-        return [seconds(part) for part in text.split(",")]
+        values = [seconds(part) for part in text.split(",")]
     except argparse.ArgumentTypeError:
         raise argparse.ArgumentTypeError(f"expected comma-separated numbers of seconds > 0, got {text!r}") from None
+    if len(set(values)) != len(values):
+        raise argparse.ArgumentTypeError(f"expected distinct durations, got {text!r}")
+    return values
 
 
 def positive(text: str) -> float:
@@ -85,6 +90,13 @@ def delays(text: str) -> list[float]:
     if not values or not all(math.isfinite(v) and v >= 0 for v in values):
         raise argparse.ArgumentTypeError(f"expected comma-separated delays >= 0 s, got {text!r}")
     return values
+
+
+def pade_order(text: str) -> int:
+    """A Padé order 1 .. MAX_PADE (past it, python-control's coefficients lose every digit)."""
+    if not text.isdigit() or not 1 <= int(text) <= MAX_PADE:
+        raise argparse.ArgumentTypeError(f"expected a whole number from 1 to {MAX_PADE}, got {text!r}")
+    return int(text)
 
 
 def count(text: str) -> int:

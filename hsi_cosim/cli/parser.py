@@ -7,6 +7,7 @@ from components.device import DEFAULT_PORT
 from fmu_build.build import FMI_VERSIONS
 from hsi_cosim.cli import commands
 from hsi_cosim.cli.options import (
+    MAX_PADE,
     Parser,
     count,
     delays,
@@ -14,6 +15,7 @@ from hsi_cosim.cli.options import (
     durations,
     numbers,
     output_options,
+    pade_order,
     positive,
     seconds,
     time_s,
@@ -91,7 +93,8 @@ def _linearize_parser(sub: argparse._SubParsersAction) -> None:
     lin.add_argument("scenario")
     lin.add_argument("--delays", type=delays, default=[0.0, 0.25, 0.5, 1.0, 2.0, 3.0, 4.0],
                      help="T_l and T_r values [s], comma-separated (default: 0 to 4 s)")
-    lin.add_argument("--pade", type=count, default=6, help="order of the Padé approximants (default: %(default)s)")
+    lin.add_argument("--pade", type=pade_order, default=6, help="order of the Padé approximants, 1 to "
+                     f"{MAX_PADE} (default: %(default)s)")
     lin.add_argument("--step", type=seconds, default=0.01, help="RK4 step of the reference [s] (default: %(default)s)")
     lin.add_argument("--stop-time", type=time_s, help="stop time [s]")
     lin.add_argument("--out", help="output folder (default: results/<scenario name>_linear)")

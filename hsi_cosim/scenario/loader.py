@@ -40,6 +40,7 @@ from hsi_cosim.scenario.overrides import apply as apply_overrides
 from hsi_cosim.scenario.ssp_read import is_ssp
 from hsi_cosim.scenario.ssp_read import load as load_ssp
 
+MAX_STEPS = 10**8  # communication steps in one run: bounds the time and memory a scenario may ask for
 _SCHEMA = json.loads((Path(__file__).parent / "schema.json").read_text())
 # pythonfmu reports the exception's repr: ParameterError("parameter NAME: WHY") in either quotes
 _REFUSED = re.compile(r"ParameterError\((?P<q>[\"'])parameter (?P<name>[\w\[\]]+): (?P<why>.*?)(?<!\\)(?P=q)\)")
@@ -163,6 +164,9 @@ def _experiment(source: str, spec: dict[str, Any]) -> Experiment:
     if t1 <= t0:
         raise InputError(source, "experiment.stop_time", f"must be after start_time = {t0:g}, got {t1:g}")
     n = (t1 - t0) / h
+    if n > MAX_STEPS:
+        raise InputError(source, "experiment.step", f"{n:.3g} steps of {h:g} s to {t1:g} s; at most {MAX_STEPS:.0e} "
+                         "(about 3 hours of CPU at 100 us a step): a longer step or a shorter run")
     if abs(n - round(n)) > 1e-6 * max(1.0, n):
         raise InputError(source, "experiment.step", f"stop_time - start_time = {t1 - t0:g} s must be a whole "
                          f"number of steps; {h:g} s gives {n:.4g}")
@@ -177,6 +181,9 @@ def _experiment(source: str, spec: dict[str, Any]) -> Experiment:
 def _multiple(source: str, name: str, spec: dict[str, Any], experiment: Experiment) -> int:
     """The instance's communication step in base steps; the run must end on one of its points."""
     m = spec.get("step_multiple", 1)
+    if isinstance(m, bool) or not isinstance(m, int) or m < 1:
+        raise InputError(source, f"instances.{name}.step_multiple", f"expected a whole number >= 1 (as 2, not 2.0), "
+                         f"got {m!r}")
     if experiment.steps % m:
         raise InputError(source, f"instances.{name}.step_multiple", f"the run's {experiment.steps} base steps of "
                          f"{experiment.step:g} s are not a whole number of this instance's steps of {m} base steps")

@@ -117,6 +117,14 @@ def _with_start_values(sc: Scenario, setup: InstanceSetup, inputs: dict[str, flo
                      fmi_version=build["fmi_version"], start={**inputs, **setup.start_values})
 
 
+def _is_ssp_archive(path: Path) -> bool:
+    try:
+        with zipfile.ZipFile(path) as zf:
+            return "SystemStructure.ssd" in zf.namelist()
+    except (OSError, zipfile.BadZipFile):
+        return False
+
+
 def _check_target(target: Path, fmt: str) -> None:
     """Refuse, before anything is written, a target that cannot take the export."""
     if fmt not in ("ssp", "osp"):
@@ -125,6 +133,9 @@ def _check_target(target: Path, fmt: str) -> None:
         raise InputError("-o", str(target), f"the folder {target.parent} does not exist")
     if fmt == "ssp" and target.is_dir():
         raise InputError("-o", str(target), "is a folder; an SSP export is one .ssp file")
+    if fmt == "ssp" and target.exists() and not (target.is_file() and _is_ssp_archive(target)):
+        raise InputError("-o", str(target), "exists and is not an earlier SSP export (a device, a FIFO or another "
+                         "file is never written over); choose a new name")
     if fmt == "osp" and target.exists() and not (target / "OspSystemStructure.xml").is_file():
         raise InputError("-o", str(target), "exists and is not an earlier OSP export; choose a new folder")
 

@@ -18,6 +18,10 @@ from hsi_cosim.paper.system import PaperSystem
 from hsi_cosim.scenario.loader import Scenario
 from hsi_cosim.studies.device_link import DeviceLink
 
+# Every file a run writes into its output folder (results, summary, the operator's record, the figures).
+RESULT_FILES = ("results.csv", "summary.json", "operator.csv", "fig3_task_functions.png", "fig4_tracking_errors.png",
+                "fig5_snapshots.png", "fig6_obstacle_distances.png", "fig_storage.png")
+
 
 @dataclass
 class RunResult:

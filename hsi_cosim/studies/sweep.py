@@ -21,6 +21,7 @@ import copy
 import hashlib
 import itertools
 import json
+import math
 import os
 import stat
 import tempfile
@@ -34,6 +35,8 @@ from hsi_cosim.errors import InputError
 from hsi_cosim.scenario.jsonfile import read_json
 from hsi_cosim.scenario.overrides import apply as apply_overrides
 
+CONNECT_TIMEOUT_S = 5  # seconds to reach a scheduler before the sweep is refused
+MAX_CASES = 100_000  # cases in one sweep: bounds what a grid may ask for before anything is built
 SWEEP_SCHEMA = {
     "type": "object",
     "additionalProperties": False,
@@ -86,10 +89,20 @@ def load_cases(path: Path) -> tuple[dict[str, Any], dict[str, Any], list[dict[st
     if not isinstance(base, dict):
         raise InputError(source, "base", f"{base_path} is not a scenario (a JSON object)")
     if "grid" in spec:
-        keys = list(spec["grid"])
-        cases = [dict(zip(keys, values)) for values in itertools.product(*spec["grid"].values())]
+        grid = spec["grid"]  # the schema has made each key's values a non-empty list
+        if not grid:
+            raise InputError(source, "grid", "expected at least one key with its values")
+        count = math.prod(len(values) for values in grid.values())
+        if count > MAX_CASES:
+            raise InputError(source, "grid", f"{count} cases; at most {MAX_CASES}: a coarser grid, or several sweeps")
+        keys = list(grid)
+        cases = [dict(zip(keys, values)) for values in itertools.product(*grid.values())]
     else:
         cases = spec["cases"]
+        if not cases:
+            raise InputError(source, "cases", "expected at least one case")
+        if len(cases) > MAX_CASES:
+            raise InputError(source, "cases", f"{len(cases)} cases; at most {MAX_CASES}")
     apply_overrides(base, spec.get("set", {}), f"{source}: set")  # applied to every case
     for k, case in enumerate(cases):
         apply_overrides(copy.deepcopy(base), overrides_of(case), f"{source}: case {k}")
@@ -184,8 +197,18 @@ def security(scheduler: str | None, tls: dict[str, str | None] | None = None) ->
 
     Raises ValueError naming what is missing, or a file that cannot be read.
     """
+    from distributed.comm.addressing import parse_address, parse_host_port
+    from distributed.comm.registry import get_backend
     from distributed.security import Security
 
+    if scheduler is not None:
+        try:
+            scheme, location = parse_address(scheduler, strict=True)
+            get_backend(scheme)
+            parse_host_port(location)
+        except (ValueError, TypeError) as exc:
+            raise ValueError(f"expected a Dask scheduler address scheme://host:port (tcp or tls), got {scheduler!r}: "
+                             f"{str(exc).splitlines()[0][:80]}") from None
     given = {k: v for k, v in (tls or {}).items() if v}
     if not scheduler or not scheduler.startswith("tls://"):
         if given:
@@ -225,7 +248,12 @@ def run_sweep(path: Path, out: Path, scheduler: str | None = None, workers: int 
     sec = security(scheduler, tls)
     cluster = None if scheduler else LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
                                                    host="127.0.0.1", dashboard_address=None)
-    with Client(scheduler or cluster, security=sec) as client:
+    try:
+        client = Client(scheduler or cluster, security=sec, timeout=CONNECT_TIMEOUT_S)
+    except (OSError, TimeoutError) as exc:
+        raise InputError("--scheduler", str(scheduler), f"no Dask scheduler answered within {CONNECT_TIMEOUT_S} s "
+                         f"({type(exc).__name__})") from None
+    with client:
         blob_future = client.scatter(blobs, broadcast=True)
         futures = {client.submit(run_case, raw, blob_future, settle, bound, storage, pure=False): k
                    for k, raw in enumerate(prepared)}
