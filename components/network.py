@@ -41,6 +41,7 @@ import numpy as np
 from components.delay import DelayBuffer
 
 DELAY_MODELS = ("constant", "sinusoid", "random_walk", "trace")
+MAX_WALK_RATE = 1e3  # the random walk's sigma, in (T_max - T_min) per sqrt(s): the band crossed 10^6 times a second
 JITTERS = ("none", "uniform", "normal", "exponential")
 LOSSES = ("none", "bernoulli", "gilbert-elliott")
 ORDERS = ("in-order", "reorder")
@@ -109,6 +110,17 @@ class ChannelConfig:
         for name in ("p_loss", "p_gb", "p_bg", "loss_good", "loss_bad"):
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise ValueError(f"{name}: a probability must be in [0, 1], got {getattr(self, name):g}")
+        if self.loss == "gilbert-elliott" and self.p_gb == 0.0:
+            raise ValueError("p_gb: 0 never enters the bad state; for losses at one rate use loss = bernoulli "
+                             "with p_loss = loss_good")
+        if self.loss == "gilbert-elliott" and self.p_bg == 0.0:
+            raise ValueError("p_bg: 0 makes the bad state absorbing (once entered, every packet is lost at "
+                             "loss_bad); give a probability > 0 of leaving it")
+        band = self.T_max - self.T_min
+        if self.delay_model == "random_walk" and not 0.0 <= self.sigma <= MAX_WALK_RATE * band:
+            raise ValueError(f"sigma: must be in [0, {MAX_WALK_RATE:g} (T_max - T_min)] = "
+                             f"[0, {MAX_WALK_RATE * band:g}] s per sqrt(s) (faster is noise across the band, and "
+                             f"overflows), got {self.sigma:g}")
         if self.seed < 0:
             raise ValueError(f"seed: must be >= 0, got {self.seed}")
 
