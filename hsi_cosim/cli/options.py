@@ -83,11 +83,8 @@ def positive(text: str) -> float:
 
 def delays(text: str) -> list[float]:
     """Comma-separated delays >= 0 s."""
-    try:
-        values = [_float(part) for part in text.split(",")]
-    except argparse.ArgumentTypeError:
-        values = []
-    if not values or not all(math.isfinite(v) and v >= 0 for v in values):
+    values = [_float(part) for part in text.split(",")]  # NaN for a part that is no number
+    if not all(math.isfinite(v) and v >= 0 for v in values):
         raise argparse.ArgumentTypeError(f"expected comma-separated delays >= 0 s, got {text!r}")
     return values
 
