@@ -114,13 +114,12 @@ class ChannelConfig:
             raise ValueError("p_gb: 0 never enters the bad state; for losses at one rate use loss = bernoulli "
                              "with p_loss = loss_good")
         if self.loss == "gilbert-elliott" and self.p_bg == 0.0:
-            raise ValueError("p_bg: 0 makes the bad state absorbing (once entered, every packet is lost at "
-                             "loss_bad); give a probability > 0 of leaving it")
+            raise ValueError("p_bg: 0 makes the bad state absorbing (once entered, never left); expected a "
+                             "probability > 0")
         band = self.T_max - self.T_min
         if self.delay_model == "random_walk" and not 0.0 <= self.sigma <= MAX_WALK_RATE * band:
             raise ValueError(f"sigma: must be in [0, {MAX_WALK_RATE:g} (T_max - T_min)] = "
-                             f"[0, {MAX_WALK_RATE * band:g}] s per sqrt(s) (faster is noise across the band, and "
-                             f"overflows), got {self.sigma:g}")
+                             f"[0, {MAX_WALK_RATE * band:g}] s per sqrt(s), got {self.sigma:g}")
         if self.seed < 0:
             raise ValueError(f"seed: must be >= 0, got {self.seed}")
 

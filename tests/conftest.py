@@ -3,7 +3,9 @@ from __future__ import annotations
 
 import atexit
 import os
+import shutil
 import sys
+import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -14,19 +16,46 @@ from fmpy.fmi2 import FMU2Slave
 from fmu_build import build_all, build_fmu, build_script
 
 _EXIT: dict[str, int] = {}
+_TMP: dict[str, Path] = {}
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    """Give the suite a TMPDIR of its own (inherited by every process it starts), so that what the code under
+    test leaves in it is seen: the check at the end of the session fails the run for any entry left.
+    pytest's own tmp_path folders stay in the system's temporary folder."""
+    system = tempfile.gettempdir()
+    root = Path(tempfile.mkdtemp(prefix="hsi_cosim_tests_tmp_", dir=system))
+    os.environ.setdefault("PYTEST_DEBUG_TEMPROOT", system)
+    os.environ["TMPDIR"] = str(root)
+    tempfile.tempdir = str(root)
+    _TMP["root"] = root
 
 
 def pytest_sessionfinish(session: pytest.Session, exitstatus: int) -> None:
     _EXIT["status"] = int(exitstatus)
 
 
+def _left_in_tmpdir() -> list[str]:
+    """What the session left in its TMPDIR once every exit handler has run (the folder is removed)."""
+    for d in _SLAVE_DIRS:
+        shutil.rmtree(d, ignore_errors=True)
+    root = _TMP["root"]
+    left = sorted(p.name for p in root.iterdir()) if root.is_dir() else []
+    shutil.rmtree(root, ignore_errors=True)
+    return left
+
+
 @pytest.hookimpl(trylast=True)
 def pytest_unconfigure(config: pytest.Config) -> None:
     """Leave as the hsi-cosim command does, after every report: run the exit handlers (the extracted FMUs
     are removed), then skip the interpreter's teardown, in which pythonfmu 0.7.0's finalizer can abort a
-    process whose work is done (docs/fmus.md)."""
+    process whose work is done (docs/fmus.md). A session that left anything in its TMPDIR fails."""
     if "status" in _EXIT:
         atexit._run_exitfuncs()
+        left = _left_in_tmpdir()
+        if left:
+            print(f"TMPDIR check: the tests left {len(left)} entries: {', '.join(left[:10])}", file=sys.stderr)
+            _EXIT["status"] = _EXIT["status"] or int(pytest.ExitCode.TESTS_FAILED)
         sys.stdout.flush()
         sys.stderr.flush()
         os._exit(_EXIT["status"])
@@ -45,6 +74,9 @@ def test_fmus(fmu_dir: Path) -> dict[str, Path]:
     return {p.stem: build_script(p, fmu_dir) for p in sorted(here.glob("hsi_test_*.py"))}
 
 
+_SLAVE_DIRS: list[str] = []  # folders fmpy extracted for Slave, removed at the end of the session
+
+
 class Slave:
     """An FMU driven through fmpy.fmi2.FMU2Slave or fmpy.fmi3.FMU3Slave by variable name, collecting its log
     messages. A vector is set and read whole by its base name (FMI 3.0: one array variable)."""
@@ -58,6 +90,7 @@ class Slave:
         self.vr = {n: v.valueReference for n, v in scalars.items()}  # FMI 3.0: the elements share their array's
         self.types = {n: v.type for n, v in scalars.items()}
         self.dir = extract(str(path))
+        _SLAVE_DIRS.append(self.dir)
         self.messages: list[str] = []
         kwargs = dict(guid=self.md.guid, unzipDirectory=self.dir, modelIdentifier=self.md.coSimulation.modelIdentifier,
                       instanceName=name)

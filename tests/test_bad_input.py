@@ -67,6 +67,30 @@ def fmu_with_absolute_member(d: Path) -> Path:
     return d / "s.json"
 
 
+def fmu_with_bomb(d: Path) -> Path:
+    """A DelayLine FMU with a 20 MB member of zeros (it deflates to about 20 kB)."""
+    from fmu_build import build_fmu
+
+    good = build_fmu("DelayLine", d.parent / "fmus")
+    bad = d / "bomb.fmu"
+    with zipfile.ZipFile(good) as src, zipfile.ZipFile(bad, "w", zipfile.ZIP_DEFLATED) as dst:
+        for item in src.infolist():
+            dst.writestr(item, src.read(item))
+        dst.writestr("resources/zeros.bin", bytes(20 << 20))
+    (d / "s.json").write_text(paper(lambda r: r["instances"].__setitem__("delay_l2r", {"fmu": "bomb.fmu"})))
+    return d / "s.json"
+
+
+def ssp_archive_with_bomb(d: Path) -> Path:
+    folder = ssp_with()(d)
+    archive = d / "bomb.ssp"
+    with zipfile.ZipFile(archive, "w", zipfile.ZIP_DEFLATED) as zf:
+        for path in folder.rglob("*"):
+            zf.write(path, path.relative_to(folder).as_posix())
+        zf.writestr("resources/zeros.bin", bytes(20 << 20))
+    return archive
+
+
 def deep(d: Path) -> Path:
     path = d / "deep.json"
     path.write_text("[" * 100_000 + "]" * 100_000)
@@ -163,7 +187,7 @@ CASES = [  # label, input, command (in-process argv), expected text of the one l
     ("name a/b", write("s.json", paper(lambda r: r.__setitem__("name", "a/b"))), RUN,
      "name: 'a/b' does not match"),
     ("100000 robots", write("s.json", paper(lambda r: r["instances"]["swarm_ctrl"]["structure"].__setitem__(
-        "robots", 100_000))), RUN, "GB to build and run; this machine has"),
+        "robots", 100_000))), RUN, "GB (this instance 3.17e+04 GB); this machine has"),
     ("robot inside r_o", write("s.json", paper(set_q_r({2: [110, 30]}))), RUN,
      "q_r_0: robot 3 starts at [110.0, 30.0], 10 m from the centre of obstacle 1"),
     ("robot at an obstacle's centre", write("s.json", paper(set_q_r({0: [75, -2]}))), ["validate", "{file}"],
@@ -181,7 +205,17 @@ CASES = [  # label, input, command (in-process argv), expected text of the one l
     ("loss probability above 1", write("s.json", network(loss="bernoulli", p_loss=1.5)), RUN,
      "delay_l2r.parameters.p_loss: refused by the FMU: a probability must be in [0, 1], got 1.5"),
     ("trace file not bundled", write("s.json", network(delay_model="trace", trace="file:mine.csv")), RUN,
-     "delay_l2r.parameters.trace: refused by the FMU: no file mine.csv among the bundled traces"),
+     "delay_l2r.parameters.trace: refused by the FMU: 'mine.csv' is not one of the bundled traces (congestion.csv)"),
+    ("trace file absolute", write("s.json", network(delay_model="trace", trace="file:/etc/passwd")), RUN,
+     "trace: refused by the FMU: '/etc/passwd' is not one of the bundled traces"),
+    ("trace file climbing out", write("s.json", network(delay_model="trace", trace="file:../traces/congestion.csv")),
+     RUN, "trace: refused by the FMU: '../traces/congestion.csv' is not one of the bundled traces"),
+    ("SSP component outside (absolute)", ssp_with(lambda t: t.replace('source="resources/', 'source="/tmp/', 1)),
+     RUN, "Component human.source: '/tmp/HumanOperator"),
+    ("SSP component outside (..)", ssp_with(lambda t: t.replace('source="resources/', 'source="../../resources/', 1)),
+     RUN, "is outside the SSP; expected a path inside it"),
+    ("SSP archive bomb", ssp_archive_with_bomb, RUN, "'resources/zeros.bin' inflates"),
+    ("FMU archive bomb", fmu_with_bomb, RUN, "'resources/zeros.bin' inflates"),
     ("Gilbert-Elliott never bad", write("s.json", network(loss="gilbert-elliott", p_gb=0.0)), RUN,
      "delay_l2r.parameters.p_gb: refused by the FMU: 0 never enters the bad state"),
     ("Gilbert-Elliott absorbing", write("s.json", network(loss="gilbert-elliott", p_gb=0.1, p_bg=0.0)), RUN,
@@ -236,6 +270,7 @@ def test_bad_input_exits_2_with_one_line(tmp_path, fmu_dir, capsys, monkeypatch,
     assert code == 2, err
     assert err.count("\n") == 1 and err.startswith("hsi-cosim: error: ") and "Traceback" not in err, err
     assert message in err, err
+    assert len(err.replace(str(work), "").replace(str(fmu_dir), "")) < 200, err  # one readable line
     assert not out.exists() and not (work / "results").exists()
     from hsi_cosim.engine import fmu
 

@@ -1,5 +1,7 @@
 """The system in other FMI tools: SSP/OSP export, libcosim, FMPy's simulate_ssp, and SSP as a scenario."""
 import json
+import shutil
+import tempfile
 import zipfile
 from pathlib import Path
 
@@ -138,15 +140,21 @@ def test_ecos_runs_the_export_with_its_parameter_set_and_agrees(fmu_dir, tmp_pat
     """
     sc = jacobi_paper(fmu_dir)
     archive = ssp_write.export(sc, tmp_path / "paper.ssp")
-    sim = ecos()(step_size=STEP, ssp_path=str(archive))
-    sim.init(parameter_set=ssp_write.PARAMETER_SET)
-    assert (sim.get_real("delay_l2r::T"), sim.get_real("delay_r2l::T")) == (0.3, 0.5)
-    rows = []
-    for _ in range(int(round(20.0 / STEP)) - 1):
-        sim.step()
-        rows.append([sim.get_real(f"{i}::{v}") for i, v in SIGNALS])
-    sim.terminate()
-    sim.free()
+    temp = Path(tempfile.gettempdir())
+    before = set(temp.glob("ecos_ssp_*"))
+    try:
+        sim = ecos()(step_size=STEP, ssp_path=str(archive))
+        sim.init(parameter_set=ssp_write.PARAMETER_SET)
+        assert (sim.get_real("delay_l2r::T"), sim.get_real("delay_r2l::T")) == (0.3, 0.5)
+        rows = []
+        for _ in range(int(round(20.0 / STEP)) - 1):
+            sim.step()
+            rows.append([sim.get_real(f"{i}::{v}") for i, v in SIGNALS])
+        sim.terminate()
+        sim.free()
+    finally:  # Ecos extracts the archive and its FMUs into TMPDIR and leaves them there
+        for folder in set(temp.glob("ecos_ssp_*")) - before:
+            shutil.rmtree(folder, ignore_errors=True)
     theirs = np.array(rows)
     n = len(rows) - 1
     assert np.array_equal(theirs[:n, :3], ours_20s[1:n + 1, :3])

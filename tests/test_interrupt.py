@@ -57,3 +57,24 @@ def test_an_existing_file_as_out_is_refused_before_the_run(tmp_path, fmu_dir, ca
     err = capsys.readouterr().err
     assert err == f"hsi-cosim: error: --out: {target}: exists and is not a folder\n"
     assert target.read_text() == "precious"
+
+
+def test_a_signal_while_the_results_are_written_is_answered(tmp_path, fmu_dir, capsys, monkeypatch):
+    """Not dropped (exit 0) and not a traceback: exit 143, the results written in full, one line saying so."""
+    from hsi_cosim.studies import run
+
+    written = run.write_outputs
+
+    def write_with_a_signal(*args, **kwargs):
+        os.kill(os.getpid(), signal.SIGTERM)  # arrives while the files are written
+        return written(*args, **kwargs)
+
+    monkeypatch.setattr(run, "write_outputs", write_with_a_signal)
+    out = tmp_path / "out"
+    code = main(["--fmu-dir", str(fmu_dir), "run", str(SCENARIOS / "paper.json"), "--stop-time", "0.5", "--out",
+                 str(out), "--quiet", "--no-plots"])
+    err = capsys.readouterr().err
+    assert code == 143 and err == "hsi-cosim: interrupted by SIGTERM after the run; its results are written in full\n"
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["time_reached"] == 0.5 and not summary["partial"]
+    assert len((out / "results.csv").read_text().splitlines()) == 12

@@ -179,7 +179,7 @@ def test_a_bundled_trace_file_is_read_from_the_fmu_resources(slave):
     bad.fmu.enterInitializationMode()
     with pytest.raises(FMICallException):
         bad.fmu.exitInitializationMode()
-    assert any("no file nowhere.csv among the bundled traces (congestion.csv)" in m for m in bad.messages)
+    assert any("'nowhere.csv' is not one of the bundled traces (congestion.csv)" in m for m in bad.messages)
 
 
 def test_the_paper_over_constant_network_channels_is_the_paper_bit_for_bit(tmp_path):

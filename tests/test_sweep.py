@@ -2,14 +2,13 @@
 import csv
 import hashlib
 import json
-import os
 import stat
 
 import pytest
 
 from helpers import SCENARIOS
 from hsi_cosim.cli import main
-from hsi_cosim.studies import sweep
+from hsi_cosim.studies import sweep, sweep_spec, sweep_worker
 
 
 def test_cases_that_set_different_keys_share_one_table(tmp_path):
@@ -28,26 +27,21 @@ def test_a_sweep_in_which_every_case_fails_exits_1(tmp_path, fmu_dir, capsys):
     out = tmp_path / "out"
     assert main(["--fmu-dir", str(fmu_dir), "sweep", str(spec), "--workers", "1", "--out", str(out), "--quiet"]) == 1
     captured = capsys.readouterr()
-    assert "2 cases on 1 workers" in captured.out and "0 settled, 2 failed" in captured.out
+    assert "2 of 2 cases on 1 workers" in captured.out and "0 settled, 2 failed" in captured.out
     assert captured.err.strip().startswith("hsi-cosim: every case of the sweep failed (2 of 2)")
     table = list(csv.DictReader(open(out / "sweep.csv")))
     assert len(table) == 2 and all("non-finite" in r["error"] for r in table)
     assert table[0]["delay_l2r.T"] == "" and table[1]["delay_l2r.T"] == "0.1"
 
 
-def test_the_fmu_cache_trusts_content_not_names(tmp_path, monkeypatch):
-    monkeypatch.setattr("tempfile.tempdir", str(tmp_path))
+def test_the_fmu_cache_trusts_content_not_names(tmp_path):
     data = b"the real FMU bytes"
-    name = sweep.blob_name(data, "DelayLine_w6.fmu")
+    name = sweep_spec.blob_name(data, "DelayLine_w6.fmu")
     assert name == hashlib.sha256(data).hexdigest() + "_DelayLine_w6.fmu"
-    folder = tmp_path / f"hsi-cosim-sweep-fmus-{os.getuid()}"
-    folder.mkdir(mode=0o700)
+    folder = tmp_path / "worker" / "hsi-cosim-fmus"
+    assert sweep_worker.fmu_cache({}, folder) == folder and stat.S_IMODE(folder.stat().st_mode) == 0o700
     (folder / name).write_bytes(b"someone else's code")  # planted under the right name
-    assert sweep.fmu_cache({name: data}) == folder
+    assert sweep_worker.fmu_cache({name: data}, folder) == folder
     assert (folder / name).read_bytes() == data  # replaced, because its hash did not match
-    assert stat.S_IMODE(folder.stat().st_mode) == 0o700
     with pytest.raises(ValueError, match="does not match its name"):
-        sweep.fmu_cache({name: b"tampered in transit"})
-    folder.chmod(0o777)
-    with pytest.raises(PermissionError, match="not a folder of this user's alone"):
-        sweep.fmu_cache({name: data})
+        sweep_worker.fmu_cache({name: b"tampered in transit"}, folder)

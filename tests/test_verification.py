@@ -161,7 +161,7 @@ def test_sweep_on_a_local_cluster(tmp_path, fmu_dir):
 
 def test_a_sweep_case_and_a_run_option_override_alike(tmp_path, fmu_dir):
     """experiment.step in a sweep case is applied as --step is: the output interval follows the step."""
-    from hsi_cosim.studies.sweep import load_cases, prepare
+    from hsi_cosim.studies.sweep_spec import load_cases, prepare
 
     sweep = tmp_path / "steps.json"
     sweep.write_text(json.dumps({"name": "steps", "base": str(SCENARIOS / "paper.json"),

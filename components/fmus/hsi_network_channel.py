@@ -96,11 +96,12 @@ class NetworkChannel(Fmi2Slave):
     def _trace(self) -> list[tuple[float, float]]:
         text = self.trace.strip()
         if text.startswith("file:"):
-            path = TRACES / text[len("file:"):].strip()
-            if not path.is_file():
-                names = sorted(p.name for p in TRACES.glob("*.csv"))
-                raise ValueError(f"trace: no file {path.name} among the bundled traces ({', '.join(names)})")
-            lines = [ln.split("#")[0].strip() for ln in path.read_text().splitlines()]
+            name = text[len("file:"):].strip()
+            names = sorted(p.name for p in TRACES.glob("*.csv"))
+            # a bare name among the bundled traces: never a path, so a scenario cannot make the FMU read elsewhere
+            if name not in names:
+                raise ValueError(f"trace: {name[:40]!r} is not one of the bundled traces ({', '.join(names)})")
+            lines = [ln.split("#")[0].strip() for ln in (TRACES / name).read_text().splitlines()]
             text = "; ".join(ln.replace(",", ":", 1) for ln in lines if ln and not ln[0].isalpha())
         try:
             return parse_trace(text)

@@ -34,7 +34,13 @@ def main(argv: list[str] | None = None) -> int:
         try:
             if args.fmu_dir:
                 output_folder("--fmu-dir", Path(args.fmu_dir))
-            return args.func(args)
+            code = args.func(args)
+            late = args.interruption
+            if late.signum is not None and code == 0:  # after the run, while its results were written
+                print(f"hsi-cosim: interrupted by {late.name} after the run; its results are written in full",
+                      file=sys.stderr)
+                return late.exit_status
+            return code
         except InputError as exc:
             print(f"hsi-cosim: error: {exc}", file=sys.stderr)
             return 2
@@ -54,10 +60,13 @@ def entry() -> None:
     loaded can abort in their destructors after all work is done (seen for FMUs
     loaded from an SSP archive). Every file is written and closed by now.
     """
-    code = main()
-    sys.stdout.flush()
-    sys.stderr.flush()
-    atexit._run_exitfuncs()  # our own clean-up (extracted FMUs) still runs
+    with signals_caught() as late:  # a signal after main() has returned: answered, not a traceback
+        code = main()
+        sys.stdout.flush()
+        sys.stderr.flush()
+        atexit._run_exitfuncs()  # our own clean-up (extracted FMUs) still runs
+    if late.signum is not None and code == 0:
+        code = late.exit_status
     os._exit(code)
 
 

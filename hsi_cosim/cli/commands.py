@@ -200,9 +200,15 @@ def sweep(args: argparse.Namespace) -> int:
     except ValueError as exc:
         raise InputError("--scheduler", args.scheduler or "", str(exc)) from None
     out = output_folder("--out", Path(args.out) if args.out else Path("results") / Path(args.sweep).stem)
-    rows, meta = run_sweep(Path(args.sweep), out, args.scheduler, args.workers, args.fmu_dir, not args.quiet, tls)
-    print(f"{meta['cases']} cases on {meta['workers']} workers in {meta['wall_time_s']:.1f} s: "
-          f"{meta['settled']} settled, {meta['failed']} failed; wrote {out}")
+    rows, meta = run_sweep(Path(args.sweep), out, args.scheduler, args.workers, args.fmu_dir, not args.quiet, tls,
+                           args.interruption, args.fresh)
+    reused = f" ({meta['reused']} stored results reused)" if meta["reused"] else ""
+    print(f"{meta['finished']} of {meta['cases']} cases on {meta['workers']} workers in {meta['wall_time_s']:.1f} s"
+          f"{reused}: {meta['settled']} settled, {meta['failed']} failed; wrote {out}")
+    if meta["interrupted"]:
+        print(f"hsi-cosim: sweep interrupted by {meta['interrupt_signal']}: {meta['finished']} of {meta['cases']} "
+              f"cases finished and written; run it again to finish the rest", file=sys.stderr)
+        return args.interruption.exit_status
     if meta["failed"] == meta["cases"]:
         print(f"hsi-cosim: every case of the sweep failed ({meta['failed']} of {meta['cases']}); see "
               f"{out / 'sweep.csv'}", file=sys.stderr)
@@ -234,6 +240,14 @@ def build(args: argparse.Namespace) -> int:
     from fmu_build import DEFAULT_FMU_DIR, build_all
 
     out = args.out or args.fmu_dir or DEFAULT_FMU_DIR
+    if args.prune:
+        if args.scenario:
+            raise InputError("--prune", "", "prunes the whole FMU folder; give no scenario with it")
+        from fmu_build.cache import prune
+
+        removed, freed = prune(out)
+        print(f"{out}: removed {len(removed)} files ({freed / 1e6:.1f} MB)")
+        return 0
     if args.scenario:
         from hsi_cosim import scenario
 

@@ -111,7 +111,9 @@ def _sweep_parser(sub: argparse._SubParsersAction) -> None:
     sw.add_argument("--tls-key", help="PEM file of this client's private key")
     sw.add_argument("--workers", type=count, help="local worker processes (default: the number of cores)")
     sw.add_argument("--out", help="output folder (default: results/<sweep name>)")
-    sw.add_argument("--quiet", action="store_true")
+    sw.add_argument("--fresh", action="store_true", help="run every case again, ignoring the results stored in "
+                                                         "<out>/cases by an earlier (or interrupted) run")
+    sw.add_argument("--quiet", action="store_true", help="no progress bar")
     sw.set_defaults(func=commands.sweep)
 
 
@@ -126,6 +128,9 @@ def _fmu_parsers(sub: argparse._SubParsersAction) -> None:
     b.add_argument("--fmi-version", type=int, choices=FMI_VERSIONS,
                    help="FMI 2.0 (pythonfmu, the default) or FMI 3.0 (pythonfmu3, vectors as array variables); "
                         "with a scenario, overrides its fmi_version")
+    b.add_argument("--prune", action="store_true",
+                   help="remove from the FMU folder the builds of older sources, export leftovers and dead partial "
+                        "files (each structure's newest build is kept), then stop")
     b.set_defaults(func=commands.build)
     i = sub.add_parser("info", help="variables of FMUs (.fmu files or built-in types; default: every built-in type)")
     i.add_argument("fmu", nargs="*")

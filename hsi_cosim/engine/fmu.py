@@ -15,7 +15,7 @@ from fmpy import extract
 from hsi_cosim.engine.fmu2 import Fmu2Instance, ValueBuffers
 from hsi_cosim.engine.fmu3 import Fmu3Instance
 from hsi_cosim.engine.fmu_base import STATUS, FmuBase
-from hsi_cosim.engine.interface import FmuInterface, VariableInfo, archive_problem, interface, unsafe_member
+from hsi_cosim.engine.interface import FmuInterface, VariableInfo, archive_problem, interface, member_problem
 
 FmuInstance = FmuBase  # an instance of either version, as the master sees it
 
@@ -45,4 +45,4 @@ def open_instance(name: str, path: str) -> FmuInstance:
 
 
 __all__ = ["STATUS", "Fmu2Instance", "Fmu3Instance", "FmuInstance", "FmuInterface", "ValueBuffers", "VariableInfo",
-           "archive_problem", "interface", "open_instance", "unsafe_member"]
+           "archive_problem", "interface", "member_problem", "open_instance"]

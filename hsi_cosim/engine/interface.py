@@ -62,27 +62,44 @@ class FmuInterface:
         return cs.modelIdentifier if cs is not None else None
 
 
-def unsafe_member(names: list[str]) -> str | None:
-    """A zip member path that would land outside the extraction folder, described; or None."""
-    for name in names:
+# Archive limits, checked on the declared sizes before anything is extracted (zipfile never inflates a member
+# past its declared size): a member or the whole archive too big, or a member that inflates like a zip bomb.
+MAX_MEMBER_BYTES = 1 << 30
+MAX_ARCHIVE_BYTES = 2 << 30
+MAX_RATIO = 100  # uncompressed / compressed, for members over RATIO_FLOOR bytes
+RATIO_FLOOR = 1 << 20
+
+
+def member_problem(members: list[zipfile.ZipInfo]) -> str | None:
+    """Why an archive's members must not be extracted (a path leaving the folder, sizes past the limits), or None."""
+    total = 0
+    for info in members:
+        name = info.filename
         parts = PurePosixPath(name.replace("\\", "/")).parts
         if name.startswith(("/", "\\")) or ".." in parts or (parts and ":" in parts[0]):
-            return f"unsafe member path {name!r} in the archive (absolute, or leaving its folder)"
+            return f"unsafe member path {name[:60]!r} in the archive (absolute, or leaving its folder)"
+        total += info.file_size
+        if info.file_size > MAX_MEMBER_BYTES or total > MAX_ARCHIVE_BYTES:
+            return (f"member {name[:60]!r} takes the archive past its size limits ({MAX_MEMBER_BYTES >> 20} MiB a "
+                    f"member, {MAX_ARCHIVE_BYTES >> 20} MiB in all)")
+        if info.file_size > RATIO_FLOOR and info.file_size > MAX_RATIO * max(info.compress_size, 1):
+            return (f"member {name[:60]!r} inflates {info.file_size // max(info.compress_size, 1)}-fold "
+                    f"(at most {MAX_RATIO}-fold above {RATIO_FLOOR >> 20} MiB): refused as a zip bomb")
     return None
 
 
 def archive_problem(path: str | Path) -> str | None:
-    """Why a file cannot be used as an FMU archive (not a zip, an unsafe member path, no
+    """Why a file cannot be used as an FMU archive (not a zip, an unsafe member, no
     modelDescription.xml), or None. Checked before anything is extracted."""
     try:
         with zipfile.ZipFile(path) as zf:
-            names = zf.namelist()
+            members = zf.infolist()
     except (OSError, zipfile.BadZipFile) as exc:
         return f"not an FMU (a zip archive): {exc}"
-    unsafe = unsafe_member(names)
-    if unsafe:
-        return unsafe
-    if "modelDescription.xml" not in names:
+    problem = member_problem(members)
+    if problem:
+        return problem
+    if "modelDescription.xml" not in {m.filename for m in members}:
         return "not an FMU: no modelDescription.xml in the archive"
     return None
 

@@ -205,9 +205,8 @@ def _check_memory(source: str, instances: dict[str, Any]) -> None:
     if sum(need.values()) > have:
         largest = max(need, key=need.get)
         raise InputError(source, f"instances.{largest}.structure",
-                         f"{instances[largest].get('structure')} and the other instances need about "
-                         f"{sum(need.values()) / 1e9:.3g} GB to build and run; this machine has {have / 1e9:.3g} GB "
-                         "available")
+                         f"the run needs about {sum(need.values()) / 1e9:.3g} GB (this instance "
+                         f"{need[largest] / 1e9:.3g} GB); this machine has {have / 1e9:.3g} GB available")
 
 
 def _resolve_fmu(source: str, base_dir: Path, name: str, spec: dict[str, Any],

@@ -17,7 +17,7 @@ from pathlib import Path
 from typing import Any
 from xml.etree import ElementTree as ET
 
-from hsi_cosim.engine.fmu import unsafe_member
+from hsi_cosim.engine.fmu import member_problem
 from hsi_cosim.errors import InputError
 
 NS = {
@@ -41,9 +41,9 @@ def _unpack(path: Path) -> Path:
         return path
     try:
         with zipfile.ZipFile(path) as zf:
-            unsafe = unsafe_member(zf.namelist())
-            if unsafe:
-                raise InputError(str(path), "", unsafe)
+            problem = member_problem(zf.infolist())
+            if problem:
+                raise InputError(str(path), "", problem)
             folder = Path(tempfile.mkdtemp(prefix="hsi_ssp_"))
             atexit.register(shutil.rmtree, folder, True)
             zf.extractall(folder)
@@ -108,7 +108,10 @@ def load(path: Path | str) -> tuple[dict[str, Any], Path]:
         where = f"SystemStructure.ssd: Component {name or k}"
         if not name or not src:
             raise InputError(source, where, "a Component needs a name and a source (the FMU in the SSP)")
-        instances[name] = {"fmu": str((folder / src).resolve()), "parameters": _parameters(source, folder, comp, where)}
+        fmu = (folder / src).resolve()
+        if not fmu.is_relative_to(folder.resolve()):  # an SSP runs only the FMUs it holds
+            raise InputError(source, f"{where}.source", f"{src[:60]!r} is outside the SSP; expected a path inside it")
+        instances[name] = {"fmu": str(fmu), "parameters": _parameters(source, folder, comp, where)}
     connections = [[f"{c.get('startElement')}.{c.get('startConnector')}",
                     f"{c.get('endElement')}.{c.get('endConnector')}"]
                    for c in system.findall("ssd:Connections/ssd:Connection", NS)]

@@ -24,6 +24,7 @@ start values alone (a DelayLine takes its history before t0 from them).
 from __future__ import annotations
 
 import json
+import os
 import shutil
 import tempfile
 import zipfile
@@ -31,6 +32,7 @@ from pathlib import Path
 from typing import Any
 from xml.etree import ElementTree as ET
 
+from hsi_cosim.engine.fmu import VariableInfo
 from hsi_cosim.engine.master import CoSimulation, InstanceSetup
 from hsi_cosim.errors import InputError
 from hsi_cosim.scenario.loader import Scenario
@@ -75,23 +77,30 @@ def export(sc: Scenario, target: Path, fmt: str = "ssp") -> Path:
         sources = {}
         initial = _initial_inputs(sc)
         for setup in sc.instances:
-            path = _with_start_values(sc, setup, initial[setup.name])
+            path = _with_start_values(sc, setup, initial[setup.name], Path(tmp) / "build")
             shutil.copy2(path, root / "resources" / path.name)
             sources[setup.name] = f"resources/{path.name}"
         if fmt == "ssp":
             _write_ssd(sc, sources, root / "SystemStructure.ssd")
             partial = target.with_name(f".{target.name}.partial")
-            with zipfile.ZipFile(partial, "w", zipfile.ZIP_DEFLATED) as zf:
-                for f in sorted(root.rglob("*")):
-                    if f.is_file():
-                        zf.write(f, f.relative_to(root).as_posix())
-            partial.replace(target)
+            try:
+                with zipfile.ZipFile(partial, "w", zipfile.ZIP_DEFLATED) as zf:
+                    for f in sorted(root.rglob("*")):
+                        if f.is_file():
+                            zf.write(f, f.relative_to(root).as_posix())
+                partial.replace(target)
+            except OSError as exc:
+                partial.unlink(missing_ok=True)
+                raise InputError("-o", str(target), f"cannot be written: {exc.strerror or exc}") from None
         elif fmt == "osp":
             _write_osp(sc, sources, root / "OspSystemStructure.xml")
             (root / "hsi_cosim_settings.json").write_text(json.dumps(_settings(sc), indent=2) + "\n")
-            if target.exists():
-                shutil.rmtree(target)
-            shutil.copytree(root, target)
+            try:
+                if target.exists():
+                    shutil.rmtree(target)
+                shutil.copytree(root, target)
+            except OSError as exc:
+                raise InputError("-o", str(target), f"cannot be written: {exc.strerror or exc}") from None
     return target
 
 
@@ -105,16 +114,28 @@ def _initial_inputs(sc: Scenario) -> dict[str, dict[str, float]]:
         return values
 
 
-def _with_start_values(sc: Scenario, setup: InstanceSetup, inputs: dict[str, float]) -> Path:
-    """The instance's FMU, built (for a built-in type) with the scenario's values and consistent inputs as
-    start values."""
+def _with_start_values(sc: Scenario, setup: InstanceSetup, inputs: dict[str, float], build_dir: Path) -> Path:
+    """The instance's FMU with the scenario's values and consistent inputs as start values: the built FMU where
+    they are its own start values already, else one built for them in ``build_dir`` (the export's temporary
+    folder: the FMU cache does not grow with every export)."""
     from fmu_build import build_fmu
 
     build = sc.builds.get(setup.name)
     if build is None:  # an FMU file of one's own: exported as it is
         return Path(setup.path)
-    return build_fmu(sc.fmu_types[setup.name], Path(setup.path).parent, build["structure"],
-                     fmi_version=build["fmi_version"], start={**inputs, **setup.start_values})
+    variables = setup.interface.variables
+    start = {name: value for name, value in {**inputs, **setup.start_values}.items()
+             if not _same_start(variables[name], value)}
+    if not start:
+        return Path(setup.path)
+    return build_fmu(sc.fmu_types[setup.name], build_dir, build["structure"], fmi_version=build["fmi_version"],
+                     start=start)
+
+
+def _same_start(var: VariableInfo, value: float | str) -> bool:
+    if var.start is None or var.type == "String":
+        return var.start == value
+    return float(var.start) == float(value)
 
 
 def _is_ssp_archive(path: Path) -> bool:
@@ -131,6 +152,8 @@ def _check_target(target: Path, fmt: str) -> None:
         raise InputError(str(target), "", f"unknown export format {fmt!r}: expected ssp or osp")
     if not target.parent.is_dir():
         raise InputError("-o", str(target), f"the folder {target.parent} does not exist")
+    if not os.access(target.parent, os.W_OK):
+        raise InputError("-o", str(target), f"the folder {target.parent} is not writable")
     if fmt == "ssp" and target.is_dir():
         raise InputError("-o", str(target), "is a folder; an SSP export is one .ssp file")
     if fmt == "ssp" and target.exists() and not (target.is_file() and _is_ssp_archive(target)):

@@ -1,0 +1,112 @@
+"""A sweep file: its schema, its cases, and each case's scenario prepared for a worker.
+
+A sweep file names a base scenario, values set in every case ("set") and the
+values to vary, as a grid (every combination) or a list of cases. Keys are
+those of ``hsi_cosim.scenario.overrides`` ("instance.parameter",
+"instance.structure.key" or "experiment.field"), applied as a command-line
+option would be; a grid key "a.x+b.y" sets both to each of its values (one axis
+for two channels, say). Every case is checked and its FMUs built here, before
+anything runs; errors name the sweep file and the case.
+"""
+from __future__ import annotations
+
+import copy
+import hashlib
+import itertools
+import math
+from pathlib import Path
+from typing import Any
+
+import jsonschema
+
+from hsi_cosim.errors import InputError
+from hsi_cosim.scenario.jsonfile import read_json
+from hsi_cosim.scenario.overrides import apply as apply_overrides
+
+MAX_CASES = 100_000  # cases in one sweep: bounds what a grid may ask for before anything is built
+SWEEP_SCHEMA = {
+    "type": "object",
+    "additionalProperties": False,
+    "required": ["name", "base"],
+    "properties": {
+        "name": {"type": "string"},
+        "description": {"type": "string"},
+        "base": {"type": "string"},
+        "grid": {"type": "object", "additionalProperties": {"type": "array", "minItems": 1}},
+        "cases": {"type": "array", "items": {"type": "object"}},
+        "set": {"type": "object"},
+        "settle_tolerance": {"type": "number", "exclusiveMinimum": 0},
+        "divergence_bound": {"type": "number", "exclusiveMinimum": 0},
+        "storage": {"type": "boolean"},
+    },
+}
+def overrides_of(case: dict[str, Any]) -> dict[str, Any]:
+    """The overrides of a case: a key "a.x+b.y" sets each of its parts."""
+    return {part: value for key, value in case.items() for part in key.split("+")}
+
+
+def load_cases(path: Path) -> tuple[dict[str, Any], dict[str, Any], list[dict[str, Any]]]:
+    """(sweep spec, base scenario dict, cases); raises InputError."""
+    source = str(path)
+    spec = read_json(path)
+    if not isinstance(spec, dict):
+        raise InputError(source, "", f"expected a JSON object (a sweep), got {type(spec).__name__}")
+    errors = list(jsonschema.Draft202012Validator(SWEEP_SCHEMA).iter_errors(spec))
+    if errors:
+        e = errors[0]
+        raise InputError(source, ".".join(map(str, e.absolute_path)), e.message)
+    if ("grid" in spec) == ("cases" in spec):
+        raise InputError(source, "", "give either 'grid' or 'cases'")
+    base_path = (path.parent / spec["base"]).resolve()
+    base = read_json(base_path, f"{source}: base {base_path}")
+    if not isinstance(base, dict):
+        raise InputError(source, "base", f"{base_path} is not a scenario (a JSON object)")
+    if "grid" in spec:
+        grid = spec["grid"]  # the schema has made each key's values a non-empty list
+        if not grid:
+            raise InputError(source, "grid", "expected at least one key with its values")
+        count = math.prod(len(values) for values in grid.values())
+        if count > MAX_CASES:
+            raise InputError(source, "grid", f"{count} cases; at most {MAX_CASES}: a coarser grid, or several sweeps")
+        keys = list(grid)
+        cases = [dict(zip(keys, values)) for values in itertools.product(*grid.values())]
+    else:
+        cases = spec["cases"]
+        if not cases:
+            raise InputError(source, "cases", "expected at least one case")
+        if len(cases) > MAX_CASES:
+            raise InputError(source, "cases", f"{len(cases)} cases; at most {MAX_CASES}")
+    apply_overrides(base, spec.get("set", {}), f"{source}: set")  # applied to every case
+    for k, case in enumerate(cases):
+        apply_overrides(copy.deepcopy(base), overrides_of(case), f"{source}: case {k}")
+    return spec, {"raw": base, "dir": str(base_path.parent), "source": str(base_path)}, cases
+
+
+def prepare(base: dict[str, Any], cases: list[dict[str, Any]], fmu_dir: str | None) -> tuple[list[dict], dict]:
+    """Validate every case here (building its FMUs); return the case scenarios with FMU file names, and the FMUs."""
+    from hsi_cosim.paper.system import check_start
+    from hsi_cosim.scenario.loader import check_initialization, from_dict
+
+    blobs: dict[str, bytes] = {}
+    prepared = []
+    for case in cases:
+        raw = apply_overrides(copy.deepcopy(base["raw"]), overrides_of(case), base["source"])
+        sc = from_dict(raw, base["source"], Path(base["dir"]), None, fmu_dir)
+        check_initialization(sc)
+        check_start(sc)
+        for setup in sc.instances:
+            data = Path(setup.path).read_bytes()
+            name = blob_name(data, Path(setup.path).name)
+            blobs[name] = data
+            spec = raw["instances"][setup.name]
+            spec["fmu"] = name
+            spec.pop("structure", None)
+        prepared.append(raw)
+    return prepared, blobs
+
+
+def blob_name(data: bytes, filename: str) -> str:
+    """The content address of an FMU: its SHA-256, then its file name."""
+    return f"{hashlib.sha256(data).hexdigest()}_{filename}"
+
+
