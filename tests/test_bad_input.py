@@ -245,6 +245,9 @@ CASES = [  # label, input, command (in-process argv), expected text of the one l
     ("a grid key with no value", sweep_of(grid={"delay_l2r.T": []}), ["sweep", "{file}", "--out", "{out}"],
      "grid.delay_l2r.T: [] should be non-empty"),
     ("no case", sweep_of(cases=[]), ["sweep", "{file}", "--out", "{out}"], "cases: expected at least one case"),
+    ("an unknown check not applicable", write("s.json", paper(lambda r: r.__setitem__(
+        "checks_not_applicable", {"tracking_perfect": "why"}))), RUN,
+     "checks_not_applicable: 'tracking_perfect' is not one of"),
     ("10^7 cases", sweep_of(grid={f"human.K{k}": list(range(10)) for k in range(7)}),
      ["sweep", "{file}", "--out", "{out}"], "grid: 10000000 cases; at most 100000"),
 ]

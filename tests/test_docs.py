@@ -27,6 +27,25 @@ def test_readme_is_short_and_its_links_exist():
         assert (ROOT / link).exists(), link
 
 
+def test_the_readme_command_table_names_every_option():
+    """Each subcommand's row names each of its options (the table is the users' reference of the command line)."""
+    from hsi_cosim.cli.parser import parser
+
+    rows = {line.split()[2].rstrip("`"): line for line in (ROOT / "README.md").read_text().splitlines()
+            if line.startswith("| `hsi-cosim ")}
+    sub = next(a for a in parser()._actions if a.__class__.__name__ == "_SubParsersAction")
+    missing = {}
+    for name, command in sub.choices.items():
+        row = rows.get(name, "")
+        options = [a.option_strings[0] for a in command._actions if a.option_strings and a.dest != "help"]
+        if name == "live":  # its row says "and the options of run"
+            options = [o for o in options if o not in rows["run"]]
+        gaps = [o for o in options if not re.search(rf"{o}\b", row)]
+        if not row or gaps:
+            missing[name] = gaps or "no row"
+    assert not missing, f"README's command table lacks {missing}"
+
+
 def test_nothing_cites_a_file_outside_the_repository():
     files = subprocess.run(["git", "ls-files"], cwd=ROOT, capture_output=True, text=True).stdout.split()
     if not files:  # not a git checkout: every text file of the tree

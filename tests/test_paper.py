@@ -74,3 +74,23 @@ def test_the_multirate_paper_run_agrees_with_the_single_rate_run(fmu_dir):
             a, b = multi.values[:, multi.signals.index(sig)], single.values[:, k]
             assert np.max(np.abs(a - b)) < 0.005 * np.ptp(b), sig  # within 0.5 % of the signal's range
 
+
+
+def test_a_check_a_scenario_declares_not_applicable_is_reported_so(tmp_path, fmu_dir, capsys):
+    """Not judged (None in summary.json), its reason in the summary and the table; the others as before."""
+    from hsi_cosim.paper import analysis
+    from hsi_cosim.scenario.loader import _SCHEMA as SCHEMA
+
+    names = SCHEMA["properties"]["checks_not_applicable"]["propertyNames"]["enum"]
+    assert sorted(names) == sorted(analysis.paper_checks({}))  # the schema names every check there is
+    raw = json.loads((SCENARIOS / "paper.json").read_text())
+    raw["checks_not_applicable"] = {"no_collision": "a test of the report"}
+    path = tmp_path / "paper_na.json"
+    path.write_text(json.dumps(raw))
+    out = tmp_path / "out"
+    assert main(["--fmu-dir", str(fmu_dir), "run", str(path), "--out", str(out), "--no-plots"]) == 0
+    s = json.loads((out / "summary.json").read_text())
+    assert s["paper_checks"]["no_collision"] is None and s["paper_checks_not_applicable"] == raw[
+        "checks_not_applicable"]
+    assert all(ok for name, ok in s["paper_checks"].items() if name != "no_collision")
+    assert "check no_collision" in (text := capsys.readouterr().out) and "not applicable: a test of the report" in text

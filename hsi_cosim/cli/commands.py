@@ -5,7 +5,7 @@ import argparse
 import os
 import sys
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 from hsi_cosim.errors import InputError
 
@@ -42,13 +42,16 @@ def _checked(sc: Scenario) -> Scenario:
     return sc
 
 
+def _run_overrides(args: argparse.Namespace) -> dict[str, Any]:
+    return {"experiment.algorithm": args.algorithm, "experiment.step": args.step,
+            "experiment.stop_time": args.stop_time, "fmi_version": args.fmi_version}
+
+
 def run(args: argparse.Namespace) -> int:
     from hsi_cosim import scenario
     from hsi_cosim.studies.run import simulate
 
-    overrides = {"experiment.algorithm": args.algorithm, "experiment.step": args.step,
-                 "experiment.stop_time": args.stop_time, "fmi_version": args.fmi_version}
-    sc = _checked(scenario.load(args.scenario, overrides, args.fmu_dir))
+    sc = _checked(scenario.load(args.scenario, _run_overrides(args), args.fmu_dir))
     out = output_folder("--out", Path(args.out) if args.out else Path("results") / sc.name)
     args.interruption.check()
     result = simulate(sc, progress=not args.quiet, storage=args.storage, interruption=args.interruption,
@@ -60,7 +63,7 @@ def live(args: argparse.Namespace) -> int:
     from hsi_cosim import scenario
     from hsi_cosim.studies.live import simulate_live, write_operator
 
-    sc = _checked(scenario.load(args.scenario, {"experiment.stop_time": args.stop_time}, args.fmu_dir))
+    sc = _checked(scenario.load(args.scenario, _run_overrides(args), args.fmu_dir))
     out = output_folder("--out", Path(args.out) if args.out else Path("results") / f"{sc.name}_live")
     if args.mouse and not (args.view or args.view_snapshot):
         raise InputError("--mouse", "", "needs --view (the window the mouse drags in)")
@@ -70,7 +73,7 @@ def live(args: argparse.Namespace) -> int:
     args.interruption.check()
     result, operator = simulate_live(sc, args.rtf, args.stop_if_late, None if args.quiet else sys.stderr, args.view,
                                      Path(args.view_snapshot) if args.view_snapshot else None, args.mouse,
-                                     args.interruption, args.stop_if_link_lost)
+                                     args.interruption, args.stop_if_link_lost, args.storage)
     if operator is not None:
         write_operator(operator, out)
     return _finish(sc, result, out, args, "live run")

@@ -23,16 +23,21 @@ from hsi_cosim.cli.options import (
 from hsi_cosim.engine import ALGORITHM_NAMES
 
 
+def _run_options(p: argparse.ArgumentParser) -> None:
+    """What a run is made of, for run and live alike."""
+    p.add_argument("--algorithm", choices=ALGORITHM_NAMES)
+    p.add_argument("--step", type=seconds, help="communication step [s]")
+    p.add_argument("--storage", action="store_true", help="compute the storage function V(t) of eq. (14)")
+    device_options(p)
+    p.add_argument("--fmi-version", type=int, choices=FMI_VERSIONS, help="build the FMUs as FMI 2.0 or 3.0 "
+                   "(overrides the scenario's fmi_version)")
+
+
 def _run_parser(sub: argparse._SubParsersAction) -> None:
     r = sub.add_parser("run", help="run a scenario and write results, summary and figures")
     r.add_argument("scenario")
     output_options(r, "results/<scenario name>")
-    r.add_argument("--algorithm", choices=ALGORITHM_NAMES)
-    r.add_argument("--step", type=seconds, help="communication step [s]")
-    r.add_argument("--storage", action="store_true", help="compute the storage function V(t) of eq. (14)")
-    device_options(r)
-    r.add_argument("--fmi-version", type=int, choices=FMI_VERSIONS, help="build the FMUs as FMI 2.0 or 3.0 "
-                   "(overrides the scenario's fmi_version)")
+    _run_options(r)
     r.set_defaults(func=commands.run)
 
 
@@ -48,7 +53,7 @@ def _live_parser(sub: argparse._SubParsersAction) -> None:
     lv.add_argument("--view-snapshot", metavar="PNG", help="draw the view off-screen; write its last frame here")
     lv.add_argument("--mouse", action="store_true",
                     help="with --view: drag the target in the view; the human's spring-damper pulls the arm to it")
-    device_options(lv)
+    _run_options(lv)
     lv.set_defaults(func=commands.live)
 
 

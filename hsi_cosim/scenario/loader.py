@@ -58,6 +58,8 @@ class Scenario:
     connections: list[Connection]
     record: list[Signal]
     analysis: dict[str, str] = field(default_factory=dict)
+    # the paper's checks that do not apply to this scenario, with the reason (reported, not judged)
+    not_applicable: dict[str, str] = field(default_factory=dict)
     fmu_types: dict[str, str] = field(default_factory=dict)
     # how each instance of a built-in type is built: {"structure": {...}, "fmi_version": 2 or 3}
     builds: dict[str, dict[str, Any]] = field(default_factory=dict)
@@ -153,7 +155,7 @@ def from_dict(raw: dict[str, Any], source: str, base_dir: Path, overrides: dict[
     except AlgebraicLoopError as exc:
         raise InputError(source, "connections", str(exc)) from None
     return Scenario(source, raw["name"], raw.get("description", ""), experiment, instances, connections, record,
-                    analysis, types, builds)
+                    analysis, raw.get("checks_not_applicable", {}), types, builds)
 
 
 def _experiment(source: str, spec: dict[str, Any]) -> Experiment:
@@ -235,11 +237,11 @@ def _resolve_fmu(source: str, base_dir: Path, name: str, spec: dict[str, Any],
                          f"existing .fmu file, got {fmu!r}")
     problem = archive_problem(path)
     if problem:
-        raise InputError(source, f"{where}.fmu", f"{path}: {problem}")
+        raise InputError(source, f"{where}.fmu", f"{Path(fmu).name}: {problem}")
     try:
         md = interface(path).model_description
     except Exception as exc:  # any unreadable FMU is bad input
-        raise InputError(source, f"{where}.fmu", f"cannot read {path}: {exc}") from None
+        raise InputError(source, f"{where}.fmu", f"cannot read {Path(fmu).name}: {exc}") from None
     if md.coSimulation is None:
         raise InputError(source, f"{where}.fmu", "the FMU does not support co-simulation")
     return str(path), md.coSimulation.modelIdentifier

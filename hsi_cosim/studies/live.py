@@ -32,8 +32,8 @@ def operator_recorder(sc: Scenario) -> Recorder | None:
 
 def simulate_live(sc: Scenario, rtf: float = 1.0, stop_if_late: bool = False, status: TextIO | None = None,
                   view: bool = False, snapshot: Path | None = None, mouse: bool = False,
-                  interruption: Interruption | None = None,
-                  stop_if_link_lost: bool = False) -> tuple[RunResult, Recorder | None]:
+                  interruption: Interruption | None = None, stop_if_link_lost: bool = False,
+                  storage: bool = False) -> tuple[RunResult, Recorder | None]:
     """The paced run (summary["live"] holds the pacing figures) and the operator's record (None without a human)."""
     pacer = Pacer(rtf, stop_if_late, status)
     observers: list = [pacer]
@@ -58,7 +58,7 @@ def simulate_live(sc: Scenario, rtf: float = 1.0, stop_if_late: bool = False, st
     operator = operator_recorder(sc)
     if operator is not None:
         observers.insert(0, operator)
-    result = simulate(sc, extra_observers=observers, interruption=interruption,
+    result = simulate(sc, extra_observers=observers, interruption=interruption, storage=storage,
                       stop_if_link_lost=stop_if_link_lost, link_status=status, manipulators=manipulators)
     result.summary["live"] = pacer.summary()
     if operator is not None:

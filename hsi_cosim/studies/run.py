@@ -64,16 +64,19 @@ def _header(sc: Scenario, info: RunInfo, algorithm: str) -> dict[str, Any]:
     }
 
 
-def _metrics(summary: dict[str, Any], system: PaperSystem | None, times: np.ndarray, signals: list[Signal],
-             values: np.ndarray, minima: np.ndarray, stop_time: float) -> analysis.Trajectory | None:
+def _metrics(summary: dict[str, Any], sc: Scenario, system: PaperSystem | None, times: np.ndarray,
+             signals: list[Signal], values: np.ndarray, minima: np.ndarray) -> analysis.Trajectory | None:
     """The paper's metrics, and the trajectory they and the figures share; the checks only for a complete run
-    with the human's schedule they are made for."""
+    with the human's schedule they are made for (a check the scenario declares not applicable: None)."""
     if system is None or not len(times):
         return None
     trajectory = analysis.Trajectory.of(system, times, signals, values)
-    summary.update(analysis.summary_metrics(system, trajectory, minima, stop_time))
+    summary.update(analysis.summary_metrics(system, trajectory, minima, sc.experiment.stop_time))
     if system.segments and not summary["partial"]:
-        summary["paper_checks"] = analysis.paper_checks(summary)
+        checks = analysis.paper_checks(summary)
+        summary["paper_checks"] = {k: None if k in sc.not_applicable else ok for k, ok in checks.items()}
+        if sc.not_applicable:
+            summary["paper_checks_not_applicable"] = dict(sc.not_applicable)
     return trajectory
 
 
@@ -125,8 +128,7 @@ def simulate(sc: Scenario, progress: bool = False, extra_observers: list[Observe
         values = np.column_stack([values, storage_obs.data()[1]])  # the same sampling rule: the same times
         signals += list(StorageObserver.COLUMNS)
     summary = _header(sc, info, sc.experiment.algorithm)
-    trajectory = _metrics(summary, system, times, signals, values, extremes.minimum if extremes else None,
-             sc.experiment.stop_time)
+    trajectory = _metrics(summary, sc, system, times, signals, values, extremes.minimum if extremes else None)
     if channels.channels:
         summary["channels"] = channels.summary()
     if device:
@@ -160,8 +162,9 @@ def summary_table(s: dict[str, Any]) -> list[tuple[str, str]]:
                          f"(r_o = {o['r_o']:g}, R_o = {o['R_o']:g})"))
         rows.append(("min inter-robot distance",
                      f"{s['min_inter_robot_distance']:.3f} (r = {s['collision_radius']:g})"))
+        why = s.get("paper_checks_not_applicable", {})
         for name, ok in s.get("paper_checks", {}).items():
-            rows.append((f"check {name}", "pass" if ok else "FAIL"))
+            rows.append((f"check {name}", f"not applicable: {why[name]}" if ok is None else "pass" if ok else "FAIL"))
     if "live" in s:
         lv = s["live"]
         rows.append(("live: real-time factor", f"{lv['achieved_real_time_factor'] or 0:.4f} (target "
