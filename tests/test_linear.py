@@ -72,3 +72,23 @@ def test_hsi_cosim_linearize_writes_its_table(tmp_path, fmu_dir, capsys):
     assert len(lines) == 1 + 2 * 4  # segments ending at 50 and 60 s, 2 x 2 delays
     assert "0 cases unstable" in capsys.readouterr().out
     assert (out / "linear.png").stat().st_size > 5000
+
+
+def test_a_state_near_a_switching_surface_is_found_and_linearized_on_its_side(paper_at_50):
+    """Robot 1 put 5e-4 outside obstacle 1's R_o: a central difference whose step crosses R_o mixes the two
+    sides of (24) (the Jacobian jumps); one kept under the margin is the same for any smaller step."""
+    system, lin = paper_at_50
+    rn = system.robots * system.dims
+    x = lin.x.copy()
+    centre, R_o = system.swarm_law.autonomous.centres[0], system.swarm_law.autonomous.R_o[0]
+    x[14:16] = centre + (R_o + 5e-4) * np.array([1.0, 0.0])
+    margin, nearest = linear.switching_margin(system, x[14:14 + rn])
+    assert margin == pytest.approx(5e-4, rel=1e-6) and nearest == "robot 1 and R_o of obstacle 1"
+    q1 = slice(14 + rn, 16 + rn)  # d(dq_r of robot 1)/dt against q_r of robot 1: where the avoidance term acts
+
+    def block(eps):
+        return linear.linearize(system, lin.time, x, eps).A[q1, 14:16]
+
+    safe = margin / (10 * np.max(np.abs(x)))
+    assert np.allclose(block(safe), block(safe / 10), rtol=1e-5, atol=1e-6)
+    assert not np.allclose(block(1e-4), block(safe), rtol=1e-2, atol=1e-3)  # a step of ~1e-2 crosses R_o

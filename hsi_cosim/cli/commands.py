@@ -161,6 +161,10 @@ def linearize(args: argparse.Namespace) -> int:
           f"unstable); spectral abscissa per segment end "
           f"{', '.join(f'{v:.3g}' for v in summary['max_real'].values())} 1/s, the same for every delay to "
           f"{summary['max_real_spread']:.1g}")
+    for t, p in summary["points"].items():
+        print(f"  t = {t} s: {p['nearest_surface']} {p['margin']:.2g} apart (a switching surface of (24)); "
+              f"finite-difference step {p['fd_step']:.2g}, spectrum changed {p['fd_sensitivity']:.1g} by a 10x "
+              f"smaller one")
     print("wrote " + ", ".join(map(str, files)))
     return 0
 

@@ -23,6 +23,13 @@ spreading it, a few of them slightly unstable at rest).
 
 x* is the state a run reaches, not an exact equilibrium (the adaptation and the
 autonomous tasks may still drift); ``residual`` reports |f(x*)|.
+
+The avoidance terms (24) switch on at d = R_o (R_c) and off at d = r_o (r_c):
+there the gradient is continuous but its derivative jumps, so a Jacobian taken
+with a robot near such a surface depends on the finite-difference step and
+describes the loop only for perturbations smaller than the distance to it.
+:func:`switching_margin` measures that distance (the smallest |d - R| or
+|d - r| over robot-obstacle and robot-robot pairs).
 """
 from __future__ import annotations
 
@@ -34,6 +41,26 @@ from hsi_cosim.paper.reference import ReferenceSystem
 from hsi_cosim.paper.system import PaperSystem
 
 NEUTRAL = 1e-5  # |lambda| below this: a neutral direction (finite-difference noise is ~1e-8 here)
+
+
+def switching_margin(system: PaperSystem, q_r: np.ndarray) -> tuple[float, str]:
+    """The distance of the swarm's configuration from the nearest switching surface of (24), and which it is."""
+    auto = system.swarm_law.autonomous
+    q = q_r.reshape(-1, system.dims)
+    found: list[tuple[float, str]] = [(np.inf, "none")]
+    for k, (c, R, r) in enumerate(zip(auto.centres, auto.R_o, auto.r_o)):
+        d = np.linalg.norm(q - c, axis=1)
+        for bound, name in ((R, "R_o"), (r, "r_o")):
+            i = int(np.argmin(np.abs(d - bound)))
+            found.append((abs(d[i] - bound), f"robot {i + 1} and {name} of obstacle {k + 1}"))
+    if auto.w_c != 0.0 and len(q) > 1:
+        d = np.linalg.norm(q[:, None, :] - q[None, :, :], axis=2)[np.triu_indices(len(q), 1)]
+        pairs = np.column_stack(np.triu_indices(len(q), 1))
+        for bound, name in ((auto.R_c, "R_c"), (auto.r_c, "r_c")):
+            i = int(np.argmin(np.abs(d - bound)))
+            found.append((abs(d[i] - bound), f"robots {pairs[i][0] + 1} and {pairs[i][1] + 1} and {name}"))
+    margin, what = min(found)
+    return float(margin), what
 
 
 class _Held:

@@ -6,6 +6,16 @@ linearized (:mod:`hsi_cosim.paper.linear`) and, for every (T_l, T_r) of the grid
 its delays replaced by Padé approximants of the given order. linear.csv has one
 row per segment and delay pair; linear.png maps, per segment, the largest real
 part of the modes the delays create or move.
+
+The avoidance terms make the loop non-differentiable on their switching
+surfaces, and at rest the swarm sits on them (a robot pushed out of an
+obstacle's band stops where the push vanishes, at d = R_o). linear.json gives,
+per segment end, the distance to the nearest surface (``margin``) and which it
+is. The finite-difference step is kept at a tenth of that distance, so the
+Jacobian is that of the smooth piece the state is in (one-sided: it holds for
+perturbations smaller than the margin), and it is taken again with a step ten
+times smaller: ``fd_sensitivity``, the largest change of the spectral abscissa
+between the two, shows that the spectrum does not depend on the step.
 """
 from __future__ import annotations
 
@@ -25,6 +35,8 @@ from hsi_cosim.scenario.loader import Scenario
 
 COLUMNS = ("segment_end_s", "T_l", "T_r", "max_real", "max_real_delayed", "unstable_delayed", "neutral",
            "residual")
+EPS = 1e-6  # the largest finite-difference step of the linearization (relative)
+MIN_EPS = 1e-10
 
 
 def segment_ends(system: PaperSystem, stop_time: float, h: float) -> list[float]:
@@ -44,21 +56,34 @@ def study(sc: Scenario, delays: list[float], order: int = 6, h: float = 0.01) ->
                                   states=states)
     if info.error is not None:
         raise info.error
-    rows = []
+    rows, points = [], {}
+    rn = system.robots * system.dims  # x = (q_l 3, dq_l 3, Theta_hat_l 8, q_r rn, dq_r rn, Theta_hat_r 2rn)
     for end in ends:
-        lin = linear.linearize(system, end, states[end])
+        x = states[end]
+        margin, nearest = linear.switching_margin(system, x[14:14 + rn])
+        # the stencil stays on its side of the surface (on it, a margin of 0: the smallest step that is not noise)
+        eps = max(MIN_EPS, min(EPS, margin / (10.0 * max(1.0, float(np.max(np.abs(x)))))))
+        lin = linear.linearize(system, end, x, eps)
+        fine = linear.linearize(system, end, x, eps / 10.0)
         undelayed = np.linalg.eigvals(linear.loop_matrix(lin, 0.0, 0.0, order))
+        sensitivity = 0.0
         for T_l in delays:
             for T_r in delays:
                 sp = linear.loop_spectrum(lin, T_l, T_r, order, undelayed)
-                rows.append(dict(zip(COLUMNS, (end, T_l, T_r, sp.max_real, sp.max_real_delayed,
-                                               sp.unstable_delayed, sp.neutral, lin.residual))))
+                sensitivity = max(sensitivity, abs(linear.loop_spectrum(fine, T_l, T_r, order).max_real - sp.max_real))
+                rows.append(dict(zip(COLUMNS, (end, T_l, T_r, sp.max_real, sp.max_real_delayed, sp.unstable_delayed,
+                                               sp.neutral, lin.residual))))
+        points[f"{end:g}"] = {"margin": margin, "nearest_surface": nearest, "fd_step": eps,
+                              "fd_sensitivity": sensitivity}
+    per_end = {f"{t:g}": [r for r in rows if r["segment_end_s"] == t] for t in ends}
     summary = {"scenario": sc.name, "pade_order": order, "reference_step_s": h, "delays_s": delays,
-               "segment_ends_s": ends, "max_real_delayed": max(r["max_real_delayed"] for r in rows),
+               "segment_ends_s": ends, "points": points,
+               "max_real_delayed": max(r["max_real_delayed"] for r in rows),
                "unstable_cases": sum(1 for r in rows if r["unstable_delayed"]),
-               "max_real": {f"{t:g}": max(r["max_real"] for r in rows if r["segment_end_s"] == t) for t in ends},
-               "max_real_spread": max(max(r["max_real"] for r in rows if r["segment_end_s"] == t)
-                                      - min(r["max_real"] for r in rows if r["segment_end_s"] == t) for t in ends),
+               "max_real": {t: max(r["max_real"] for r in rs) for t, rs in per_end.items()},
+               "neutral": {t: sorted({r["neutral"] for r in rs}) for t, rs in per_end.items()},
+               "max_real_spread": max(max(r["max_real"] for r in rs) - min(r["max_real"] for r in rs)
+                                      for rs in per_end.values()),
                "wall_time_s": time.perf_counter() - t0}
     return rows, summary
 
