@@ -245,6 +245,9 @@ CASES = [  # label, input, command (in-process argv), expected text of the one l
     ("a grid key with no value", sweep_of(grid={"delay_l2r.T": []}), ["sweep", "{file}", "--out", "{out}"],
      "grid.delay_l2r.T: [] should be non-empty"),
     ("no case", sweep_of(cases=[]), ["sweep", "{file}", "--out", "{out}"], "cases: expected at least one case"),
+    ("a sweep case the base refuses", sweep_of(grid={"delay_l2r.T": [0.1, -1.0]}), ["sweep", "{file}", "--out",
+                                                                                  "{out}"],
+     'sweep.json: case 1 {"delay_l2r.T": -1.0}: instances.delay_l2r.parameters.T: T must be >= 0'),
     ("an unknown check not applicable", write("s.json", paper(lambda r: r.__setitem__(
         "checks_not_applicable", {"tracking_perfect": "why"}))), RUN,
      "checks_not_applicable: 'tracking_perfect' is not one of"),

@@ -172,7 +172,7 @@ def run_sweep(path: Path, out: Path, scheduler: str | None = None, workers: int 
     from tqdm import tqdm
 
     spec, base, cases = load_cases(path)
-    prepared, blobs = prepare(base, cases, fmu_dir)
+    prepared, blobs = prepare(base, cases, fmu_dir, str(path))
     settle = float(spec.get("settle_tolerance", 0.05))
     bound, storage = float(spec.get("divergence_bound", 100.0)), bool(spec.get("storage", False))
     workers = workers or os.cpu_count() or 1

@@ -13,6 +13,7 @@ from __future__ import annotations
 import copy
 import hashlib
 import itertools
+import json
 import math
 from pathlib import Path
 from typing import Any
@@ -82,18 +83,27 @@ def load_cases(path: Path) -> tuple[dict[str, Any], dict[str, Any], list[dict[st
     return spec, {"raw": base, "dir": str(base_path.parent), "source": str(base_path)}, cases
 
 
-def prepare(base: dict[str, Any], cases: list[dict[str, Any]], fmu_dir: str | None) -> tuple[list[dict], dict]:
-    """Validate every case here (building its FMUs); return the case scenarios with FMU file names, and the FMUs."""
+def prepare(base: dict[str, Any], cases: list[dict[str, Any]], fmu_dir: str | None,
+            sweep: str = "") -> tuple[list[dict], dict]:
+    """Validate every case here (building its FMUs); return the case scenarios with FMU file names, and the FMUs.
+
+    A case the base scenario refuses is named by the sweep file ``sweep`` and its index, with the base's reason.
+    """
     from hsi_cosim.paper.system import check_start
     from hsi_cosim.scenario.loader import check_initialization, from_dict
 
     blobs: dict[str, bytes] = {}
     prepared = []
-    for case in cases:
+    for k, case in enumerate(cases):
         raw = apply_overrides(copy.deepcopy(base["raw"]), overrides_of(case), base["source"])
-        sc = from_dict(raw, base["source"], Path(base["dir"]), None, fmu_dir)
-        check_initialization(sc)
-        check_start(sc)
+        try:
+            sc = from_dict(raw, base["source"], Path(base["dir"]), None, fmu_dir)
+            check_initialization(sc)
+            check_start(sc)
+        except InputError as exc:
+            if not sweep:
+                raise
+            raise InputError(sweep, f"case {k} {json.dumps(case)[:60]}", f"{exc.path}: {exc.message}") from None
         for setup in sc.instances:
             data = Path(setup.path).read_bytes()
             name = blob_name(data, Path(setup.path).name)
