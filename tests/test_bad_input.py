@@ -232,6 +232,8 @@ CASES = [  # label, input, command (in-process argv), expected text of the one l
      RUN, "instances.swarm.step_multiple: expected a whole number >= 1 (as 2, not 2.0), got 2.0"),
     ("--step 1e-9", write("s.json", paper()), [*RUN, "--step", "1e-9"], "experiment.step: 1.4e+11 steps of 1e-09 s"),
     ("--stop-time 1e12", write("s.json", paper()), [*RUN, "--stop-time", "1e12"], "to 1e+12 s; at most 1e+08"),
+    ("records past memory", write("s.json", paper(lambda r: r["experiment"].__setitem__("output_interval", 0.005))),
+     [*RUN, "--stop-time", "4e5"], "experiment.output_interval: 8e+07 points of"),
     ("--pade 1000", write("s.json", paper()), ["linearize", "{file}", "--pade", "1000", "--out", "{out}"],
      "argument --pade: expected a whole number from 1 to 20, got '1000'"),
     ("--steps 1,1,1", write("s.json", paper()), ["convergence", "{file}", "--steps", "1,1,1", "--out", "{out}"],

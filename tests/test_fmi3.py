@@ -14,7 +14,7 @@ from fmpy import read_model_description
 from fmpy.validation import validate_fmu
 
 from fmu_build import FMU_TYPES, build_fmu
-from helpers import SCENARIOS
+from helpers import SCENARIOS, third_party_leftovers
 from hsi_cosim import scenario
 from hsi_cosim.engine.fmu import interface
 from hsi_cosim.studies.run import simulate
@@ -89,21 +89,24 @@ def test_ecos_loads_fmi3_fmus_but_not_their_array_variables(fmu_dir, tmp_path):
 
     from hsi_cosim.scenario import ssp_write
 
-    EcosSimulation = ecos()
-    overrides = {"experiment.algorithm": "jacobi", "experiment.stop_time": 1.0, "fmi_version": 3}
-    archive = ssp_write.export(scenario.load(SCENARIOS / "paper.json", overrides, fmu_dir), tmp_path / "paper3.ssp")
-    with pytest.raises(Exception, match=r"No such real property: \w+::\w+\[1\]"):
-        EcosSimulation(step_size=0.005, ssp_path=str(archive))
-    raw = {"name": "delay3", "fmi_version": 3, "instances": {"delay": {"fmu": "DelayLine", "parameters": {"T": 0.3}}},
-           "connections": [], "experiment": {"stop_time": 1.0, "step": 0.005, "algorithm": "jacobi"}}
-    one = ssp_write.export(scenario.from_dict(raw, "delay3", tmp_path, None, fmu_dir), tmp_path / "delay3.ssp")
-    sim = EcosSimulation(step_size=0.005, ssp_path=str(one))
-    sim.init(parameter_set=ssp_write.PARAMETER_SET)
-    assert sim.get_real("delay::T") == 0.3
-    for _ in range(10):
-        sim.step()
-    sim.terminate()
-    sim.free()
+    with third_party_leftovers("ecos_ssp_*"):
+        EcosSimulation = ecos()
+        overrides = {"experiment.algorithm": "jacobi", "experiment.stop_time": 1.0, "fmi_version": 3}
+        sc = scenario.load(SCENARIOS / "paper.json", overrides, fmu_dir)
+        archive = ssp_write.export(sc, tmp_path / "paper3.ssp")
+        with pytest.raises(Exception, match=r"No such real property: \w+::\w+\[1\]"):
+            EcosSimulation(step_size=0.005, ssp_path=str(archive))
+        raw = {"name": "delay3", "fmi_version": 3,
+               "instances": {"delay": {"fmu": "DelayLine", "parameters": {"T": 0.3}}},
+               "connections": [], "experiment": {"stop_time": 1.0, "step": 0.005, "algorithm": "jacobi"}}
+        one = ssp_write.export(scenario.from_dict(raw, "delay3", tmp_path, None, fmu_dir), tmp_path / "delay3.ssp")
+        sim = EcosSimulation(step_size=0.005, ssp_path=str(one))
+        sim.init(parameter_set=ssp_write.PARAMETER_SET)
+        assert sim.get_real("delay::T") == 0.3
+        for _ in range(10):
+            sim.step()
+        sim.terminate()
+        sim.free()
 
 
 def test_the_master_sets_some_elements_of_an_array_and_keeps_the_others(fmus3):

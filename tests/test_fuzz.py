@@ -83,14 +83,19 @@ def test_any_json_document_is_answered(tmp_path, capsys, fmu_dir, doc):
     assert answer(tmp_path, capsys, ["--fmu-dir", str(fmu_dir), "validate", str(path)]) == 2
 
 
+def written(tmp_path_factory, monkeypatch, name: str, doc: object) -> Path:
+    """``doc`` as the JSON file ``name`` in a fresh folder, the working directory from now on."""
+    work = tmp_path_factory.mktemp(name.split(".")[0])
+    monkeypatch.chdir(work)
+    (work / name).write_text(json.dumps(doc))
+    return work / name
+
+
 @SETTINGS
 @given(doc=mutations())
 def test_mutations_of_the_paper_scenario_are_answered(tmp_path_factory, capsys, fmu_dir, monkeypatch, doc):
-    work = tmp_path_factory.mktemp("mutant")
-    monkeypatch.chdir(work)
-    path = work / "mutant.json"
-    path.write_text(json.dumps(doc))
-    out = work / "out"
+    path = written(tmp_path_factory, monkeypatch, "mutant.json", doc)
+    work, out = path.parent, path.parent / "out"
     base = ["--fmu-dir", str(fmu_dir)]
     answer(work, capsys, [*base, "validate", str(path)])
     code = answer(work, capsys, [*base, "run", str(path), "--stop-time", "0.01", "--out", str(out), "--quiet",
@@ -140,8 +145,7 @@ def check_contract(capsys, work: Path, argv: list[str], inputs: set[str], bound_
     return code
 
 
-@settings(max_examples=40, deadline=None, derandomize=True,
-          suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
+@settings(SETTINGS, max_examples=40)
 @given(line=command_lines())
 def test_any_option_value_is_answered(tmp_path_factory, capsys, fmu_dir, monkeypatch, line):
     command, options = line
@@ -179,13 +183,10 @@ def sweep_documents(draw):
     return doc
 
 
-@settings(max_examples=40, deadline=None, derandomize=True,
-          suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
+@settings(SETTINGS, max_examples=40)
 @given(doc=sweep_documents())
 def test_any_sweep_document_is_answered(tmp_path_factory, capsys, fmu_dir, monkeypatch, doc):
-    work = tmp_path_factory.mktemp("sweep")
-    monkeypatch.chdir(work)
-    path = work / "sweep.json"
-    path.write_text(json.dumps(doc))
+    path = written(tmp_path_factory, monkeypatch, "sweep.json", doc)
+    work = path.parent
     check_contract(capsys, work, ["--fmu-dir", str(fmu_dir), "sweep", str(path), "--workers", "1", "--quiet",
                                   "--out", str(work / "out")], {"sweep.json"})

@@ -1,7 +1,5 @@
 """The system in other FMI tools: SSP/OSP export, libcosim, FMPy's simulate_ssp, and SSP as a scenario."""
 import json
-import shutil
-import tempfile
 import zipfile
 from pathlib import Path
 
@@ -9,7 +7,7 @@ import numpy as np
 import pytest
 from fmpy.ssp.ssd import read_ssd
 
-from helpers import SCENARIOS
+from helpers import SCENARIOS, third_party_leftovers
 from hsi_cosim import scenario
 from hsi_cosim.cli import main
 from hsi_cosim.errors import InputError
@@ -140,9 +138,7 @@ def test_ecos_runs_the_export_with_its_parameter_set_and_agrees(fmu_dir, tmp_pat
     """
     sc = jacobi_paper(fmu_dir)
     archive = ssp_write.export(sc, tmp_path / "paper.ssp")
-    temp = Path(tempfile.gettempdir())
-    before = set(temp.glob("ecos_ssp_*"))
-    try:
+    with third_party_leftovers("ecos_ssp_*"):
         sim = ecos()(step_size=STEP, ssp_path=str(archive))
         sim.init(parameter_set=ssp_write.PARAMETER_SET)
         assert (sim.get_real("delay_l2r::T"), sim.get_real("delay_r2l::T")) == (0.3, 0.5)
@@ -152,9 +148,6 @@ def test_ecos_runs_the_export_with_its_parameter_set_and_agrees(fmu_dir, tmp_pat
             rows.append([sim.get_real(f"{i}::{v}") for i, v in SIGNALS])
         sim.terminate()
         sim.free()
-    finally:  # Ecos extracts the archive and its FMUs into TMPDIR and leaves them there
-        for folder in set(temp.glob("ecos_ssp_*")) - before:
-            shutil.rmtree(folder, ignore_errors=True)
     theirs = np.array(rows)
     n = len(rows) - 1
     assert np.array_equal(theirs[:n, :3], ours_20s[1:n + 1, :3])
@@ -226,7 +219,8 @@ def test_fmpy_simulate_ssp_runs_the_whole_system(fmu_dir, tmp_path):
     sc = scenario.load(SCENARIOS / "paper.json", {"experiment.algorithm": "jacobi", "experiment.stop_time": stop,
                                                   "experiment.output_interval": STEP}, fmu_dir)
     archive = ssp_write.export(sc, tmp_path / "paper.ssp")
-    res = simulate_ssp(str(archive), stop_time=stop, step_size=STEP)
+    with third_party_leftovers("tmp*"):
+        res = simulate_ssp(str(archive), stop_time=stop, step_size=STEP)
     cols = [f"{i}.{v}" for i, v in SIGNALS]
     theirs = np.column_stack([res[c] for c in cols])  # row k: after the step from t_k, i.e. our point k + 1
     mine = simulate(sc)

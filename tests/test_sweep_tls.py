@@ -35,6 +35,7 @@ def small_sweep(tmp_path):
 
 
 def test_a_sweep_runs_on_a_tls_scheduler_with_the_files_given(tmp_path, fmu_dir):
+    import dask
     from distributed import LocalCluster
     from distributed.security import Security
 
@@ -42,8 +43,9 @@ def test_a_sweep_runs_on_a_tls_scheduler_with_the_files_given(tmp_path, fmu_dir)
     files = dict(tls_ca_file=str(ca), require_encryption=True,
                  **{f"tls_{role}_{kind}": str(path) for role in ("scheduler", "worker", "client")
                     for kind, path in (("cert", cert), ("key", key))})
-    with LocalCluster(n_workers=1, threads_per_worker=1, processes=True, protocol="tls", host="127.0.0.1",
-                      security=Security(**files), dashboard_address=None) as cluster:
+    with dask.config.set({"temporary-directory": str(tmp_path / "dask")}), \
+            LocalCluster(n_workers=1, threads_per_worker=1, processes=True, protocol="tls", host="127.0.0.1",
+                         security=Security(**files), dashboard_address=None) as cluster:
         address = cluster.scheduler_address
         assert address.startswith("tls://127.0.0.1:")
         out = tmp_path / "out"

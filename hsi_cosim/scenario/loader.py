@@ -36,11 +36,11 @@ from hsi_cosim.engine.master import Experiment, InstanceSetup
 from hsi_cosim.engine.signals import Signal, select
 from hsi_cosim.errors import InputError, SimulationError
 from hsi_cosim.scenario.jsonfile import read_json
+from hsi_cosim.scenario.limits import check_memory, check_record_memory, check_steps
 from hsi_cosim.scenario.overrides import apply as apply_overrides
 from hsi_cosim.scenario.ssp_read import is_ssp
 from hsi_cosim.scenario.ssp_read import load as load_ssp
 
-MAX_STEPS = 10**8  # communication steps in one run: bounds the time and memory a scenario may ask for
 _SCHEMA = json.loads((Path(__file__).parent / "schema.json").read_text())
 # pythonfmu reports the exception's repr: ParameterError("parameter NAME: WHY") in either quotes
 _REFUSED = re.compile(r"ParameterError\((?P<q>[\"'])parameter (?P<name>[\w\[\]]+): (?P<why>.*?)(?<!\\)(?P=q)\)")
@@ -133,7 +133,7 @@ def from_dict(raw: dict[str, Any], source: str, base_dir: Path, overrides: dict[
     from fmu_build import FMU_TYPES
 
     experiment = _experiment(source, raw["experiment"])
-    _check_memory(source, raw["instances"])
+    check_memory(source, raw["instances"])
     instances, types, builds = [], {}, {}
     for name, spec in raw["instances"].items():
         fmu_path, fmu_type = _resolve_fmu(source, base_dir, name, spec, fmu_dir, raw.get("fmi_version", 2))
@@ -146,6 +146,7 @@ def from_dict(raw: dict[str, Any], source: str, base_dir: Path, overrides: dict[
     fmus = {s.name: s.interface for s in instances}
     connections = _connections(source, raw["connections"], fmus)
     record = _record(source, raw.get("record", []), fmus)
+    check_record_memory(source, experiment, len(record))
     analysis = raw.get("analysis", {})
     for role, inst in analysis.items():
         if inst not in fmus:
@@ -166,9 +167,7 @@ def _experiment(source: str, spec: dict[str, Any]) -> Experiment:
     if t1 <= t0:
         raise InputError(source, "experiment.stop_time", f"must be after start_time = {t0:g}, got {t1:g}")
     n = (t1 - t0) / h
-    if n > MAX_STEPS:
-        raise InputError(source, "experiment.step", f"{n:.3g} steps of {h:g} s to {t1:g} s; at most {MAX_STEPS:.0e} "
-                         "(about 3 hours of CPU at 100 us a step): a longer step or a shorter run")
+    check_steps(source, n, h, t1)
     if abs(n - round(n)) > 1e-6 * max(1.0, n):
         raise InputError(source, "experiment.step", f"stop_time - start_time = {t1 - t0:g} s must be a whole "
                          f"number of steps; {h:g} s gives {n:.4g}")
@@ -190,25 +189,6 @@ def _multiple(source: str, name: str, spec: dict[str, Any], experiment: Experime
         raise InputError(source, f"instances.{name}.step_multiple", f"the run's {experiment.steps} base steps of "
                          f"{experiment.step:g} s are not a whole number of this instance's steps of {m} base steps")
     return m
-
-
-def _check_memory(source: str, instances: dict[str, Any]) -> None:
-    """Refuse, before anything is built, structures whose FMUs this machine cannot hold."""
-    from fmu_build import FMU_TYPES, available_memory, estimated_memory
-
-    need: dict[str, int] = {}
-    for name, spec in instances.items():
-        if spec["fmu"] in FMU_TYPES:
-            try:
-                need[name] = estimated_memory(spec["fmu"], spec.get("structure"))
-            except ValueError as exc:
-                raise InputError(source, f"instances.{name}.structure", str(exc)) from None
-    have = available_memory()
-    if sum(need.values()) > have:
-        largest = max(need, key=need.get)
-        raise InputError(source, f"instances.{largest}.structure",
-                         f"the run needs about {sum(need.values()) / 1e9:.3g} GB (this instance "
-                         f"{need[largest] / 1e9:.3g} GB); this machine has {have / 1e9:.3g} GB available")
 
 
 def _resolve_fmu(source: str, base_dir: Path, name: str, spec: dict[str, Any],

@@ -50,9 +50,9 @@ class DeviceEmulator:
         system = PaperSystem.from_scenario(sc)
         if system is None or system.arm is None or system.human is None:
             fmu = sc.fmu_types.get(dict(sc.analysis).get("master_arm", ""), "none")
-            raise InputError(sc.source, "analysis.master_arm", f"the emulator plays a MasterArm and its "
-                             f"HumanOperator, and this scenario's master_arm is {fmu}: give the scenario the "
-                             "device stands in for (scenarios/paper.json)")
+            raise InputError(sc.source, "analysis.master_arm", f"master_arm is {fmu}; the emulator plays a MasterArm "
+                             "and its HumanOperator: give the scenario the device stands in for "
+                             "(scenarios/paper.json)")
         for name, p in (("--loss", loss), ("--reorder", reorder)):
             if not 0.0 <= p <= 1.0:
                 raise InputError(name, str(p), "a probability must be in [0, 1]")

@@ -215,5 +215,5 @@ def reference(sc: Scenario, h: float, interruption: Interruption | None = None) 
     summary = _header(sc, info, "monolithic RK4")
     summary["communication_step_s"] = None
     summary["reference_step_s"] = h
-    trajectory = _metrics(summary, system, times, signals, values, minima, sc.experiment.stop_time)
+    trajectory = _metrics(summary, sc, system, times, signals, values, minima)
     return RunResult(info, summary, times, signals, values, system, trajectory)
