@@ -139,6 +139,12 @@ def sweep_of(**spec):
     return make
 
 
+def bridge_port(port: int) -> dict:
+    raw = json.loads((SCENARIOS / "device_emulator.json").read_text())
+    raw["instances"]["master_arm"]["parameters"]["device_port"] = port
+    return raw
+
+
 NO_ANALYSIS = paper(lambda r: r.pop("analysis"))
 RUN = ["run", "{file}", "--out", "{out}", "--quiet"]
 CASES = [  # label, input, command (in-process argv), expected text of the one line
@@ -222,6 +228,15 @@ CASES = [  # label, input, command (in-process argv), expected text of the one l
      "delay_l2r.parameters.p_bg: refused by the FMU: 0 makes the bad state absorbing"),
     ("random walk of 1e308", write("s.json", network(delay_model="random_walk", sigma=1e308, T_min=0.1, T_max=0.5)),
      RUN, "delay_l2r.parameters.sigma: refused by the FMU: must be in [0, 1000 (T_max - T_min)]"),
+    ("export where nothing can be written", write("s.json", paper()), ["export-ssp", "{file}", "-o",
+                                                                        "/proc/hsi-cosim-test.ssp"],
+     "-o: /proc/hsi-cosim-test.ssp: cannot be written"),
+    ("emulator port 70000", write("s.json", paper()), ["device-emulator", "{file}", "--port", "70000"],
+     "--port: 70000: a UDP port in 0..65535"),
+    ("emulator port -1", write("s.json", paper()), ["device-emulator", "{file}", "--port", "-1"],
+     "--port: -1: a UDP port in 0..65535"),
+    ("bridge port 70000", write("s.json", json.dumps(bridge_port(70000))), ["validate", "{file}"],
+     "device_port: refused by the FMU: port 70000 is outside 1..65535"),
     ("export onto a FIFO", fifo("x.ssp"), ["export-ssp", "{file}", "-o", "{dir}/x.ssp"],
      "x.ssp: exists and is not an earlier SSP export"),
     ("export onto another file", write("s.json", paper()), ["export-ssp", "{file}", "-o", "{file}"],

@@ -78,3 +78,13 @@ def test_a_signal_while_the_results_are_written_is_answered(tmp_path, fmu_dir, c
     summary = json.loads((out / "summary.json").read_text())
     assert summary["time_reached"] == 0.5 and not summary["partial"]
     assert len((out / "results.csv").read_text().splitlines()) == 12
+
+
+def test_a_signal_after_the_command_has_returned_is_no_traceback():
+    """Ctrl-C between the command's end and the process's exit: exit 130, nothing on stderr but the result."""
+    paper = str(SCENARIOS / "paper.json")
+    code = ("import os, signal, hsi_cosim.cli as cli; run = cli.main; "
+            f"cli.main = lambda: (run(['validate', {paper!r}]), os.kill(os.getpid(), signal.SIGINT))[0]; "
+            "cli.entry()")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert done.returncode == 130 and "Traceback" not in done.stderr and "valid" in done.stdout, done.stderr

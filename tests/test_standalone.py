@@ -1,4 +1,5 @@
 """Each FMU runs its own bundled code, whatever else its host has loaded (a plain FMPy process)."""
+import os
 import shutil
 import subprocess
 import sys
@@ -29,8 +30,12 @@ for path in [a for a in sys.argv[1:] if not a.startswith("--")]:
 '''
 
 
-def host(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-c", HOST, *map(str, args)], capture_output=True, text=True, timeout=300)
+def host(*args: str, tmpdir: Path | None = None) -> subprocess.CompletedProcess:
+    """The plain FMPy host on FMU files; ``tmpdir``: its TMPDIR (FMPy leaves an FMU it could not instantiate
+    extracted there)."""
+    env = None if tmpdir is None else {**os.environ, "TMPDIR": str(tmpdir)}
+    return subprocess.run([sys.executable, "-c", HOST, *map(str, args)], capture_output=True, text=True, timeout=300,
+                          env=env)
 
 
 def results(done: subprocess.CompletedProcess) -> list[str]:
@@ -107,5 +112,5 @@ def test_a_broken_bundle_fails_even_where_the_project_is_installed(fmu_dir, tmp_
             if item.filename.startswith("resources/hsi_components_") and item.filename.endswith("/delay.py"):
                 data = b"raise ImportError('the bundled delay.py is broken')\n" + data
             dst.writestr(item, data)
-    done = host(project, broken)
+    done = host(project, broken, tmpdir=tmp_path)
     assert done.returncode != 0 and "Failed to instantiate" in done.stderr, done.stderr[-2000:]
