@@ -32,7 +32,7 @@ class ControlOutput:
     X: np.ndarray          # local task-space position X_i
     dX: np.ndarray         # local task-space velocity dX_i
     dtheta: np.ndarray     # adaptive law (13): d/dt Theta_hat_i
-    d2: np.ndarray | None = None   # swarm: squared robot-robot distances (n x n, self-pairs inf)
+    d2_min: float | None = None    # swarm: the smallest squared robot-robot distance
     do2: np.ndarray | None = None  # swarm: squared robot-obstacle distances (n_o x n)
 
 
@@ -108,7 +108,7 @@ class SwarmLaw:
         dX = J @ dq
         e = self.alpha * X_l_d - X
         de = self.alpha * dX_l_d - dX
-        G, dG, d2, do2 = self.autonomous.evaluate(q.reshape(-1, r), dq.reshape(-1, r))
+        G, dG, d2_min, do2 = self.autonomous.evaluate(q.reshape(-1, r), dq.reshape(-1, r))
         psi, dpsi = -G.ravel(), -dG.ravel()
         A_inv = gram_inverse(J @ J.T)
         z = A_inv @ (k_t * e - J @ psi)
@@ -119,4 +119,4 @@ class SwarmLaw:
         p = J @ s
         u = swarm.Y_r_times(v, a, theta_hat) - self.k_s * s + J.T @ (self.k_d * de - self.k_p * p)  # (11)
         dtheta = -self.Gamma * swarm.Y_r_transpose_times(v, a, s)          # (13)
-        return ControlOutput(u, e, de, s, p, X, dX, dtheta, d2, do2)
+        return ControlOutput(u, e, de, s, p, X, dX, dtheta, d2_min, do2)

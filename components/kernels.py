@@ -111,35 +111,163 @@ def _task_errors(J, dq, alpha, X_l_d, dX_l_d, X, dX, e, de):
 
 
 @njit(**_OPTIONS)
-def _pair_terms(q, dq, r, w_spread, R_c, r_c, w_c, G, dG):
-    """The spreading task (23) over all pairs and collision avoidance (24) into G = grad f_a and its rate dG;
-    returns the smallest squared robot-robot distance (AutonomousTasks.evaluate)."""
+def _spread_terms(q, dq, r, cs, G, dG):
+    """The spreading task (23), -cs sum_{i<j} d(i, j) with cs = 2 w_spread / (n (n - 1)), into G = grad f_a and
+    its rate dG, each pair once (the pair's term enters i and, negated, j); returns the smallest squared
+    robot-robot distance. Coincident robots contribute 0 (AutonomousTasks.evaluate)."""
     n = q.size // r
-    cs = w_spread * 2.0 / (n * (n - 1))
     closest = np.inf
-    for i in range(n):
-        for j in range(n):
-            if i == j:
-                continue
+    gi = np.empty(r)
+    dgi = np.empty(r)
+    for i in range(n - 1):
+        for k in range(r):
+            gi[k] = 0.0
+            dgi[k] = 0.0
+        for j in range(i + 1, n):
             d2 = 0.0
             dd = 0.0
             for k in range(r):
                 df = q[i * r + k] - q[j * r + k]
                 d2 += df * df
                 dd += df * (dq[i * r + k] - dq[j * r + k])
-            if d2 < closest:
-                closest = d2
+            closest = min(closest, d2)
             inv_d = 1.0 / math.sqrt(d2) if d2 > 0.0 else 0.0
             w = -cs * inv_d
             w_rate = cs * inv_d ** 3 * dd
-            if w_c != 0.0:
-                kc, dkc = _band(d2, R_c, r_c)
-                w += w_c * kc
-                w_rate += w_c * 2.0 * dkc * dd
             for k in range(r):
                 df = q[i * r + k] - q[j * r + k]
-                G[i * r + k] += w * df
-                dG[i * r + k] += w * (dq[i * r + k] - dq[j * r + k]) + w_rate * df
+                g = w * df
+                dg = w * (dq[i * r + k] - dq[j * r + k]) + w_rate * df
+                gi[k] += g
+                dgi[k] += dg
+                G[j * r + k] -= g
+                dG[j * r + k] -= dg
+        for k in range(r):
+            G[i * r + k] += gi[k]
+            dG[i * r + k] += dgi[k]
+    return closest
+
+
+MAX_CELLS_PER_ROBOT = 4  # a cell list larger than this times the robots is coarsened (its cells made larger)
+
+
+@njit(**_OPTIONS)
+def _cells(q, r, h):
+    """A uniform grid over the robots' bounding box, cells of side at least h (coarsened so that there are at
+    most MAX_CELLS_PER_ROBOT n of them): (per-robot cell index, per-axis counts, the first robot of each cell,
+    the next robot of the same cell, or -1). O(n) time and memory."""
+    n = q.size // r
+    lo = np.empty(r)
+    span = np.empty(r)
+    for k in range(r):
+        a, b = np.inf, -np.inf
+        for i in range(n):
+            a = min(a, q[i * r + k])
+            b = max(b, q[i * r + k])
+        lo[k], span[k] = a, b - a
+    widest = 0.0
+    for k in range(r):
+        widest = max(widest, span[k])
+    side = max(h, 1e-9 * (1.0 + widest))  # h = 0 (no band): any side will do, the loop below sizes it
+    while True:
+        total = 1.0
+        for k in range(r):
+            total *= math.floor(span[k] / side) + 1.0
+        if total <= MAX_CELLS_PER_ROBOT * n + 27:
+            break
+        side *= 1.5
+    counts = np.empty(r, np.int64)
+    for k in range(r):
+        counts[k] = int(math.floor(span[k] / side)) + 1
+    cell = np.empty(n, np.int64)
+    head = np.full(int(total), -1, np.int64)
+    nxt = np.empty(n, np.int64)
+    for i in range(n):
+        c = 0
+        for k in range(r):
+            c = c * counts[k] + min(int((q[i * r + k] - lo[k]) / side), counts[k] - 1)
+        cell[i] = c
+        nxt[i] = head[c]
+        head[c] = i
+    return cell, counts, head, nxt, side
+
+
+@njit(**_OPTIONS)
+def _collision_terms(q, dq, r, R_c, r_c, w_c, G, dG):
+    """Collision avoidance (24) with d(i, j) into G and dG through a cell list of side >= R_c: only robots in
+    neighbouring cells are paired, each pair once, O(n) at a fixed density. Returns the smallest squared
+    distance among the pairs looked at and the cell side (a pair closer than the side is always looked at)."""
+    n = q.size // r
+    cell, counts, head, nxt, side = _cells(q, r, R_c)
+    R2, closest = R_c * R_c, np.inf
+    index = np.empty(r, np.int64)
+    for i in range(n):
+        c = cell[i]
+        for k in range(r - 1, -1, -1):  # the cell's index along each axis
+            index[k] = c % counts[k]
+            c //= counts[k]
+        for code in range(3 ** r):  # the 3^r cells around, the robot's own among them
+            neighbour, inside, digits = 0, True, code
+            for k in range(r):
+                at = index[k] + digits % 3 - 1
+                digits //= 3
+                inside = inside and 0 <= at < counts[k]
+                neighbour = neighbour * counts[k] + at
+            if not inside:
+                continue
+            j = head[neighbour]
+            while j >= 0:
+                if j > i:
+                    d2 = 0.0
+                    dd = 0.0
+                    for k in range(r):
+                        df = q[i * r + k] - q[j * r + k]
+                        d2 += df * df
+                        dd += df * (dq[i * r + k] - dq[j * r + k])
+                    closest = min(closest, d2)
+                    if d2 < R2 and w_c != 0.0:
+                        kc, dkc = _band(d2, R_c, r_c)
+                        w = w_c * kc
+                        w_rate = w_c * 2.0 * dkc * dd
+                        for k in range(r):
+                            df = q[i * r + k] - q[j * r + k]
+                            g = w * df
+                            dg = w * (dq[i * r + k] - dq[j * r + k]) + w_rate * df
+                            G[i * r + k] += g
+                            dG[i * r + k] += dg
+                            G[j * r + k] -= g
+                            dG[j * r + k] -= dg
+                j = nxt[j]
+    return closest, side
+
+
+@njit(**_OPTIONS)
+def _closest_pair(q, r):
+    """The smallest squared robot-robot distance over all pairs (when neither task above saw it)."""
+    n = q.size // r
+    closest = np.inf
+    for i in range(n - 1):
+        for j in range(i + 1, n):
+            d2 = 0.0
+            for k in range(r):
+                df = q[i * r + k] - q[j * r + k]
+                d2 += df * df
+            closest = min(closest, d2)
+    return closest
+
+
+@njit(**_OPTIONS)
+def _pair_terms(q, dq, r, w_spread, R_c, r_c, w_c, G, dG):
+    """The pair tasks, (23) over all pairs and collision avoidance (24) through the cell list, into G = grad f_a
+    and its rate dG; returns the smallest squared robot-robot distance (AutonomousTasks.evaluate)."""
+    n = q.size // r
+    closest = np.inf
+    if w_spread != 0.0 and n > 1:
+        closest = _spread_terms(q, dq, r, w_spread * 2.0 / (n * (n - 1)), G, dG)
+    if w_c != 0.0 or w_spread == 0.0:
+        near, side = _collision_terms(q, dq, r, R_c, r_c, w_c, G, dG)
+        if w_spread == 0.0:
+            closest = near if near < side * side else _closest_pair(q, r)
     return closest
 
 
@@ -243,6 +371,9 @@ def swarm_law(q, dq, X_l_d, dX_l_d, th, Gamma, tasks, r, k, centres, R_o, r_o, w
     rn, m = q.size, tasks.size
     if m != M_TASKS:
         return -1.0
+    for c in range(rn):
+        if not math.isfinite(q[c]):  # no cell of the grid to put it in: the numpy law reports it
+            return -1.0
     J = np.zeros((m, rn))
     dJ = np.zeros((m, rn))
     _teleoperation(q, dq, tasks, r, X, J, dJ)

@@ -81,6 +81,7 @@ def dJ_r(dq: np.ndarray, tasks: list[tuple[str, int]], r: int) -> np.ndarray:
 # det(J J^T) at most this times the product of its diagonal (Hadamard's bound, so the ratio is in [0, 1]): J is
 # treated as rank deficient. Scale-free; coincident robots give exactly 0 (the variance row of J_r vanishes).
 RANK_TOL = 1e-12
+BLOCK = 128  # rows of the pair sums per block in AutonomousTasks.evaluate: memory O(BLOCK n), never n x n
 
 
 def gram_inverse(A: np.ndarray) -> np.ndarray:
@@ -166,34 +167,38 @@ class AutonomousTasks:
             f += w * np.sum(avoidance_value(np.sum((P - o) ** 2, axis=1), R, rs))  # (24)
         return float(f)
 
-    def evaluate(self, P: np.ndarray, V: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    def evaluate(self, P: np.ndarray, V: np.ndarray) -> tuple[np.ndarray, np.ndarray, float, np.ndarray]:
         """Gradient of f_a and its rate along the motion, at positions P and velocities V (n x r).
 
-        Returns (G, dG, d2, do2): G = df_a/dq (n x r), dG = d/dt G = (Hessian of f_a) dq,
-        the squared robot-robot distances d2 (n x n, self-pairs inf) and robot-obstacle
-        distances do2 (n_o x n). Sums over pairs use sum_j w_ij (q_i - q_j) =
-        (sum_j w_ij) q_i - (w q)_i, which needs no n x n x r array.
+        Returns (G, dG, d2_min, do2): G = df_a/dq (n x r), dG = d/dt G = (Hessian of f_a) dq,
+        the smallest squared robot-robot distance and the squared robot-obstacle distances do2
+        (n_o x n). The pair sums run over blocks of BLOCK rows (memory O(BLOCK n), never n x n)
+        and use sum_j w_ij (q_i - q_j) = (sum_j w_ij) q_i - (w q)_i, which needs no n x n x r array.
         """
         n = P.shape[0]
-        diff = P[:, None, :] - P[None, :, :]
-        ddiff = V[:, None, :] - V[None, :, :]
-        d2 = np.einsum("ijk,ijk->ij", diff, diff)
-        dd = np.einsum("ijk,ijk->ij", diff, ddiff)  # (d/dt d2) / 2
-        d2_off = d2 + self._inf_diagonal(n)  # self-pairs out of every band, 1/d = 0
-        closest = d2_off.min()
-        # (23): grad_i = -c sum_j (q_i - q_j)/d_ij; coincident robots contribute 0.
-        c = self.w_spread * 2.0 / (n * (n - 1))
-        if closest > 0.0:
-            inv_d = 1.0 / np.sqrt(d2_off)
-        else:
-            inv_d = np.divide(1.0, np.sqrt(d2_off), out=np.zeros_like(d2), where=d2_off > 0.0)
-        w, w_rate = -c * inv_d, c * inv_d**3 * dd
-        if self.w_c != 0.0 and closest < self.R_c**2:  # collision avoidance: (24) with d(i, j)
-            k, dk = avoidance_coefficients(d2_off, self.R_c, self.r_c)
-            w = w + self.w_c * k
-            w_rate = w_rate + self.w_c * 2.0 * dk * dd
-        G = w.sum(axis=1)[:, None] * P - w @ P
-        dG = w.sum(axis=1)[:, None] * V - w @ V + w_rate.sum(axis=1)[:, None] * P - w_rate @ P
+        G, dG = np.zeros_like(P), np.zeros_like(P)
+        c = self.w_spread * 2.0 / (n * (n - 1))  # (23): grad_i = -c sum_j (q_i - q_j)/d_ij
+        closest = np.inf
+        for b0 in range(0, n, BLOCK):
+            rows = slice(b0, min(b0 + BLOCK, n))
+            diff = P[rows, None, :] - P[None, :, :]
+            d2 = np.einsum("ijk,ijk->ij", diff, diff)
+            dd = np.einsum("ijk,ijk->ij", diff, V[rows, None, :] - V[None, :, :])  # (d/dt d2) / 2
+            d2[np.arange(d2.shape[0]), np.arange(b0, b0 + d2.shape[0])] = np.inf  # self-pairs: 1/d = 0, no band
+            low = d2.min()
+            closest = min(closest, low)
+            if low > 0.0:
+                inv_d = 1.0 / np.sqrt(d2)
+            else:  # coincident robots contribute 0
+                inv_d = np.divide(1.0, np.sqrt(d2), out=np.zeros_like(d2), where=d2 > 0.0)
+            w, w_rate = -c * inv_d, c * inv_d**3 * dd
+            if self.w_c != 0.0 and low < self.R_c**2:  # collision avoidance: (24) with d(i, j)
+                k, dk = avoidance_coefficients(d2, self.R_c, self.r_c)
+                w = w + self.w_c * k
+                w_rate = w_rate + self.w_c * 2.0 * dk * dd
+            G[rows] = w.sum(axis=1)[:, None] * P[rows] - w @ P
+            dG[rows] = (w.sum(axis=1)[:, None] * V[rows] - w @ V + w_rate.sum(axis=1)[:, None] * P[rows]
+                        - w_rate @ P)
         rel = P[None, :, :] - self.centres[:, None, :]
         do2 = np.einsum("onk,onk->on", rel, rel)
         if len(self.centres) and np.any(do2 < self.R_o[:, None] ** 2):  # obstacle avoidance (24)
@@ -202,13 +207,7 @@ class AutonomousTasks:
             ddo = np.einsum("onk,nk->on", rel, V)
             G += np.einsum("on,onk->nk", k, rel)
             dG += np.einsum("on,onk->nk", 2.0 * dk * ddo, rel) + k.sum(axis=0)[:, None] * V
-        return G, dG, d2_off, do2
-
-    def _inf_diagonal(self, n: int) -> np.ndarray:
-        cached = getattr(self, "_diag", None)
-        if cached is None or cached.shape[0] != n:
-            self._diag = cached = np.diag(np.full(n, np.inf))
-        return cached
+        return G, dG, float(closest), do2
 
     def gradient(self, q: np.ndarray) -> np.ndarray:
         """df_a/dq_r (rn); Psi_s is its negative."""
@@ -220,8 +219,8 @@ class AutonomousTasks:
         return self.evaluate(q.reshape(-1, self.r), dq.reshape(-1, self.r))[1].ravel()
 
 
-def distances(d2: np.ndarray, do2: np.ndarray) -> tuple[np.ndarray, float]:
+def distances(d2_min: float, do2: np.ndarray) -> tuple[np.ndarray, float]:
     """Smallest robot distance to each obstacle centre, and between two robots, from the squared
-    distances of AutonomousTasks.evaluate (self-pairs inf)."""
+    distances of AutonomousTasks.evaluate."""
     nearest = np.sqrt(do2.min(axis=1)) if do2.size else np.zeros(0)
-    return nearest, float(np.sqrt(d2.min()))
+    return nearest, float(np.sqrt(d2_min))

@@ -30,6 +30,7 @@ from pathlib import Path
 
 import components
 from components.fmus import FMU_MODULES
+from components.tasks import BLOCK
 from fmu_build import native
 
 COMPONENTS_DIR = Path(components.__file__).resolve().parent
@@ -77,7 +78,7 @@ def estimated_memory(fmu_type: str, structure: dict[str, int] | None = None) -> 
     full = resolve_structure(fmu_type, structure)
     variables, entries = _slave_class(fmu_type).description_size(full)
     n, r = full.get("robots", 0), full.get("dims", 0)
-    return 30 * entries + 16_000 * variables + 8 * 12 * n * n * (r + 1)
+    return 30 * entries + 16_000 * variables + 8 * 12 * min(n, BLOCK) * n * (r + 1)
 
 
 def available_memory() -> int:

@@ -48,7 +48,7 @@ def test_a_vector_is_one_array_variable(fmus3):
     assert (q_r.type, q_r.causality, q_r.unit, [d.start for d in q_r.dimensions]) == ("Float64", "input", "m", [16])
     assert not any(v.name.startswith("q_r[") for v in md.modelVariables)
     u_r = next(o for o in md.outputs if o.variable.name == "u_r")
-    assert [d.name for d in u_r.dependencies] == ["q_r", "dq_r", "X_l_delayed", "dX_l_delayed"]
+    assert u_r.dependencies is None  # FMI: every input, as u_r depends on q_r, dq_r, X_l_delayed, dX_l_delayed
     assert [d.name for d in next(o for o in md.outputs if o.variable.name == "X_r").dependencies] == ["q_r"]
 
 

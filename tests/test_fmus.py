@@ -43,12 +43,21 @@ def test_model_descriptions_say_what_the_blocks_are(fmu_dir):
             assert v.variability is not None, v.name
             if v.name.split("[")[0] in PHYSICAL_BASES:
                 assert v.unit, v.name
-        deps = {u.variable.name: [d.name for d in u.dependencies] for u in md.outputs}
+        knowns = [v.name for v in md.modelVariables if v.causality == "input"]
+
+        def listed(unknowns, knowns):  # FMI: no dependencies attribute means every known
+            return {u.variable.name: knowns if u.dependencies is None else [d.name for d in u.dependencies]
+                    for u in unknowns}
+
+        deps = listed(md.outputs, knowns)
+        init = listed(md.initialUnknowns, knowns + [v.name for v in md.modelVariables if v.causality == "parameter"])
         if md.modelName in ("MasterArm", "SwarmPlant", "DelayLine"):
             assert all(d == [] for d in deps.values()), md.modelName  # no direct feedthrough
         if md.modelName == "DelayLine":
-            init = {u.variable.name: [d.name for d in u.dependencies] for u in md.initialUnknowns}
             assert "u[2]" in init["y[2]"]
+        if md.modelName == "SwarmPlant":  # element by element: O(n) entries, not O(n^2)
+            assert init["q_r[3]"] == ["q_r_0[3]"] and init["Theta_r[3]"] == ["m[2]"] and init["Theta_r[17]"] == [
+                "c[1]"]
         if md.modelName == "SwarmController":
             assert deps["X_r[1]"] == [f"q_r[{i}]" for i in range(1, 17)]
             assert "X_l_delayed[1]" in deps["u_r[1]"] and "dq_r[1]" in deps["dX_r[3]"]
@@ -342,3 +351,15 @@ def test_a_channels_initial_output_is_its_input_for_a_host_reading_after_initial
                      output=[f"y[{i}]" for i in range(1, 7)])
     assert [float(r[f"y[{i}]"][0]) for i in range(1, 7)] == [1.0, 2.0, 3.0, 4.0, 5.0, 6.0]
     assert [float(r[f"y[{i}]"][-1]) for i in range(1, 7)] == [1.0, 2.0, 3.0, 4.0, 5.0, 6.0]  # the history before t0
+
+
+def test_a_large_swarms_model_description_grows_linearly():
+    """FMI 2.0 lists dependencies per scalar: every output of the swarm controller depends on all its inputs
+    (the dependencies attribute left out: FMI's "every known"), the plant's start on its own element."""
+    from fmu_build.build import _slave_class
+
+    for fmu_type, structure in (("SwarmController", {"robots": 1024, "dims": 2, "obstacles": 3}),
+                                ("SwarmPlant", {"robots": 1024, "dims": 2})):
+        small = _slave_class(fmu_type).description_size({**structure, "robots": 128})[1]
+        large = _slave_class(fmu_type).description_size(structure)[1]
+        assert large <= 8 * small * 1.01, (fmu_type, small, large)  # 8 times the robots, 8 times the entries

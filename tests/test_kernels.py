@@ -80,7 +80,9 @@ def test_swarm_law_kernel_equals_the_numpy_law(k):
     ref = law.evaluate(q, dq, X_l_d, dX_l_d, th)
     auto = law.autonomous
     assert np.any((ref.do2 > auto.r_o[:, None] ** 2) & (ref.do2 < auto.R_o[:, None] ** 2))  # obstacle term active
-    assert np.any((ref.d2 > 9.0) & (ref.d2 < 25.0))  # collision term active
+    P = q.reshape(-1, law.r)
+    d2 = np.sum((P[:, None] - P[None]) ** 2, axis=2)[np.triu_indices(len(P), 1)]
+    assert np.any((d2 > 9.0) & (d2 < 25.0))  # collision term active
     rn, m = q.size, 3
     u, s, dtheta = np.empty(rn), np.empty(rn), np.empty(2 * rn)
     X, dX, e, p, d_obstacle = np.empty(m), np.empty(m), np.empty(m), np.empty(m), np.empty(len(auto.R_o))
@@ -90,7 +92,7 @@ def test_swarm_law_kernel_equals_the_numpy_law(k):
     for got, want in ((u, ref.u), (X, ref.X), (dX, ref.dX), (e, ref.e), (s, ref.s), (p, ref.p),
                       (dtheta, ref.dtheta)):
         close(got, want)
-    want_obstacle, want_robot = distances(ref.d2, ref.do2)
+    want_obstacle, want_robot = distances(ref.d2_min, ref.do2)
     close(d_obstacle, want_obstacle)
     assert math.isclose(d_robot, want_robot, rel_tol=RTOL)
 
@@ -180,3 +182,31 @@ def test_compiled_and_numpy_fmus_give_the_same_run(tmp_path, fmu_dir):
     for name in a:
         if name.startswith(("master_arm.X_l", "swarm_ctrl.X_r")):
             assert np.max(np.abs(a[name] - b[name])) <= 1e-9 * np.ptp(b[name]), name
+
+
+@pytest.mark.parametrize("w_spread,w_c", [(1.0, 16.0), (0.0, 16.0), (1.0, 0.0), (0.0, 0.0)])
+@pytest.mark.parametrize("r,n,extent", [(2, 300, 3000.0), (3, 120, 200.0), (2, 64, 20.0)],
+                         ids=["2-D sparse: the grid coarsened", "3-D", "2-D dense: every robot in a band"])
+def test_the_cell_list_and_the_pair_loop_equal_the_all_pairs_numpy_law(w_spread, w_c, r, n, extent):
+    """Collision avoidance through the cell list, the spread term once per pair, and the closest pair found
+    with either task off, against the numpy law's all-pairs sums."""
+    rng = np.random.default_rng(n)
+    tasks = parse_tasks("mean_x mean_y variance" if r == 2 else "mean_1 mean_3 variance", r)
+    auto = AutonomousTasks(r, w_spread, np.zeros((1, r)), np.array([22.0]), np.array([16.0]), np.array([228.0]),
+                           5.0, 3.0, w_c)
+    law = SwarmLaw(10.0, 1.3, 0.9, 1.1, 0.7, rng.uniform(0.005, 0.02, 2 * r * n), tasks, r, auto)
+    P = rng.uniform(-extent, extent, (n, r))
+    P[1] = P[0] + 4.0 * np.eye(r)[0]  # a pair inside the collision band
+    P[3] = P[2] + 40.0 * np.eye(r)[-1]  # the closest pair of a sparse swarm may lie beyond R_c
+    q, dq = P.ravel(), rng.normal(size=n * r)
+    X_l_d, dX_l_d, th = rng.normal(size=3) * 5, rng.normal(size=3), rng.normal(size=2 * r * n)
+    ref = law.evaluate(q, dq, X_l_d, dX_l_d, th)
+    rn = q.size
+    u, s, dtheta = np.empty(rn), np.empty(rn), np.empty(2 * rn)
+    X, dX, e, p, d_obstacle = np.empty(3), np.empty(3), np.empty(3), np.empty(3), np.empty(1)
+    codes = np.array([j if kind == "mean" else -1 for kind, j in law.tasks], dtype=np.int64)
+    d_robot = KERNELS.swarm_law(q, dq, X_l_d, dX_l_d, th, law.Gamma, codes, r, constants(law), auto.centres,
+                                auto.R_o, auto.r_o, auto.w_o, u, X, dX, e, s, p, dtheta, d_obstacle)
+    for got, want in ((u, ref.u), (s, ref.s), (dtheta, ref.dtheta)):
+        close(got, want)
+    assert math.isclose(d_robot, distances(ref.d2_min, ref.do2)[1], rel_tol=RTOL)

@@ -59,7 +59,12 @@ class Var:
     causality: "input", "output", "parameter", "calculatedParameter" or
     "local" (a structural constant). depends: for outputs, the inputs the output
     depends on directly (empty: no direct feedthrough). init_depends: the inputs
-    it depends on in Initialization Mode (default: depends).
+    it depends on in Initialization Mode (default: depends). init_params: the
+    parameters an output depends on in Initialization Mode (default: every
+    parameter); where their sizes add up to the output's (or to a whole fraction
+    of it, each element repeated), element by element of their concatenation, so
+    that a large swarm's q_r[k] is declared to depend on q_r_0[k] (and Theta_r =
+    [m per coordinate, c per coordinate] on m and c in turn), not on all of them.
     """
 
     name: str
@@ -71,6 +76,7 @@ class Var:
     type: str = "Real"
     depends: tuple[str, ...] = ()
     init_depends: tuple[str, ...] | None = None
+    init_params: tuple[str, ...] | None = None
     labels: tuple[str, ...] | None = None
     min: float | None = None
 

@@ -47,6 +47,35 @@ class Description:
                    for v in self._vars if v.causality in ("output", "calculatedParameter")]
         return outputs, initial
 
+    def _dependencies(self, var: Var, inputs: tuple[str, ...], initial: bool
+                      ) -> list[list[tuple[str, int | None]]] | None:
+        """Per element of an unknown, the knowns it depends on as (variable, element index or None for every
+        element); None where that is every known (FMI: the dependencies attribute is then left out, which keeps
+        the description O(n) for a swarm whose outputs depend on all its inputs)."""
+        all_inputs = tuple(v.name for v in self._vars if v.causality == "input")
+        params = [v for v in self._vars if v.causality == "parameter"]
+        every_param = var.init_params is None or set(var.init_params) == {v.name for v in params}
+        if set(inputs) == set(all_inputs) and (not initial or every_param):
+            return None
+        chosen = params if var.init_params is None else [v for v in params if v.name in var.init_params]
+        sizes = [len(v.elements) for v in chosen]
+        rep = len(var.elements) // max(1, sum(sizes))  # each parameter element repeated rep times (per coordinate)
+        elementwise = initial and var.init_params is not None and rep * sum(sizes) == len(var.elements)
+        out = []
+        for k in range(len(var.elements)):
+            deps: list[tuple[str, int | None]] = [(name, None) for name in inputs]
+            if elementwise:  # element k of the concatenation of the chosen parameters, each element rep times
+                j = k
+                for v, size in zip(chosen, sizes):
+                    if j < size * rep:
+                        deps.append((v.name, j // rep if v.size is not None else None))
+                        break
+                    j -= size * rep
+            elif initial:
+                deps += [(v.name, None) for v in chosen]
+            out.append(deps)
+        return out
+
     def _value_references(self) -> dict[str, int]:
         """First valueReference of each variable; Real, Integer and String count separately."""
         base: dict[str, int] = {}
@@ -58,19 +87,17 @@ class Description:
 
     @classmethod
     def description_size(cls, structure: dict[str, int]) -> tuple[int, int]:
-        """(scalar variables, dependency entries of ModelStructure) of the modelDescription for a structure.
-
-        The entries grow with (outputs x inputs): FMI 2 lists dependencies per scalar, so a large
-        swarm's description is large before any simulation runs.
-        """
-        vars_ = cls.interface(structure)
+        """(scalar variables, dependency entries of FMI 2's ModelStructure) of the modelDescription for a
+        structure: what building and reading it cost before any simulation runs."""
+        model = cls.__new__(cls)
+        model._vars = vars_ = cls.interface(structure)
         size = {v.name: len(v.elements) for v in vars_}
-        params = sum(size[v.name] for v in vars_ if v.causality == "parameter")
         entries = 0
-        for v in vars_:
-            if v.causality in ("output", "calculatedParameter"):
-                init = v.depends if v.init_depends is None else v.init_depends
-                entries += size[v.name] * (sum(size[d] for d in v.depends) + params + sum(size[d] for d in init))
+        outputs, initial = model._unknowns()
+        unknowns = [(v, v.depends, False) for v in outputs] + [(v, names, True) for v, names in initial]
+        for var, names, init in unknowns:
+            for deps in model._dependencies(var, tuple(names), init) or []:
+                entries += sum(1 if k is not None else size[name] for name, k in deps)
         return sum(size.values()), entries
 
     @classmethod

@@ -58,7 +58,8 @@ class SwarmController(Fmi2Slave):
                 depends=("q_r", "X_l_delayed")),
             Var("s_r", "output", "Sliding variable s_r, eq. (8)", "m/s", rn, depends=_INPUTS, labels=lab),
             Var("p_r", "output", "p_r = J_r s_r = -k_t e_r + dX_r", size=M_TASKS, depends=_INPUTS),
-            Var("Theta_hat_r", "output", "Adaptive estimate Theta_hat_r, eq. (13)", size=2 * rn),
+            Var("Theta_hat_r", "output", "Adaptive estimate Theta_hat_r, eq. (13)", size=2 * rn,
+                init_params=("Theta_hat_r_0",)),
             Var("d_obstacle_min", "output", "Smallest robot distance to each obstacle centre", "m", n_o,
                 depends=("q_r",), labels=obs),
             Var("d_robot_min", "output", "Smallest distance between two robots", "m", depends=("q_r",)),
@@ -136,7 +137,7 @@ class SwarmController(Fmi2Slave):
         self.s_r[:] = out.s
         self.p_r[:] = out.p
         self.dtheta[:] = out.dtheta
-        d_obstacle, self.d_robot_min = distances(out.d2, out.do2)
+        d_obstacle, self.d_robot_min = distances(out.d2_min, out.do2)
         self.d_obstacle_min[:] = d_obstacle
 
     def advance(self, t: float, h: float) -> None:

@@ -86,19 +86,20 @@ class HsiSlave(HsiModel, _PythonFmuSlave):
                 SubElement(sv, var.type, typed)
         structure = SubElement(root, "ModelStructure")
         outputs, initial = self._unknowns()
-        if outputs:
-            node = SubElement(structure, "Outputs")
-            for var in outputs:
-                deps = " ".join(str(i) for name in var.depends for i in index[name])
-                for i in index[var.name]:
-                    SubElement(node, "Unknown", index=str(i), dependencies=deps)
-        if initial:
-            params = [i for v in self._vars if v.causality == "parameter" for i in index[v.name]]
-            node = SubElement(structure, "InitialUnknowns")
-            for var, names in initial:
-                deps = sorted(params + [i for name in names for i in index[name]])
-                for i in index[var.name]:
-                    SubElement(node, "Unknown", index=str(i), dependencies=" ".join(map(str, deps)))
+        for tag, unknowns in (("Outputs", [(v, v.depends, False) for v in outputs]),
+                              ("InitialUnknowns", [(v, names, True) for v, names in initial])):
+            if not unknowns:
+                continue
+            node = SubElement(structure, tag)
+            for var, names, init in unknowns:
+                deps = self._dependencies(var, tuple(names), init)
+                for k, i in enumerate(index[var.name]):
+                    attrs = {"index": str(i)}
+                    if deps is not None:  # else: every known (the attribute left out)
+                        scalars = sorted(j for name, e in deps[k] for j in (index[name] if e is None
+                                                                            else [index[name][e]]))
+                        attrs["dependencies"] = " ".join(map(str, scalars))
+                    SubElement(node, "Unknown", attrs)
         return root
 
     # ---- FMI calls (valueReferences of scalars) ----------------------------------------

@@ -93,14 +93,13 @@ class HsiSlave(HsiModel, _PythonFmu3Slave):
                 SubElement(node, "Start", value=start)
         structure = SubElement(root, "ModelStructure")
         outputs, initial = self._unknowns()
-        for var in outputs:
-            SubElement(structure, "Output", valueReference=str(self._vr3[var.name]),
-                       dependencies=" ".join(str(self._vr3[d]) for d in var.depends))
-        params = [self._vr3[v.name] for v in self._vars if v.causality == "parameter"]
-        for var, names in initial:
-            deps = sorted(params + [self._vr3[d] for d in names])
-            SubElement(structure, "InitialUnknown", valueReference=str(self._vr3[var.name]),
-                       dependencies=" ".join(map(str, deps)))
+        for tag, var, names, init in [("Output", v, v.depends, False) for v in outputs] + \
+                                     [("InitialUnknown", v, names, True) for v, names in initial]:
+            attrs = {"valueReference": str(self._vr3[var.name])}
+            deps = self._dependencies(var, tuple(names), init)
+            if deps is not None:  # FMI 3.0 lists whole variables: the union over the elements
+                attrs["dependencies"] = " ".join(map(str, sorted({self._vr3[name] for d in deps for name, _ in d})))
+            SubElement(structure, tag, attrs)
         return root
 
     # ---- FMI calls (valueReferences of whole variables) --------------------------------

@@ -36,36 +36,54 @@ class AlgebraicLoopError(ValueError):
 
 def find_variable_cycle(connections: Iterable[Connection],
                         dependencies: dict[str, dict[str, list[str]]]) -> list[Signal] | None:
-    """A cycle of signals in the variable graph, or None."""
-    succ: dict[Signal, list[Signal]] = {}
+    """A cycle of signals in the variable graph, or None.
+
+    Outputs of one instance that share their list of inputs reach it through one hub node (inputs -> hub ->
+    outputs), so a swarm whose n outputs each depend on its n inputs costs O(n) edges, not O(n^2). Hubs
+    carry no signal and are left out of the cycle returned.
+    """
+    succ: dict[object, list[object]] = {}
     for c in connections:
         succ.setdefault(c.source, []).append(c.target)
     for inst, deps in dependencies.items():
+        hubs: dict[tuple[str, ...], tuple[str, int]] = {}
+        seen: dict[int, tuple[str, int]] = {}  # by list object: one tuple() per list, not per output
         for out, ins in deps.items():
-            for x in ins:
-                succ.setdefault(Signal(inst, x), []).append(Signal(inst, out))
-    state: dict[Signal, int] = {}
-    stack: list[Signal] = []
+            if not ins:
+                continue
+            hub = seen.get(id(ins))
+            if hub is None:
+                key = tuple(ins)
+                hub = hubs.get(key)
+                if hub is None:
+                    hub = hubs[key] = (inst, len(hubs))
+                    for x in ins:
+                        succ.setdefault(Signal(inst, x), []).append(hub)
+                seen[id(ins)] = hub
+            succ.setdefault(hub, []).append(Signal(inst, out))
+    cycle = _cycle(succ)
+    return None if cycle is None else [node for node in cycle if isinstance(node, Signal)]
 
-    def visit(node: Signal) -> list[Signal] | None:
-        state[node] = 1
-        stack.append(node)
-        for nxt in succ.get(node, []):
-            if state.get(nxt) == 1:
-                return stack[stack.index(nxt):] + [nxt]
-            if nxt not in state:
-                found = visit(nxt)
-                if found:
-                    return found
-        stack.pop()
-        state[node] = 2
-        return None
 
-    for node in list(succ):
-        if node not in state:
-            found = visit(node)
-            if found:
-                return found
+def _cycle(succ: dict[object, list[object]]) -> list[object] | None:
+    """A cycle of a directed graph (depth first, iterative: a long chain does not reach the recursion limit)."""
+    state: dict[object, int] = {}
+    for root in list(succ):
+        if root in state:
+            continue
+        state[root] = 1
+        path, its = [root], [iter(succ.get(root, ()))]
+        while its:
+            nxt = next(its[-1], None)
+            if nxt is None:
+                state[path.pop()] = 2
+                its.pop()
+            elif state.get(nxt) == 1:
+                return path[path.index(nxt):] + [nxt]
+            elif nxt not in state:
+                state[nxt] = 1
+                path.append(nxt)
+                its.append(iter(succ.get(nxt, ())))
     return None
 
 

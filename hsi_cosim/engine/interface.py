@@ -158,11 +158,11 @@ def _dependencies(md: ModelDescription, variables: dict[str, VariableInfo], init
     for u in md.initialUnknowns if initial else md.outputs:
         if u.variable.causality != "output":
             continue
-        names = list(inputs) if u.dependencies is None else \
+        names = inputs if u.dependencies is None else \
             [e for d in u.dependencies if d.causality == "input" for e in elements[d.name]]
         for e in elements[u.variable.name]:
             deps[e] = names
     for n, v in variables.items():
         if v.causality == "output":
-            deps.setdefault(n, [] if initial else list(inputs))
+            deps.setdefault(n, [] if initial else inputs)
     return deps

@@ -94,7 +94,7 @@ class ReferenceSystem:
         sr = law.evaluate(q_r, dq_r, X_l_d, dX_l_d, th_r)
         dx_arm = omni.state_derivative(x[:6], ml.u, F_l, s.arm.theta_l, arm.l1, arm.l2)
         ddq_r = swarm.acceleration(dq_r, sr.u, np.repeat(s.plant.m, s.dims), np.repeat(s.plant.c, s.dims))
-        d_obstacle, d_robot = distances(sr.d2, sr.do2)
+        d_obstacle, d_robot = distances(sr.d2_min, sr.do2)
         n = s.roles
         arm_i, ml_i, sc_i = n["master_arm"], n["master_controller"], n["swarm_controller"]
         signals = {
