@@ -6,11 +6,13 @@
 For each N, scenarios/swarm128.json scaled to N robots (hsi_cosim.paper.scaled)
 runs for ``--steps`` communication steps in a fresh process per path
 (HSI_COSIM_KERNELS=numba or numpy is read when an FMU loads its kernels), after
-one untimed step. Printed per N and path: the CPU time of the master's thread
-(time.thread_time) and the wall time per step, and the swarm controller's share
-(its fmi2DoStep and I/O); then the exponent p of cost ~ N^p fitted by least
-squares on log-log axes over N >= 128, where the pair terms dominate. The load
-average at the start is printed: figures taken on a loaded machine are inflated.
+one untimed step. Printed per N and path: the time loop's wall time per step
+(summary.json's, instantiation excluded) and the CPU time (time.thread_time) the
+swarm controller's calls take in it (fmi2SetReal, fmi2GetReal, fmi2DoStep: its
+law runs when its outputs are asked for); then the exponent p of cost ~ N^p
+fitted by least squares on log-log axes over N >= 128, where the pair terms
+dominate. The load average at the start is printed: figures taken on a loaded
+machine are inflated.
 """
 from __future__ import annotations
 
@@ -35,28 +37,28 @@ def one(robots: int, steps: int, step: float) -> dict[str, float]:
     from hsi_cosim.studies.run import simulate
 
     raw = scaled_swarm(json.loads((ROOT / "scenarios" / "swarm128.json").read_text()), robots, step)
-    raw["experiment"].update(stop_time=step * (steps + 1), output_interval=step)
+    raw["experiment"]["stop_time"] = step * steps  # recorded every output_interval, as the scenario says
     sc = from_dict(raw, f"swarm{robots}", ROOT / "scenarios")
     spent = {"swarm": 0.0}
-    original = Fmu2Instance.do_step
 
-    def timed(self, *args):
-        if self.name != "swarm_ctrl":
-            return original(self, *args)
-        t0 = time.thread_time()
-        try:
-            return original(self, *args)
-        finally:
-            spent["swarm"] += time.thread_time() - t0
+    def timed(original):
+        def call(self, *args):
+            if self.name != "swarm_ctrl":
+                return original(self, *args)
+            t0 = time.thread_time()
+            try:
+                return original(self, *args)
+            finally:
+                spent["swarm"] += time.thread_time() - t0
+        return call
 
-    simulate(from_dict({**raw, "experiment": {**raw["experiment"], "stop_time": step}}, "warm-up",
-                       ROOT / "scenarios"))
-    Fmu2Instance.do_step = timed
-    cpu0, wall0 = time.thread_time(), time.perf_counter()
+    warm = {**raw, "experiment": {**raw["experiment"], "stop_time": raw["experiment"]["output_interval"]}}
+    simulate(from_dict(warm, "warm-up", ROOT / "scenarios"))
+    for name in ("send", "get_outputs", "do_step"):
+        setattr(Fmu2Instance, name, timed(getattr(Fmu2Instance, name)))
     result = simulate(sc)
-    cpu, wall = time.thread_time() - cpu0, time.perf_counter() - wall0
     n = result.summary["steps"]
-    return {"cpu_us": 1e6 * cpu / n, "wall_us": 1e6 * wall / n, "swarm_us": 1e6 * spent["swarm"] / n}
+    return {"wall_us": 1e6 * result.summary["wall_time_s"] / n, "swarm_us": 1e6 * spent["swarm"] / n}
 
 
 def fit(ns: list[int], costs: list[float]) -> float:
@@ -74,12 +76,12 @@ def plot(table: dict[str, dict[int, dict[str, float]]], path: Path) -> None:
     fig, ax = plt.subplots(figsize=(5.6, 4.0))
     for kernels, rows in table.items():
         ns = sorted(rows)
-        for key, style in (("cpu_us", "-o"), ("swarm_us", "--s")):
+        for key, style in (("wall_us", "-o"), ("swarm_us", "--s")):
             costs = [rows[n][key] for n in ns]
-            label = f"{kernels}: {'step' if key == 'cpu_us' else 'swarm controller'} (N^{fit(ns, costs):.2f})"
+            label = f"{kernels}: {'step' if key == 'wall_us' else 'swarm controller'} (N^{fit(ns, costs):.2f})"
             ax.loglog(ns, costs, style, label=label)
     ax.set_xlabel("robots N")
-    ax.set_ylabel("CPU time per communication step [us]")
+    ax.set_ylabel("time per communication step [us]")
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=7)
     fig.tight_layout()
@@ -90,7 +92,7 @@ def plot(table: dict[str, dict[int, dict[str, float]]], path: Path) -> None:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--robots", default="8,32,128,200,512,1024")
-    ap.add_argument("--steps", type=int, default=200)
+    ap.add_argument("--steps", type=int, default=400)
     ap.add_argument("--step", type=float, default=0.005)
     ap.add_argument("--plot", type=Path)
     ap.add_argument("--one", nargs=2, help=argparse.SUPPRESS)  # robots kernels: a run of this process
@@ -101,17 +103,17 @@ def main() -> None:
     print(f"load average {os.getloadavg()[0]:.2f}; {args.steps} steps of {args.step:g} s per run")
     ns = [int(n) for n in args.robots.split(",")]
     table: dict[str, dict[int, dict[str, float]]] = {"numba": {}, "numpy": {}}
-    print(f"{'N':>6} {'path':>6} {'CPU us/step':>12} {'wall us/step':>13} {'swarm ctrl us':>14}")
+    print(f"{'N':>6} {'path':>6} {'wall us/step':>13} {'swarm controller CPU us/step':>29}")
     for n in ns:
         for kernels in table:
             env = {**os.environ, "HSI_COSIM_KERNELS": kernels}
             done = subprocess.run([sys.executable, __file__, "--one", str(n), kernels, "--steps", str(args.steps),
                                    "--step", str(args.step)], env=env, capture_output=True, text=True, check=True)
             row = table[kernels][n] = json.loads(done.stdout.splitlines()[-1])
-            print(f"{n:>6} {kernels:>6} {row['cpu_us']:>12.1f} {row['wall_us']:>13.1f} {row['swarm_us']:>14.1f}")
+            print(f"{n:>6} {kernels:>6} {row['wall_us']:>13.1f} {row['swarm_us']:>29.1f}")
     for kernels, rows in table.items():
         ns_ = sorted(rows)
-        print(f"{kernels}: cost per step ~ N^{fit(ns_, [rows[n]['cpu_us'] for n in ns_]):.2f}, the swarm "
+        print(f"{kernels}: cost per step ~ N^{fit(ns_, [rows[n]['wall_us'] for n in ns_]):.2f}, the swarm "
               f"controller ~ N^{fit(ns_, [rows[n]['swarm_us'] for n in ns_]):.2f} (N >= 128)")
     if args.plot:
         plot(table, args.plot)

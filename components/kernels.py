@@ -111,12 +111,23 @@ def _task_errors(J, dq, alpha, X_l_d, dX_l_d, X, dX, e, de):
 
 
 @njit(**_OPTIONS)
+def _pair(q, dq, r, i, j):
+    """d(i, j)^2 and half its rate, (q_i - q_j) . (dq_i - dq_j)."""
+    d2 = 0.0
+    dd = 0.0
+    for k in range(r):
+        df = q[i * r + k] - q[j * r + k]
+        d2 += df * df
+        dd += df * (dq[i * r + k] - dq[j * r + k])
+    return d2, dd
+
+
+@njit(**_OPTIONS)
 def _spread_terms(q, dq, r, cs, G, dG):
     """The spreading task (23), -cs sum_{i<j} d(i, j) with cs = 2 w_spread / (n (n - 1)), into G = grad f_a and
-    its rate dG, each pair once (the pair's term enters i and, negated, j); returns the smallest squared
-    robot-robot distance. Coincident robots contribute 0 (AutonomousTasks.evaluate)."""
+    its rate dG, each pair once (the pair's term enters i and, negated, j). Coincident robots contribute 0
+    (AutonomousTasks.evaluate). Any r; the planar case has its own loop (_spread_planar)."""
     n = q.size // r
-    closest = np.inf
     gi = np.empty(r)
     dgi = np.empty(r)
     for i in range(n - 1):
@@ -124,13 +135,7 @@ def _spread_terms(q, dq, r, cs, G, dG):
             gi[k] = 0.0
             dgi[k] = 0.0
         for j in range(i + 1, n):
-            d2 = 0.0
-            dd = 0.0
-            for k in range(r):
-                df = q[i * r + k] - q[j * r + k]
-                d2 += df * df
-                dd += df * (dq[i * r + k] - dq[j * r + k])
-            closest = min(closest, d2)
+            d2, dd = _pair(q, dq, r, i, j)
             inv_d = 1.0 / math.sqrt(d2) if d2 > 0.0 else 0.0
             w = -cs * inv_d
             w_rate = cs * inv_d ** 3 * dd
@@ -145,7 +150,58 @@ def _spread_terms(q, dq, r, cs, G, dG):
         for k in range(r):
             G[i * r + k] += gi[k]
             dG[i * r + k] += dgi[k]
-    return closest
+
+
+# The planar spread loop may reassociate its sums (numba's fastmath "reassoc" only): that lets LLVM vectorize
+# them, 2.4 ns a pair against 5.8 in order on this machine; the results move at the level of rounding.
+_REASSOC = {**_OPTIONS, "fastmath": {"reassoc"}}
+
+
+@njit(**_REASSOC)
+def _spread_planar(q, dq, cs, G, dG):
+    """_spread_terms for r = 2, in two vectorizable passes per robot i over j > i: the pair weights into
+    buffers (no stores to the positions' arrays, so no aliasing), then the sums into i and j. A pair at one
+    point (1/d infinite) is left to _spread_terms: returns False then, with G and dG untouched."""
+    n = q.size // 2
+    x, y, vx, vy = q[0::2].copy(), q[1::2].copy(), dq[0::2].copy(), dq[1::2].copy()
+    gx, gy, hx, hy = np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n)
+    w, wr = np.empty(n), np.empty(n)
+    for i in range(n - 1):
+        xi, yi, vxi, vyi = x[i], y[i], vx[i], vy[i]
+        m = n - i - 1
+        for t in range(m):
+            j = i + 1 + t
+            dx, dy = xi - x[j], yi - y[j]
+            inv = 1.0 / math.sqrt(dx * dx + dy * dy)
+            w[t] = -cs * inv
+            wr[t] = cs * inv * inv * inv * (dx * (vxi - vx[j]) + dy * (vyi - vy[j]))
+        ax, ay, bx, by = 0.0, 0.0, 0.0, 0.0
+        for t in range(m):
+            j = i + 1 + t
+            dx, dy = xi - x[j], yi - y[j]
+            g1, g2 = w[t] * dx, w[t] * dy
+            h1, h2 = w[t] * (vxi - vx[j]) + wr[t] * dx, w[t] * (vyi - vy[j]) + wr[t] * dy
+            ax += g1
+            ay += g2
+            bx += h1
+            by += h2
+            gx[j] -= g1
+            gy[j] -= g2
+            hx[j] -= h1
+            hy[j] -= h2
+        gx[i] += ax
+        gy[i] += ay
+        hx[i] += bx
+        hy[i] += by
+    for i in range(n):
+        if not (math.isfinite(gx[i]) and math.isfinite(gy[i]) and math.isfinite(hx[i]) and math.isfinite(hy[i])):
+            return False
+    for i in range(n):
+        G[2 * i] += gx[i]
+        G[2 * i + 1] += gy[i]
+        dG[2 * i] += hx[i]
+        dG[2 * i + 1] += hy[i]
+    return True
 
 
 MAX_CELLS_PER_ROBOT = 4  # a cell list larger than this times the robots is coarsened (its cells made larger)
@@ -218,12 +274,7 @@ def _collision_terms(q, dq, r, R_c, r_c, w_c, G, dG):
             j = head[neighbour]
             while j >= 0:
                 if j > i:
-                    d2 = 0.0
-                    dd = 0.0
-                    for k in range(r):
-                        df = q[i * r + k] - q[j * r + k]
-                        d2 += df * df
-                        dd += df * (dq[i * r + k] - dq[j * r + k])
+                    d2, dd = _pair(q, dq, r, i, j)
                     closest = min(closest, d2)
                     if d2 < R2 and w_c != 0.0:
                         kc, dkc = _band(d2, R_c, r_c)
@@ -259,15 +310,20 @@ def _closest_pair(q, r):
 @njit(**_OPTIONS)
 def _pair_terms(q, dq, r, w_spread, R_c, r_c, w_c, G, dG):
     """The pair tasks, (23) over all pairs and collision avoidance (24) through the cell list, into G = grad f_a
-    and its rate dG; returns the smallest squared robot-robot distance (AutonomousTasks.evaluate)."""
+    and its rate dG; returns the smallest squared robot-robot distance (AutonomousTasks.evaluate): exact from
+    the cell list when a pair lies closer than its side, else from a grid as coarse as the closest pair found,
+    else (no two robots in neighbouring cells) over all pairs."""
     n = q.size // r
-    closest = np.inf
     if w_spread != 0.0 and n > 1:
-        closest = _spread_terms(q, dq, r, w_spread * 2.0 / (n * (n - 1)), G, dG)
-    if w_c != 0.0 or w_spread == 0.0:
-        near, side = _collision_terms(q, dq, r, R_c, r_c, w_c, G, dG)
-        if w_spread == 0.0:
-            closest = near if near < side * side else _closest_pair(q, r)
+        cs = w_spread * 2.0 / (n * (n - 1))
+        if r != 2 or not _spread_planar(q, dq, cs, G, dG):
+            _spread_terms(q, dq, r, cs, G, dG)
+    closest, side = _collision_terms(q, dq, r, R_c, r_c, w_c, G, dG)
+    if closest >= side * side:
+        if math.isfinite(closest):
+            closest = min(closest, _collision_terms(q, dq, r, math.sqrt(closest), 0.0, 0.0, G, dG)[0])
+        else:
+            closest = _closest_pair(q, r)
     return closest
 
 

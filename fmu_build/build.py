@@ -43,6 +43,7 @@ DEFAULT_FMU_DIR = Path(os.environ.get("HSI_COSIM_FMU_DIR",
 STRUCTURE_KEYS = {"robots": "n", "dims": "r", "obstacles": "o", "width": "w"}
 _IMPORT = re.compile(r"^(\s*(?:from|import)\s+)components\b", re.MULTILINE)
 FMI_VERSIONS = (2, 3)
+MAX_STRUCTURE = 100_000  # robots, coordinates, obstacles or channel width: what an interface is built for at all
 
 
 def _slave_class(fmu_type: str) -> type:
@@ -64,6 +65,8 @@ def resolve_structure(fmu_type: str, structure: dict[str, int] | None = None) ->
             raise ValueError(f"{fmu_type} has no structural parameter {key!r} (it has: {known})")
         if isinstance(value, bool) or not isinstance(value, int) or value < 1:
             raise ValueError(f"structural parameter {key!r} must be a positive integer, got {value!r}")
+        if value > MAX_STRUCTURE:
+            raise ValueError(f"structural parameter {key!r} is at most {MAX_STRUCTURE}, got {value}")
         defaults[key] = value
     return defaults
 

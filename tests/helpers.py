@@ -7,6 +7,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIOS = ROOT / "scenarios"
+PAPER = SCENARIOS / "paper_5ms.json"  # the paper scenario at 5 ms: the tests' short runs (paper.json is at 1 ms)
 
 
 @contextmanager

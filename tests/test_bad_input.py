@@ -13,14 +13,14 @@ from pathlib import Path
 
 import pytest
 
-from helpers import SCENARIOS
+from helpers import PAPER, SCENARIOS
 from hsi_cosim.cli import main
 
-PAPER = json.loads((SCENARIOS / "paper.json").read_text())
+PAPER_RAW = json.loads(PAPER.read_text())
 
 
 def paper(change=None) -> str:
-    raw = json.loads(json.dumps(PAPER))
+    raw = json.loads(json.dumps(PAPER_RAW))
     if change:
         change(raw)
     return json.dumps(raw)
@@ -40,7 +40,7 @@ def ssp_with(ssd_change=None, extra: dict[str, str] | None = None):
         from hsi_cosim import scenario
         from hsi_cosim.scenario import ssp_write
 
-        archive = ssp_write.export(scenario.load(SCENARIOS / "paper.json", None, d.parent / "fmus"), d / "p.ssp")
+        archive = ssp_write.export(scenario.load(PAPER, None, d.parent / "fmus"), d / "p.ssp")
         folder = d / "system"
         with zipfile.ZipFile(archive) as zf:
             zf.extractall(folder)
@@ -134,7 +134,7 @@ def fifo(name: str, where: str = "."):
 
 def sweep_of(**spec):
     def make(d: Path) -> Path:
-        (d / "sweep.json").write_text(json.dumps({"name": "s", "base": str(SCENARIOS / "paper.json"), **spec}))
+        (d / "sweep.json").write_text(json.dumps({"name": "s", "base": str(PAPER), **spec}))
         return d / "sweep.json"
     return make
 
@@ -193,7 +193,9 @@ CASES = [  # label, input, command (in-process argv), expected text of the one l
     ("name a/b", write("s.json", paper(lambda r: r.__setitem__("name", "a/b"))), RUN,
      "name: 'a/b' does not match"),
     ("100000 robots", write("s.json", paper(lambda r: r["instances"]["swarm_ctrl"]["structure"].__setitem__(
-        "robots", 100_000))), RUN, "GB (this instance 3.17e+04 GB); this machine has"),
+        "robots", 100_000))), RUN, "structure: the run needs about 36"),
+    ("10^7 robots", write("s.json", paper(lambda r: r["instances"]["swarm_ctrl"]["structure"].__setitem__(
+        "robots", 10_000_000))), RUN, "structural parameter 'robots' is at most 100000, got 10000000"),
     ("robot inside r_o", write("s.json", paper(set_q_r({2: [110, 30]}))), RUN,
      "q_r_0: robot 3 starts at [110.0, 30.0], 10 m from the centre of obstacle 1"),
     ("robot at an obstacle's centre", write("s.json", paper(set_q_r({0: [75, -2]}))), ["validate", "{file}"],

@@ -4,14 +4,14 @@ import json
 
 import pytest
 
-from helpers import SCENARIOS
+from helpers import PAPER, SCENARIOS
 from hsi_cosim.cli import main
 
-PAPER = json.loads((SCENARIOS / "paper.json").read_text())
+PAPER_RAW = json.loads(PAPER.read_text())
 
 
 def mutate(change):
-    raw = copy.deepcopy(PAPER)
+    raw = copy.deepcopy(PAPER_RAW)
     change(raw)
     return raw
 

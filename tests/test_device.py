@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from components.device import KEY_VARIABLE, STATE, TORQUE, DatagramError, Endpoint, decode, encode, load_key
-from helpers import ROOT, SCENARIOS
+from helpers import PAPER, ROOT, SCENARIOS
 from hsi_cosim import scenario
 from hsi_cosim.studies.emulator import DeviceEmulator
 from hsi_cosim.studies.run import simulate
@@ -76,7 +76,7 @@ def test_an_endpoint_takes_its_peers_datagrams_only_and_counts_the_rest():
 @pytest.fixture
 def emulator(fmu_dir, request):
     options = {"u_max": U_MAX, **getattr(request, "param", {})}
-    emu = DeviceEmulator(scenario.load(SCENARIOS / "paper.json", None, fmu_dir), 0, **options)
+    emu = DeviceEmulator(scenario.load(PAPER, None, fmu_dir), 0, **options)
     thread = threading.Thread(target=emu.serve, daemon=True)
     thread.start()
     yield emu
@@ -94,7 +94,7 @@ def bridged(fmu_dir, port, stop=STOP, **parameters):
 def test_the_bridge_in_lockstep_with_the_emulator_is_the_paper_system(fmu_dir, emulator, monkeypatch):
     """MasterArm + HumanOperator replaced by DeviceBridge + emulator, authenticated: the same run, to rounding."""
     monkeypatch.setenv(KEY_VARIABLE, KEY.hex())
-    ours = simulate(scenario.load(SCENARIOS / "paper.json", {"experiment.stop_time": STOP}, fmu_dir))
+    ours = simulate(scenario.load(PAPER, {"experiment.stop_time": STOP}, fmu_dir))
     theirs = bridged(fmu_dir, emulator.port, timeout=1.0)  # generous: a loaded machine must not make a step late
     assert not theirs.info.partial
     for sig in ("master_arm.X_l[1]", "master_arm.X_l[2]", "master_arm.X_l[3]", "swarm_ctrl.X_r[1]",

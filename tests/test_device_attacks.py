@@ -18,7 +18,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from components.device import KEY_VARIABLE, STATE, TORQUE, DatagramError, decode, encode
-from helpers import SCENARIOS
+from helpers import PAPER, SCENARIOS
 from hsi_cosim.cli import main
 from hsi_cosim.studies.emulator import DeviceEmulator
 from hsi_cosim.studies.run import simulate
@@ -228,7 +228,7 @@ def test_decode_of_arbitrary_bytes_refuses_or_decodes(data, kind, key):
 def emulator(fmu_dir):
     from hsi_cosim import scenario
 
-    emu = DeviceEmulator(scenario.load(SCENARIOS / "paper.json", None, fmu_dir), 0, u_max=U_MAX, key=KEY)
+    emu = DeviceEmulator(scenario.load(PAPER, None, fmu_dir), 0, u_max=U_MAX, key=KEY)
     thread = threading.Thread(target=emu.serve, daemon=True)
     thread.start()
     yield emu

@@ -4,7 +4,7 @@ import json
 import numpy as np
 import pytest
 
-from helpers import SCENARIOS
+from helpers import PAPER, SCENARIOS
 from hsi_cosim import scenario
 from hsi_cosim.paper import figures
 from hsi_cosim.studies.run import simulate, write_outputs
@@ -27,7 +27,7 @@ def drawn(monkeypatch):
 
 
 def run(fmu_dir, tmp_path, changes=None):
-    raw = json.loads((SCENARIOS / "paper.json").read_text())
+    raw = json.loads(PAPER.read_text())
     raw["experiment"]["stop_time"] = 2.0
     for (inst, name), value in (changes or {}).items():
         raw["instances"][inst]["parameters"][name] = value

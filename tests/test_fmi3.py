@@ -14,7 +14,7 @@ from fmpy import read_model_description
 from fmpy.validation import validate_fmu
 
 from fmu_build import FMU_TYPES, build_fmu
-from helpers import SCENARIOS, third_party_leftovers
+from helpers import PAPER, SCENARIOS, third_party_leftovers
 from hsi_cosim import scenario
 from hsi_cosim.engine.fmu import interface
 from hsi_cosim.studies.run import simulate
@@ -53,7 +53,7 @@ def test_a_vector_is_one_array_variable(fmus3):
 
 
 def run_paper(fmu_dir, stop, **versions):
-    raw = json.loads((SCENARIOS / "paper.json").read_text())
+    raw = json.loads(PAPER.read_text())
     raw["experiment"]["stop_time"] = stop
     for inst, version in versions.items():
         if inst == "all":
@@ -75,7 +75,7 @@ def test_the_paper_run_with_fmi3_fmus_equals_the_fmi2_run(fmu_dir):
 
 
 def test_the_cli_builds_fmi3(fmu_dir, tmp_path):
-    out = subprocess.run([sys.executable, "-m", "hsi_cosim.cli", "build", str(SCENARIOS / "paper.json"),
+    out = subprocess.run([sys.executable, "-m", "hsi_cosim.cli", "build", str(PAPER),
                           "--fmi-version", "3", "--out", str(tmp_path)], capture_output=True, text=True)
     assert out.returncode == 0, out.stderr
     built = out.stdout.split()
@@ -92,7 +92,7 @@ def test_ecos_loads_fmi3_fmus_but_not_their_array_variables(fmu_dir, tmp_path):
     with third_party_leftovers("ecos_ssp_*"):
         EcosSimulation = ecos()
         overrides = {"experiment.algorithm": "jacobi", "experiment.stop_time": 1.0, "fmi_version": 3}
-        sc = scenario.load(SCENARIOS / "paper.json", overrides, fmu_dir)
+        sc = scenario.load(PAPER, overrides, fmu_dir)
         archive = ssp_write.export(sc, tmp_path / "paper3.ssp")
         with pytest.raises(Exception, match=r"No such real property: \w+::\w+\[1\]"):
             EcosSimulation(step_size=0.005, ssp_path=str(archive))

@@ -4,7 +4,7 @@ import json
 import shutil
 import zipfile
 
-from helpers import SCENARIOS
+from helpers import PAPER
 from hsi_cosim.cli import main
 
 
@@ -44,7 +44,7 @@ def test_prune_removes_stale_builds_and_keeps_current_ones(tmp_path, fmu_dir, ca
 
 def test_an_export_leaves_the_fmu_cache_as_it_was(tmp_path, fmu_dir):
     before = sorted(p.name for p in fmu_dir.iterdir())
-    assert main(["--fmu-dir", str(fmu_dir), "export-ssp", str(SCENARIOS / "paper.json"), "-o",
+    assert main(["--fmu-dir", str(fmu_dir), "export-ssp", str(PAPER), "-o",
                  str(tmp_path / "paper.ssp")]) == 0
     assert sorted(p.name for p in fmu_dir.iterdir()) == before
     with zipfile.ZipFile(tmp_path / "paper.ssp") as zf:

@@ -15,10 +15,10 @@ from pathlib import Path
 from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 
-from helpers import SCENARIOS
+from helpers import PAPER
 from hsi_cosim.cli import main
 
-PAPER = json.loads((SCENARIOS / "paper.json").read_text())
+PAPER_RAW = json.loads(PAPER.read_text())
 SETTINGS = settings(max_examples=100, deadline=None, derandomize=True,
                     suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
 
@@ -39,13 +39,13 @@ def paths(doc, prefix=()):
             yield from paths(v, (*prefix, i))
 
 
-ALL_PATHS = [p for p in paths(PAPER) if p and p[0] != "choices"]
+ALL_PATHS = [p for p in paths(PAPER_RAW) if p and p[0] != "choices"]
 
 
 @st.composite
 def mutations(draw):
     """paper.json with one to three values replaced by any JSON value, or deleted."""
-    doc = copy.deepcopy(PAPER)
+    doc = copy.deepcopy(PAPER_RAW)
     for _ in range(draw(st.integers(1, 3))):
         path = draw(st.sampled_from(ALL_PATHS))
         parent = doc
@@ -151,7 +151,7 @@ def test_any_option_value_is_answered(tmp_path_factory, capsys, fmu_dir, monkeyp
     command, options = line
     work = tmp_path_factory.mktemp("options")
     monkeypatch.chdir(work)
-    argv = ["--fmu-dir", str(fmu_dir), command, str(SCENARIOS / "paper.json"), *options, "--out", str(work / "out")]
+    argv = ["--fmu-dir", str(fmu_dir), command, str(PAPER), *options, "--out", str(work / "out")]
     check_contract(capsys, work, argv, set())
 
 
@@ -165,7 +165,7 @@ values = st.none() | st.booleans() | st.floats() | st.integers(-10**9, 10**9) | 
 def sweep_documents(draw):
     """Sweep files near the schema: a base, a grid or cases over real and unknown keys with any values, and
     optional fields of any type; every case is a short run."""
-    paper = str(SCENARIOS / "paper.json")
+    paper = str(PAPER)
     doc = {"name": draw(st.sampled_from(["s", "s", "s", "", "a/b", "ü"]) | st.text(max_size=4)),
            "base": draw(st.sampled_from([paper, paper, paper, "missing.json", "", "/etc/passwd"])),
            "set": {"experiment.stop_time": 0.01}}

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from fmpy.ssp.ssd import read_ssd
 
-from helpers import SCENARIOS, third_party_leftovers
+from helpers import PAPER, SCENARIOS, third_party_leftovers
 from hsi_cosim import scenario
 from hsi_cosim.cli import main
 from hsi_cosim.errors import InputError
@@ -20,12 +20,12 @@ SIGNALS = [("master_arm", f"X_l[{i}]") for i in (1, 2, 3)] + [("swarm_ctrl", f"X
 
 def jacobi_paper(fmu_dir):
     overrides = {"experiment.algorithm": "jacobi", "experiment.stop_time": STOP, "experiment.output_interval": STEP}
-    return scenario.load(SCENARIOS / "paper.json", overrides, fmu_dir)
+    return scenario.load(PAPER, overrides, fmu_dir)
 
 
 @pytest.fixture(scope="module")
 def ours_20s(fmu_dir):
-    sc = scenario.load(SCENARIOS / "paper.json", {"experiment.algorithm": "jacobi", "experiment.stop_time": 20.0,
+    sc = scenario.load(PAPER, {"experiment.algorithm": "jacobi", "experiment.stop_time": 20.0,
                                                   "experiment.output_interval": STEP}, fmu_dir)
     r = simulate(sc)
     return r.values[:, [r.columns.index(f"{i}.{v}") for i, v in SIGNALS]]
@@ -155,18 +155,18 @@ def test_ecos_runs_the_export_with_its_parameter_set_and_agrees(fmu_dir, tmp_pat
 
 
 def test_osp_refuses_what_it_cannot_express(fmu_dir, tmp_path):
-    sc = scenario.load(SCENARIOS / "paper.json", None, fmu_dir)
+    sc = scenario.load(PAPER, None, fmu_dir)
     with pytest.raises(InputError, match="experiment.algorithm: OSP's fixedStep algorithm is Jacobi"):
         ssp_write.export(sc, tmp_path / "osp", "osp")
 
 
 def test_an_ssp_archive_is_a_scenario(fmu_dir, tmp_path, capsys):
     archive = tmp_path / "paper.ssp"
-    assert main(["--fmu-dir", str(fmu_dir), "export-ssp", str(SCENARIOS / "paper.json"), "-o", str(archive)]) == 0
+    assert main(["--fmu-dir", str(fmu_dir), "export-ssp", str(PAPER), "-o", str(archive)]) == 0
     sc = scenario.load(archive, {"experiment.stop_time": 1.0})
     assert sc.experiment.algorithm == "gauss-seidel" and sc.experiment.interval == 0.05 and sc.analysis
     a = simulate(sc)
-    b = simulate(scenario.load(SCENARIOS / "paper.json", {"experiment.stop_time": 1.0}, fmu_dir))
+    b = simulate(scenario.load(PAPER, {"experiment.stop_time": 1.0}, fmu_dir))
     assert a.columns == b.columns and np.array_equal(a.values, b.values)
     out = tmp_path / "out"
     assert main(["run", str(archive), "--stop-time", "1", "--out", str(out), "--quiet", "--no-plots"]) == 0
@@ -216,7 +216,7 @@ def test_fmpy_simulate_ssp_runs_the_whole_system(fmu_dir, tmp_path):
     from fmpy.ssp.simulation import simulate_ssp
 
     stop = 60.0
-    sc = scenario.load(SCENARIOS / "paper.json", {"experiment.algorithm": "jacobi", "experiment.stop_time": stop,
+    sc = scenario.load(PAPER, {"experiment.algorithm": "jacobi", "experiment.stop_time": stop,
                                                   "experiment.output_interval": STEP}, fmu_dir)
     archive = ssp_write.export(sc, tmp_path / "paper.ssp")
     with third_party_leftovers("tmp*"):
@@ -239,7 +239,7 @@ def test_swapping_the_human_for_a_recorded_force_reproduces_the_run(fmu_dir, tmp
 
     root = SCENARIOS.parent
     playback = build_script(root / "examples" / "hsi_force_playback.py", fmu_dir)
-    paper = json.loads((SCENARIOS / "paper.json").read_text())
+    paper = json.loads(PAPER.read_text())
     paper["experiment"].update(stop_time=30.0, step=0.01, output_interval=0.01)
     original_sc = scenario.from_dict(paper, "paper", SCENARIOS, None, fmu_dir)
     original = simulate(original_sc)
@@ -260,7 +260,7 @@ def test_the_console_script_runs_an_ssp_archive_and_exits_cleanly(fmu_dir, tmp_p
     import subprocess
     import sys
 
-    archive = ssp_write.export(scenario.load(SCENARIOS / "paper.json", None, fmu_dir), tmp_path / "paper.ssp")
+    archive = ssp_write.export(scenario.load(PAPER, None, fmu_dir), tmp_path / "paper.ssp")
     script = Path(sys.executable).parent / "hsi-cosim"
     for _ in range(3):  # interpreter teardown with pythonfmu loaded used to abort now and then
         done = subprocess.run([str(script), "run", str(archive), "--stop-time", "0.1", "--quiet", "--no-plots",

@@ -8,7 +8,7 @@ import time
 
 import pytest
 
-from helpers import SCENARIOS
+from helpers import PAPER
 from hsi_cosim.cli import main
 
 
@@ -17,7 +17,7 @@ def start_run(tmp_path, fmu_dir, *extra: str) -> tuple[subprocess.Popen, object]
     (tmp_path / "tmp").mkdir()
     err = open(tmp_path / "stderr", "w+")  # read while the run goes on
     proc = subprocess.Popen([sys.executable, "-m", "hsi_cosim.cli", "--fmu-dir", str(fmu_dir), "run",
-                             str(SCENARIOS / "paper.json"), "--out", str(tmp_path / "out"), *extra],
+                             str(PAPER), "--out", str(tmp_path / "out"), *extra],
                             stdout=subprocess.DEVNULL, stderr=err, env=env)
     return proc, err
 
@@ -53,7 +53,7 @@ def test_a_signal_ends_the_run_as_a_partial_run(tmp_path, fmu_dir, sig, status):
 def test_an_existing_file_as_out_is_refused_before_the_run(tmp_path, fmu_dir, capsys):
     target = tmp_path / "results.txt"
     target.write_text("precious")
-    assert main(["--fmu-dir", str(fmu_dir), "run", str(SCENARIOS / "paper.json"), "--out", str(target)]) == 2
+    assert main(["--fmu-dir", str(fmu_dir), "run", str(PAPER), "--out", str(target)]) == 2
     err = capsys.readouterr().err
     assert err == f"hsi-cosim: error: --out: {target}: exists and is not a folder\n"
     assert target.read_text() == "precious"
@@ -71,7 +71,7 @@ def test_a_signal_while_the_results_are_written_is_answered(tmp_path, fmu_dir, c
 
     monkeypatch.setattr(run, "write_outputs", write_with_a_signal)
     out = tmp_path / "out"
-    code = main(["--fmu-dir", str(fmu_dir), "run", str(SCENARIOS / "paper.json"), "--stop-time", "0.5", "--out",
+    code = main(["--fmu-dir", str(fmu_dir), "run", str(PAPER), "--stop-time", "0.5", "--out",
                  str(out), "--quiet", "--no-plots"])
     err = capsys.readouterr().err
     assert code == 143 and err == "hsi-cosim: interrupted by SIGTERM after the run; its results are written in full\n"
@@ -82,7 +82,7 @@ def test_a_signal_while_the_results_are_written_is_answered(tmp_path, fmu_dir, c
 
 def test_a_signal_after_the_command_has_returned_is_no_traceback():
     """Ctrl-C between the command's end and the process's exit: exit 130, nothing on stderr but the result."""
-    paper = str(SCENARIOS / "paper.json")
+    paper = str(PAPER)
     code = ("import os, signal, hsi_cosim.cli as cli; run = cli.main; "
             f"cli.main = lambda: (run(['validate', {paper!r}]), os.kill(os.getpid(), signal.SIGINT))[0]; "
             "cli.entry()")

@@ -20,7 +20,7 @@ from components.compiled import KERNELS, load
 from components.controllers import MasterLaw, SwarmLaw
 from components.integrators import rk4_integrate
 from components.tasks import RANK_TOL, AutonomousTasks, J_r, distances, parse_tasks
-from helpers import SCENARIOS
+from helpers import PAPER
 
 pytestmark = pytest.mark.skipif(KERNELS is None, reason="numba is not installed")
 RTOL = 1e-11
@@ -171,7 +171,7 @@ def test_compiled_and_numpy_fmus_give_the_same_run(tmp_path, fmu_dir):
         out = tmp_path / kernels
         env = dict(os.environ, HSI_COSIM_KERNELS=kernels)
         done = subprocess.run([sys.executable, "-m", "hsi_cosim.cli", "--fmu-dir", str(fmu_dir), "run",
-                               str(SCENARIOS / "paper.json"), "--stop-time", "10", "--out", str(out), "--quiet",
+                               str(PAPER), "--stop-time", "10", "--out", str(out), "--quiet",
                                "--no-plots"], env=env, capture_output=True, text=True, timeout=300)
         assert done.returncode == 0, done.stderr
         lines = (out / "results.csv").read_text().splitlines()
@@ -185,9 +185,11 @@ def test_compiled_and_numpy_fmus_give_the_same_run(tmp_path, fmu_dir):
 
 
 @pytest.mark.parametrize("w_spread,w_c", [(1.0, 16.0), (0.0, 16.0), (1.0, 0.0), (0.0, 0.0)])
-@pytest.mark.parametrize("r,n,extent", [(2, 300, 3000.0), (3, 120, 200.0), (2, 64, 20.0)],
-                         ids=["2-D sparse: the grid coarsened", "3-D", "2-D dense: every robot in a band"])
-def test_the_cell_list_and_the_pair_loop_equal_the_all_pairs_numpy_law(w_spread, w_c, r, n, extent):
+@pytest.mark.parametrize("r,n,extent,together", [(2, 300, 3000.0, False), (3, 120, 200.0, False),
+                                                  (2, 64, 20.0, False), (2, 40, 50.0, True)],
+                         ids=["2-D sparse: the grid coarsened", "3-D", "2-D dense: every robot in a band",
+                              "2-D with two robots at one point"])
+def test_the_cell_list_and_the_pair_loop_equal_the_all_pairs_numpy_law(w_spread, w_c, r, n, extent, together):
     """Collision avoidance through the cell list, the spread term once per pair, and the closest pair found
     with either task off, against the numpy law's all-pairs sums."""
     rng = np.random.default_rng(n)
@@ -198,6 +200,8 @@ def test_the_cell_list_and_the_pair_loop_equal_the_all_pairs_numpy_law(w_spread,
     P = rng.uniform(-extent, extent, (n, r))
     P[1] = P[0] + 4.0 * np.eye(r)[0]  # a pair inside the collision band
     P[3] = P[2] + 40.0 * np.eye(r)[-1]  # the closest pair of a sparse swarm may lie beyond R_c
+    if together:
+        P[5] = P[4]  # 1/d infinite: the planar loop hands the spread term to the general one
     q, dq = P.ravel(), rng.normal(size=n * r)
     X_l_d, dX_l_d, th = rng.normal(size=3) * 5, rng.normal(size=3), rng.normal(size=2 * r * n)
     ref = law.evaluate(q, dq, X_l_d, dX_l_d, th)

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from components import phantom_omni as omni
-from helpers import SCENARIOS
+from helpers import PAPER
 from hsi_cosim import scenario
 from hsi_cosim.cli import main
 from hsi_cosim.engine.master import Experiment
@@ -35,7 +35,7 @@ def test_pade_delay_realizes_exp_minus_sT_at_low_frequency():
 
 @pytest.fixture(scope="module")
 def paper_at_50(fmu_dir):
-    sc = scenario.load(SCENARIOS / "paper.json", {"experiment.stop_time": 50.0}, fmu_dir)
+    sc = scenario.load(PAPER, {"experiment.stop_time": 50.0}, fmu_dir)
     system = PaperSystem.from_scenario(sc)
     states = {49.98: None}
     simulate_reference(system, Experiment(0.0, 50.0, 0.02), 0.02, [], 1.0, states=states)
@@ -65,7 +65,7 @@ def test_the_paper_loop_is_stable_for_every_delay_up_to_4_s(paper_at_50):
 
 def test_hsi_cosim_linearize_writes_its_table(tmp_path, fmu_dir, capsys):
     out = tmp_path / "lin"
-    code = main(["--fmu-dir", str(fmu_dir), "linearize", str(SCENARIOS / "paper.json"), "--stop-time", "60",
+    code = main(["--fmu-dir", str(fmu_dir), "linearize", str(PAPER), "--stop-time", "60",
                  "--delays", "0,2", "--pade", "4", "--step", "0.02", "--out", str(out)])
     assert code == 0
     lines = (out / "linear.csv").read_text().splitlines()

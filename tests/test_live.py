@@ -5,7 +5,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from helpers import SCENARIOS
+from helpers import PAPER, SCENARIOS
 from hsi_cosim import scenario
 from hsi_cosim.cli import main
 from hsi_cosim.engine.master import Experiment
@@ -74,7 +74,7 @@ def test_the_pacer_tells_at_once_when_the_machine_falls_behind_and_stops_if_aske
 def test_a_paced_run_follows_the_wall_clock(fmu_dir):
     """The real-time smoke test: a 4 s run at real-time factor 1 takes 4 s of wall time, within a generous 10 %
     (the pacer's own figures are exact above; this machine's load decides the rest)."""
-    sc = scenario.load(SCENARIOS / "paper.json", {"experiment.stop_time": 4.0}, fmu_dir)
+    sc = scenario.load(PAPER, {"experiment.stop_time": 4.0}, fmu_dir)
     pacer = Pacer(1.0)
     result = simulate(sc, extra_observers=[pacer])
     live = pacer.summary()
@@ -85,7 +85,7 @@ def test_a_paced_run_follows_the_wall_clock(fmu_dir):
 
 def test_hsi_cosim_live_writes_results_marked_live(fmu_dir, tmp_path, capsys):
     out = tmp_path / "live"
-    assert main(["--fmu-dir", str(fmu_dir), "live", str(SCENARIOS / "paper.json"), "--stop-time", "1", "--rtf", "2",
+    assert main(["--fmu-dir", str(fmu_dir), "live", str(PAPER), "--stop-time", "1", "--rtf", "2",
                  "--out", str(out), "--no-plots"]) == 0
     summary = json.loads((out / "summary.json").read_text())
     assert summary["live"]["live"] and summary["live"]["target_real_time_factor"] == 2.0
@@ -96,7 +96,7 @@ def test_hsi_cosim_live_writes_results_marked_live(fmu_dir, tmp_path, capsys):
 
 def test_a_machine_that_cannot_keep_up_is_told_at_once_and_stops_if_asked(fmu_dir, tmp_path, capsys):
     out = tmp_path / "late"
-    code = main(["--fmu-dir", str(fmu_dir), "live", str(SCENARIOS / "paper.json"), "--stop-time", "10", "--rtf",
+    code = main(["--fmu-dir", str(fmu_dir), "live", str(PAPER), "--stop-time", "10", "--rtf",
                  "1000", "--stop-if-late", "--out", str(out), "--quiet", "--no-plots"])
     assert code == 1
     err = capsys.readouterr().err
@@ -108,7 +108,7 @@ def test_a_machine_that_cannot_keep_up_is_told_at_once_and_stops_if_asked(fmu_di
 def test_the_live_view_draws_off_screen_without_slowing_the_loop(fmu_dir, tmp_path):
     """--view-snapshot: the drawing process (matplotlib, Agg) writes its last frame; the pacing stays on time."""
     out, png = tmp_path / "view", tmp_path / "view.png"
-    assert main(["--fmu-dir", str(fmu_dir), "live", str(SCENARIOS / "paper.json"), "--stop-time", "3",
+    assert main(["--fmu-dir", str(fmu_dir), "live", str(PAPER), "--stop-time", "3",
                  "--view-snapshot", str(png), "--out", str(out), "--quiet", "--no-plots"]) == 0
     live = json.loads((out / "summary.json").read_text())["live"]
     assert abs(live["paced_wall_time_s"] - 3.0) < 0.1 * 3.0  # the drawing process does not hold the loop back
@@ -124,7 +124,7 @@ def test_the_operator_recorded_live_replays_the_live_run(fmu_dir, tmp_path):
     from fmu_build import build_script
 
     out = tmp_path / "live"
-    assert main(["--fmu-dir", str(fmu_dir), "live", str(SCENARIOS / "paper.json"), "--stop-time", "30", "--rtf", "10",
+    assert main(["--fmu-dir", str(fmu_dir), "live", str(PAPER), "--stop-time", "30", "--rtf", "10",
                  "--out", str(out), "--quiet", "--no-plots"]) == 0
     summary = json.loads((out / "summary.json").read_text())
     assert summary["live"]["operator_record"] == "operator.csv"
@@ -159,7 +159,7 @@ def test_the_mouse_target_pulls_the_arm_through_the_humans_spring(fmu_dir, tmp_p
 
     # the run side: the target reaches the HumanOperator, whose spring pulls X_l towards it
     def run(target):
-        sc = scenario.load(SCENARIOS / "paper.json", {"experiment.stop_time": 6.0, "human.target_source": "input"},
+        sc = scenario.load(PAPER, {"experiment.stop_time": 6.0, "human.target_source": "input"},
                            fmu_dir)
         vectors = {s.name: s.interface.vectors for s in sc.instances}
         view = LiveView(PaperSystem.from_scenario(sc), vectors, snapshot=tmp_path / "m.png", mouse=True)

@@ -21,7 +21,7 @@ import pytest
 from fmpy import extract
 
 from fmu_build import FMU_TYPES, build_all, build_fmu, native
-from helpers import SCENARIOS
+from helpers import PAPER
 from hsi_cosim import scenario
 from hsi_cosim.engine.fmu import interface, open_instance
 from hsi_cosim.scenario import ssp_write
@@ -262,7 +262,7 @@ def test_libcosim_c_api_runs_the_paper_osp_export_and_agrees(fmu_dir, tmp_path):
     lib = Path(libcosimpy.__file__).parent / "libcosimc"
     host = compile_host("cosim_host.c", tmp_path / "cosim_host", str(lib / "libcosimc.so"), f"-Wl,-rpath,{lib}")
     stop, step = 20.0, 0.005
-    sc = scenario.load(SCENARIOS / "paper.json", {"experiment.algorithm": "jacobi", "experiment.stop_time": stop,
+    sc = scenario.load(PAPER, {"experiment.algorithm": "jacobi", "experiment.stop_time": stop,
                                                   "experiment.output_interval": step}, fmu_dir)
     folder = ssp_write.export(sc, tmp_path / "paper_osp", "osp")
     signals = [("master_arm", f"X_l[{i}]") for i in (1, 2, 3)] + [("swarm_ctrl", f"X_r[{i}]") for i in (1, 2, 3)]

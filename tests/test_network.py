@@ -8,7 +8,7 @@ from fmpy.fmi1 import FMICallException
 
 from components.delay import DelayBuffer
 from components.network import ChannelConfig, NetworkChannel, parse_trace
-from helpers import SCENARIOS
+from helpers import PAPER, SCENARIOS
 from hsi_cosim import scenario
 from hsi_cosim.studies.run import simulate
 
@@ -183,9 +183,9 @@ def test_a_bundled_trace_file_is_read_from_the_fmu_resources(slave):
 
 
 def test_the_paper_over_constant_network_channels_is_the_paper_bit_for_bit(tmp_path):
-    raw = json.loads((SCENARIOS / "paper.json").read_text())
+    raw = json.loads(PAPER.read_text())
     stop = {"experiment.stop_time": 25.0}
-    ours = simulate(scenario.load(SCENARIOS / "paper.json", stop))
+    ours = simulate(scenario.load(PAPER, stop))
     for name in ("delay_l2r", "delay_r2l"):
         raw["instances"][name]["fmu"] = "NetworkChannel"
     path = tmp_path / "paper_network.json"

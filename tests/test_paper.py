@@ -36,7 +36,7 @@ def test_obstacles_and_collisions_meet_the_paper(paper_run):
 
 def test_summary_and_files(paper_run):
     out, s = paper_run
-    assert s["steps"] == 28000 and s["communication_step_s"] == 0.005 and not s["partial"]
+    assert s["steps"] == 140000 and s["communication_step_s"] == 0.001 and not s["partial"]  # the haptic rate
     assert s["wall_time_s"] > 0 and s["real_time_factor"] == pytest.approx(140 / s["wall_time_s"])
     assert all(s["paper_checks"].values())
     for name in ("fig3_task_functions", "fig4_tracking_errors", "fig5_snapshots", "fig6_obstacle_distances"):
@@ -67,7 +67,7 @@ def test_the_multirate_paper_run_agrees_with_the_single_rate_run(fmu_dir):
     sc = scenario.load(SCENARIOS / "paper_multirate.json", stop, fmu_dir)
     assert [s.multiple for s in sc.instances] == [1, 1, 1, 5, 5, 5, 5]
     multi = simulate(sc)
-    single = simulate(scenario.load(SCENARIOS / "paper.json", {**stop, "experiment.step": 0.001}, fmu_dir))
+    single = simulate(scenario.load(SCENARIOS / "paper.json", stop, fmu_dir))  # 1 ms
     assert np.array_equal(multi.times, single.times)
     for k, sig in enumerate(single.signals):
         if sig.base in ("X_l", "X_r"):
@@ -83,7 +83,7 @@ def test_a_check_a_scenario_declares_not_applicable_is_reported_so(tmp_path, fmu
 
     names = SCHEMA["properties"]["checks_not_applicable"]["propertyNames"]["enum"]
     assert sorted(names) == sorted(analysis.paper_checks({}))  # the schema names every check there is
-    raw = json.loads((SCENARIOS / "paper.json").read_text())
+    raw = json.loads((SCENARIOS / "paper_5ms.json").read_text())  # the same checks, a shorter run
     raw["checks_not_applicable"] = {"no_collision": "a test of the report"}
     path = tmp_path / "paper_na.json"
     path.write_text(json.dumps(raw))

@@ -6,7 +6,7 @@ import stat
 
 import pytest
 
-from helpers import SCENARIOS
+from helpers import PAPER
 from hsi_cosim.cli import main
 from hsi_cosim.studies import sweep, sweep_spec, sweep_worker
 
@@ -21,7 +21,7 @@ def test_cases_that_set_different_keys_share_one_table(tmp_path):
 
 def test_a_sweep_in_which_every_case_fails_exits_1(tmp_path, fmu_dir, capsys):
     spec = tmp_path / "stiff.json"
-    spec.write_text(json.dumps({"name": "stiff", "base": str(SCENARIOS / "paper.json"),
+    spec.write_text(json.dumps({"name": "stiff", "base": str(PAPER),
                                 "set": {"experiment.stop_time": 0.5},
                                 "cases": [{"swarm_ctrl.k_t": 50.0}, {"swarm_ctrl.k_t": 80.0, "delay_l2r.T": 0.1}]}))
     out = tmp_path / "out"

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from helpers import SCENARIOS
+from helpers import PAPER
 from hsi_cosim.cli import main
 
 CASES = [{"delay_l2r.T": round(0.1 + 0.05 * k, 2)} for k in range(6)]
@@ -20,7 +20,7 @@ CASES = [{"delay_l2r.T": round(0.1 + 0.05 * k, 2)} for k in range(6)]
 
 def sweep_file(tmp_path: Path, stop_time: float, cases: list[dict] = CASES) -> Path:
     path = tmp_path / "resume.json"
-    path.write_text(json.dumps({"name": "resume", "base": str(SCENARIOS / "paper.json"),
+    path.write_text(json.dumps({"name": "resume", "base": str(PAPER),
                                 "set": {"experiment.stop_time": stop_time}, "cases": cases}))
     return path
 

@@ -5,7 +5,7 @@ import subprocess
 
 import pytest
 
-from helpers import SCENARIOS
+from helpers import PAPER
 from hsi_cosim.cli import main
 
 
@@ -28,7 +28,7 @@ def make_ca(folder):
 
 def small_sweep(tmp_path):
     spec = tmp_path / "small.json"
-    spec.write_text(json.dumps({"name": "small", "base": str(SCENARIOS / "paper.json"),
+    spec.write_text(json.dumps({"name": "small", "base": str(PAPER),
                                 "set": {"experiment.stop_time": 0.2},
                                 "cases": [{"delay_l2r.T": 0.1}, {"delay_l2r.T": 0.2}]}))
     return spec

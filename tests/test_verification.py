@@ -6,7 +6,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from helpers import SCENARIOS
+from helpers import PAPER, SCENARIOS
 from hsi_cosim import scenario
 from hsi_cosim.cli import main
 from hsi_cosim.engine.signals import Signal
@@ -20,7 +20,7 @@ TRUE_THETA = {"master_ctrl": {"Theta_hat_l_0": [0.7, 421.675, 93.85, 187.5, 422.
               "swarm_ctrl": {"Theta_hat_r_0": [2.0] * 16 + [1.0] * 16}}
 
 
-def paper(fmu_dir, name="paper.json", changes=None, **experiment):
+def paper(fmu_dir, name="paper_5ms.json", changes=None, **experiment):
     raw = json.loads((SCENARIOS / name).read_text())
     raw["experiment"].update(experiment)
     for inst, params in (changes or {}).items():
@@ -85,7 +85,7 @@ def test_summary_metrics_known_answers():
 def test_off_grid_stop_keeps_the_storage_columns(fmu_dir, tmp_path):
     """One sampling rule: a stop time off the output grid keeps its last point in every recorded series."""
     out = tmp_path / "run"
-    assert main(["--fmu-dir", str(fmu_dir), "run", str(SCENARIOS / "paper.json"), "--stop-time", "1.02", "--step",
+    assert main(["--fmu-dir", str(fmu_dir), "run", str(PAPER), "--stop-time", "1.02", "--step",
                  "0.01", "--storage", "--out", str(out), "--quiet"]) == 0
     lines = (out / "results.csv").read_text().splitlines()
     assert lines[0].endswith('"storage.V","storage.W","storage.E"')
@@ -93,7 +93,7 @@ def test_off_grid_stop_keeps_the_storage_columns(fmu_dir, tmp_path):
     assert (out / "fig_storage.png").stat().st_size > 5000
 
 
-@pytest.mark.parametrize("name", ["paper.json", "no_delay.json"])
+@pytest.mark.parametrize("name", ["paper_5ms.json", "no_delay.json"])
 def test_reference_agrees_with_the_cosimulation(fmu_dir, name):
     sc = paper(fmu_dir, name, stop_time=2.0, step=0.002, output_interval=0.01)
     ref, run = reference(sc, 0.001), simulate(sc)
@@ -141,7 +141,7 @@ def test_storage_with_the_passive_human_follows_eq19(fmu_dir):
 def test_sweep_on_a_local_cluster(tmp_path, fmu_dir):
     sweep = tmp_path / "small.json"
     sweep.write_text(json.dumps({
-        "name": "small", "base": str(SCENARIOS / "paper.json"), "set": {"experiment.stop_time": 1.0},
+        "name": "small", "base": str(PAPER), "set": {"experiment.stop_time": 1.0},
         "grid": {"delay_l2r.T": [0.1, 0.3], "delay_r2l.T": [0.2, -1.0]}}))
     out = tmp_path / "out"
     code = main(["--fmu-dir", str(fmu_dir), "sweep", str(sweep), "--workers", "2", "--out", str(out), "--quiet"])
@@ -164,24 +164,24 @@ def test_a_sweep_case_and_a_run_option_override_alike(tmp_path, fmu_dir):
     from hsi_cosim.studies.sweep_spec import load_cases, prepare
 
     sweep = tmp_path / "steps.json"
-    sweep.write_text(json.dumps({"name": "steps", "base": str(SCENARIOS / "paper.json"),
+    sweep.write_text(json.dumps({"name": "steps", "base": str(PAPER),
                                  "cases": [{"experiment.step": 0.004}, {"experiment.step": 0.002}]}))
     spec, base, cases = load_cases(sweep)
     prepared, _ = prepare(base, cases, str(fmu_dir))
     from_sweep = [raw["experiment"]["output_interval"] for raw in prepared]  # validated by prepare()
-    from_cli = [scenario.load(SCENARIOS / "paper.json", {"experiment.step": h}, fmu_dir).experiment.interval
+    from_cli = [scenario.load(PAPER, {"experiment.step": h}, fmu_dir).experiment.interval
                 for h in (0.004, 0.002)]
     assert from_sweep == from_cli == [pytest.approx(0.048), pytest.approx(0.05)]
 
 
 def test_reference_and_storage_from_the_command_line(fmu_dir, tmp_path):
     out = tmp_path / "ref"
-    assert main(["--fmu-dir", str(fmu_dir), "reference", str(SCENARIOS / "paper.json"), "--stop-time", "0.5",
+    assert main(["--fmu-dir", str(fmu_dir), "reference", str(PAPER), "--stop-time", "0.5",
                  "--out", str(out), "--quiet"]) == 0
     s = json.loads((out / "summary.json").read_text())
     assert s["algorithm"] == "monolithic RK4" and s["steps"] == 500 and (out / "fig3_task_functions.png").exists()
     run = tmp_path / "run"
-    assert main(["--fmu-dir", str(fmu_dir), "run", str(SCENARIOS / "paper.json"), "--stop-time", "1", "--storage",
+    assert main(["--fmu-dir", str(fmu_dir), "run", str(PAPER), "--stop-time", "1", "--storage",
                  "--out", str(run), "--quiet"]) == 0
     assert (run / "fig_storage.png").stat().st_size > 5000
     assert "storage.V" in (run / "results.csv").read_text().splitlines()[0]
