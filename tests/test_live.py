@@ -36,7 +36,7 @@ class SimulatedClock:
 def paced(costs: list[float], step: float = 0.01, **options) -> tuple[Pacer, SimulatedClock]:
     """A Pacer driven through len(costs) + 1 points of ``step``, the loop's work before point k costing costs[k-1]."""
     clock = SimulatedClock()
-    pacer = Pacer(clock=clock, sleep=clock.sleep, **options)
+    pacer = Pacer(clock=clock, sleep=clock.sleep, **{"warm_up": 0, **options})
     stops: list[tuple[str, float, str]] = []
     view = SimpleNamespace(experiment=Experiment(0.0, step * len(costs), step),
                            stop=lambda instance, t, cause: stops.append((instance, t, cause)))
@@ -51,7 +51,7 @@ def paced(costs: list[float], step: float = 0.01, **options) -> tuple[Pacer, Sim
 
 def test_the_pacer_meets_every_deadline_when_the_work_fits_and_counts_each_late_point():
     on_time, clock = paced([0.004] * 100)
-    assert on_time.misses == 0 and on_time.summary()["max_lateness_s"] == 0.0
+    assert on_time.misses == 0 and on_time.summary()["max_lateness_s"] < 1e-6  # released at the deadline
     assert clock.now - 100.0 == pytest.approx(1.0, abs=1e-6)  # the last point at its deadline: no drift
     # one step of 27.5 ms in steps of 10 ms: it and the next three points late by 17.5, 12.5, 7.5 and 2.5 ms
     hiccup, _ = paced([0.005] * 49 + [0.0275] + [0.005] * 50)
@@ -61,14 +61,18 @@ def test_the_pacer_meets_every_deadline_when_the_work_fits_and_counts_each_late_
     assert not summary["fell_behind"] and summary["points"] == 100
 
 
-def test_the_pacer_tells_at_once_when_the_machine_falls_behind_and_stops_if_asked(capsys):
-    """More than BEHIND = 10 steps of lateness: told once; with stop_if_late, the run ends there."""
-    behind, _ = paced([0.005] * 20 + [0.2] + [0.005] * 20)
+def test_the_pacer_tells_when_the_machine_falls_behind_and_stops_if_asked(capsys):
+    """Steps of 15 ms paced at 10 ms: the lateness grows 5 ms a step; once a window of 20 points is all more than
+    BEHIND = 10 steps late, told once; with stop_if_late, the run ends there. A stall that the loop then catches
+    up on makes late points, not that verdict."""
+    behind, _ = paced([0.005] * 20 + [0.015] * 80)
     assert behind.summary()["fell_behind"] and capsys.readouterr().err.count("cannot keep up") == 1
     assert behind.stops == []
-    stopping, _ = paced([0.005] * 20 + [0.2] + [0.005] * 20, stop_if_late=True)
+    stall, _ = paced([0.005] * 20 + [0.2] + [0.005] * 60)
+    assert not stall.summary()["fell_behind"] and stall.misses == 38  # 190 ms late, 5 ms less at each point
+    stopping, _ = paced([0.005] * 20 + [0.015] * 80, stop_if_late=True)
     [(instance, t, cause)] = stopping.stops  # asked once, at the point that fell behind
-    assert instance == "live pacing" and t == pytest.approx(0.21) and "cannot keep up at real-time factor 1" in cause
+    assert instance == "live pacing" and t == pytest.approx(0.59) and "cannot keep up at real-time factor 1" in cause
 
 
 def test_a_paced_run_follows_the_wall_clock(fmu_dir):
@@ -78,20 +82,27 @@ def test_a_paced_run_follows_the_wall_clock(fmu_dir):
     pacer = Pacer(1.0)
     result = simulate(sc, extra_observers=[pacer])
     live = pacer.summary()
-    assert not result.info.partial and live["points"] == round(4.0 / sc.experiment.step)
+    assert live["warm_up_steps"] == 1  # the first step untimed: the clock starts at the next point
+    assert not result.info.partial and live["points"] == round(4.0 / sc.experiment.step) - 1
     assert abs(live["paced_wall_time_s"] - 4.0) < 0.1 * 4.0
+    assert sum(live["lateness_histogram"]["counts"]) == live["points"]
+    assert live["p50_lateness_s"] <= live["p99_lateness_s"] <= live["p999_lateness_s"] <= live["max_lateness_s"]
     assert 0.0 <= live["p99_lateness_s"] <= live["max_lateness_s"] and 0 <= live["deadline_misses"] <= live["points"]
 
 
 def test_hsi_cosim_live_writes_results_marked_live(fmu_dir, tmp_path, capsys):
     out = tmp_path / "live"
-    assert main(["--fmu-dir", str(fmu_dir), "live", str(PAPER), "--stop-time", "1", "--rtf", "2",
-                 "--out", str(out), "--no-plots"]) == 0
+    assert main(["--fmu-dir", str(fmu_dir), "live", str(PAPER), "--stop-time", "1", "--rtf", "2", "--step",
+                 "0.0025", "--algorithm", "jacobi", "--out", str(out)]) == 0
     summary = json.loads((out / "summary.json").read_text())
     assert summary["live"]["live"] and summary["live"]["target_real_time_factor"] == 2.0
+    assert summary["algorithm"] == "jacobi" and summary["communication_step_s"] == 0.0025  # run's options
+    assert summary["live"]["scheduling"]["cpu"] is not None  # what it got is said, whatever it was
     assert (out / "results.csv").read_text().count("\n") == 1 + 21  # every 50 ms of 1 s
+    assert (out / "fig_lateness.png").stat().st_size > 5000
     printed = capsys.readouterr()
-    assert "live: deadline misses" in printed.out and "real-time factor" in printed.err  # the live status line
+    assert "live: deadline misses" in printed.out and "live: lateness" in printed.out
+    assert "real-time factor" in printed.err and "scheduling" in printed.err  # the status line, and what it got
 
 
 def test_a_machine_that_cannot_keep_up_is_told_at_once_and_stops_if_asked(fmu_dir, tmp_path, capsys):

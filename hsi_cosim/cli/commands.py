@@ -61,7 +61,7 @@ def run(args: argparse.Namespace) -> int:
 
 def live(args: argparse.Namespace) -> int:
     from hsi_cosim import scenario
-    from hsi_cosim.studies.live import simulate_live, write_operator
+    from hsi_cosim.studies.live import lateness_figure, simulate_live, write_operator
 
     sc = _checked(scenario.load(args.scenario, _run_overrides(args), args.fmu_dir))
     out = output_folder("--out", Path(args.out) if args.out else Path("results") / f"{sc.name}_live")
@@ -76,6 +76,9 @@ def live(args: argparse.Namespace) -> int:
                                      args.interruption, args.stop_if_link_lost, args.storage)
     if operator is not None:
         write_operator(operator, out)
+    if not args.no_plots:
+        out.mkdir(parents=True, exist_ok=True)
+        lateness_figure(result.summary["live"], out / "fig_lateness.png")
     return _finish(sc, result, out, args, "live run")
 
 

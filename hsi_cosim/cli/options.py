@@ -73,11 +73,14 @@ def durations(text: str) -> list[float]:
     return values
 
 
-def positive(text: str) -> float:
-    """A finite number > 0."""
+MAX_RTF = 1e4  # a live run's real-time factor: beyond, a step's deadline is shorter than its work anywhere
+
+
+def real_time_factor(text: str) -> float:
+    """A live run's real-time factor: a finite number in (0, MAX_RTF]."""
     value = _float(text)
-    if not (math.isfinite(value) and value > 0):
-        raise argparse.ArgumentTypeError(f"expected a finite number > 0, got {text!r}")
+    if not (math.isfinite(value) and 0 < value <= MAX_RTF):
+        raise argparse.ArgumentTypeError(f"expected a real-time factor in (0, {MAX_RTF:g}], got {text!r}")
     return value
 
 

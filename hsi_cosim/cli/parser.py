@@ -16,7 +16,7 @@ from hsi_cosim.cli.options import (
     numbers,
     output_options,
     pade_order,
-    positive,
+    real_time_factor,
     seconds,
     time_s,
 )
@@ -45,7 +45,7 @@ def _live_parser(sub: argparse._SubParsersAction) -> None:
     lv = sub.add_parser("live", help="a run paced to the wall clock (real-time factor 1 or --rtf)")
     lv.add_argument("scenario")
     output_options(lv, "results/<scenario name>_live")
-    lv.add_argument("--rtf", type=positive, default=1.0, help="simulated seconds per wall-clock second "
+    lv.add_argument("--rtf", type=real_time_factor, default=1.0, help="simulated seconds per wall-clock second "
                     "(default: %(default)s)")
     lv.add_argument("--stop-if-late", action="store_true",
                     help="stop (partial results, exit 1) once a point is 10 steps behind the wall clock")

@@ -35,7 +35,7 @@ def simulate_live(sc: Scenario, rtf: float = 1.0, stop_if_late: bool = False, st
                   interruption: Interruption | None = None, stop_if_link_lost: bool = False,
                   storage: bool = False) -> tuple[RunResult, Recorder | None]:
     """The paced run (summary["live"] holds the pacing figures) and the operator's record (None without a human)."""
-    pacer = Pacer(rtf, stop_if_late, status)
+    pacer = Pacer(rtf, stop_if_late, status, realtime=True)
     observers: list = [pacer]
     manipulators: list = []
     if view or snapshot:
@@ -72,3 +72,32 @@ def write_operator(operator: Recorder, out: Path) -> Path:
     times, values = operator.data()
     write_csv(out / "operator.csv", times, [str(s) for s in operator.signals], values)
     return out / "operator.csv"
+
+
+def lateness_figure(live: dict, path: Path) -> Path:
+    """fig_lateness.png: the histogram of the points' lateness (summary.json's), log scales, the thresholds."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    hist = live["lateness_histogram"]
+    edges = [1e-7 if e == 0.0 else e for e in hist["edges_s"][:-1]] + [max(1.0, 2 * live["max_lateness_s"])]
+    counts = np.array(hist["counts"], dtype=float)
+    fig, ax = plt.subplots(figsize=(6.0, 3.6))
+    ax.stairs(np.where(counts > 0, counts, np.nan), 1e3 * np.array(edges), fill=True, alpha=0.7)
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.axvline(1e3 * live["late_threshold_s"], color="k", ls="--", lw=0.8, label="late beyond")
+    ax.axvline(1e3 * live["p999_lateness_s"] if live["p999_lateness_s"] > 0 else 1e-4, color="C3", lw=0.8,
+               label="p99.9")
+    ax.set_xlabel("lateness of a communication point [ms]")
+    ax.set_ylabel("points")
+    ax.set_title(f"{live['deadline_misses']} of {live['points']} points late, worst "
+                 f"{1e3 * live['max_lateness_s']:.2f} ms (first {live['warm_up_steps']} step untimed)", fontsize=9)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path

@@ -168,10 +168,17 @@ def summary_table(s: dict[str, Any]) -> list[tuple[str, str]]:
     if "live" in s:
         lv = s["live"]
         rows.append(("live: real-time factor", f"{lv['achieved_real_time_factor'] or 0:.4f} (target "
-                                               f"{lv['target_real_time_factor']:g})"))
-        rows.append(("live: deadline misses", f"{lv['deadline_misses']} of {lv['points']}; lateness max "
-                                              f"{1e3 * lv['max_lateness_s']:.2f} ms, 99th percentile "
-                                              f"{1e3 * lv['p99_lateness_s']:.2f} ms"))
+                                               f"{lv['target_real_time_factor']:g}; first {lv['warm_up_steps']} "
+                                               "step untimed)"))
+        rows.append(("live: deadline misses", f"{lv['deadline_misses']} of {lv['points']} later than "
+                                              f"{1e6 * lv['late_threshold_s']:.0f} us"))
+        rows.append(("live: lateness", ", ".join(f"{name} {1e3 * lv[key]:.3f} ms" for name, key in (
+            ("p50", "p50_lateness_s"), ("p99", "p99_lateness_s"), ("p99.9", "p999_lateness_s"),
+            ("worst", "max_lateness_s")))))
+        if lv.get("scheduling"):
+            sched = lv["scheduling"]
+            rows.append(("live: scheduling", f"{sched['policy']}, CPU {sched['cpu']}"
+                         + (" (real-time given back)" if sched.get("given_back") else "")))
     for name, c in s.get("channels", {}).items():
         if c:
             rows.append((f"channel {name}", f"delay mean {c['mean_delay_s']:.3f} s, max {c['max_delay_s']:.3f} s; "
