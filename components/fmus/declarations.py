@@ -81,6 +81,11 @@ class Var:
     min: float | None = None
 
     @property
+    def length(self) -> int:
+        """The number of scalars (len(elements), without making their names)."""
+        return 1 if self.size is None else self.size
+
+    @property
     def elements(self) -> list[str]:
         if self.size is None:
             return [self.name]

@@ -13,6 +13,10 @@ import numpy as np
 
 from components.fmus.declarations import UNITS, Var
 
+# Per element of an unknown, the knowns it depends on: (variable, element index, or None for all its elements);
+# None for the whole unknown where that is every known.
+Dependencies = list[list[tuple[str, int | None]]] | None
+
 
 class Description:
     """Mixin: the parts of the modelDescription both FMI versions share (needs ``_vars``, ``STRUCTURE``)."""
@@ -40,15 +44,15 @@ class Description:
         for name, text in self.log_categories.items():
             SubElement(cats, "Category", name=name, description=text)
 
-    def _unknowns(self) -> tuple[list[Var], list[tuple[Var, tuple[str, ...]]]]:
-        """ModelStructure: the outputs, and the initial unknowns with their inputs in Initialization Mode."""
-        outputs = [v for v in self._vars if v.causality == "output"]
-        initial = [(v, v.depends if v.init_depends is None else v.init_depends)
+    def _unknowns(self) -> tuple[list[tuple[Var, Dependencies]], list[tuple[Var, Dependencies]]]:
+        """ModelStructure: the outputs and the initial unknowns (with their inputs in Initialization Mode), each
+        with its dependencies (see _dependencies)."""
+        outputs = [(v, self._dependencies(v, v.depends, False)) for v in self._vars if v.causality == "output"]
+        initial = [(v, self._dependencies(v, v.depends if v.init_depends is None else v.init_depends, True))
                    for v in self._vars if v.causality in ("output", "calculatedParameter")]
         return outputs, initial
 
-    def _dependencies(self, var: Var, inputs: tuple[str, ...], initial: bool
-                      ) -> list[list[tuple[str, int | None]]] | None:
+    def _dependencies(self, var: Var, inputs: tuple[str, ...], initial: bool) -> Dependencies:
         """Per element of an unknown, the knowns it depends on as (variable, element index or None for every
         element); None where that is every known (FMI: the dependencies attribute is then left out, which keeps
         the description O(n) for a swarm whose outputs depend on all its inputs)."""
@@ -58,11 +62,11 @@ class Description:
         if set(inputs) == set(all_inputs) and (not initial or every_param):
             return None
         chosen = params if var.init_params is None else [v for v in params if v.name in var.init_params]
-        sizes = [len(v.elements) for v in chosen]
-        rep = len(var.elements) // max(1, sum(sizes))  # each parameter element repeated rep times (per coordinate)
-        elementwise = initial and var.init_params is not None and rep * sum(sizes) == len(var.elements)
+        sizes = [v.length for v in chosen]
+        rep = var.length // max(1, sum(sizes))  # each parameter element repeated rep times (per coordinate)
+        elementwise = initial and var.init_params is not None and rep * sum(sizes) == var.length
         out = []
-        for k in range(len(var.elements)):
+        for k in range(var.length):
             deps: list[tuple[str, int | None]] = [(name, None) for name in inputs]
             if elementwise:  # element k of the concatenation of the chosen parameters, each element rep times
                 j = k
@@ -82,7 +86,7 @@ class Description:
         count = {"Real": 0, "Integer": 0, "String": 0}
         for var in self._vars:
             base[var.name] = count[var.type]
-            count[var.type] += len(var.elements)
+            count[var.type] += var.length
         return base
 
     @classmethod
@@ -91,13 +95,10 @@ class Description:
         structure: what building and reading it cost before any simulation runs."""
         model = cls.__new__(cls)
         model._vars = vars_ = cls.interface(structure)
-        size = {v.name: len(v.elements) for v in vars_}
-        entries = 0
+        size = {v.name: v.length for v in vars_}
         outputs, initial = model._unknowns()
-        unknowns = [(v, v.depends, False) for v in outputs] + [(v, names, True) for v, names in initial]
-        for var, names, init in unknowns:
-            for deps in model._dependencies(var, tuple(names), init) or []:
-                entries += sum(1 if k is not None else size[name] for name, k in deps)
+        entries = sum(1 if k is not None else size[name] for _, deps in outputs + initial for element in deps or []
+                      for name, k in element)
         return sum(size.values()), entries
 
     @classmethod

@@ -86,13 +86,11 @@ class HsiSlave(HsiModel, _PythonFmuSlave):
                 SubElement(sv, var.type, typed)
         structure = SubElement(root, "ModelStructure")
         outputs, initial = self._unknowns()
-        for tag, unknowns in (("Outputs", [(v, v.depends, False) for v in outputs]),
-                              ("InitialUnknowns", [(v, names, True) for v, names in initial])):
+        for tag, unknowns in (("Outputs", outputs), ("InitialUnknowns", initial)):
             if not unknowns:
                 continue
             node = SubElement(structure, tag)
-            for var, names, init in unknowns:
-                deps = self._dependencies(var, tuple(names), init)
+            for var, deps in unknowns:
                 for k, i in enumerate(index[var.name]):
                     attrs = {"index": str(i)}
                     if deps is not None:  # else: every known (the attribute left out)

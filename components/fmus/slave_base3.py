@@ -93,10 +93,8 @@ class HsiSlave(HsiModel, _PythonFmu3Slave):
                 SubElement(node, "Start", value=start)
         structure = SubElement(root, "ModelStructure")
         outputs, initial = self._unknowns()
-        for tag, var, names, init in [("Output", v, v.depends, False) for v in outputs] + \
-                                     [("InitialUnknown", v, names, True) for v, names in initial]:
+        for tag, var, deps in [("Output", *o) for o in outputs] + [("InitialUnknown", *u) for u in initial]:
             attrs = {"valueReference": str(self._vr3[var.name])}
-            deps = self._dependencies(var, tuple(names), init)
             if deps is not None:  # FMI 3.0 lists whole variables: the union over the elements
                 attrs["dependencies"] = " ".join(map(str, sorted({self._vr3[name] for d in deps for name, _ in d})))
             SubElement(structure, tag, attrs)

@@ -33,6 +33,7 @@ class Interruption:
 
     signum: int | None = None
     failure: SimulationError | None = None
+    repeat_acts: bool = True  # a second signal of the kind ends the process at once (else it is recorded too)
 
     @property
     def requested(self) -> bool:
@@ -60,13 +61,15 @@ class Interruption:
     def _handle(self, signum: int, frame: object) -> None:
         if self.signum is None:
             self.signum = signum
-        signal.signal(signum, signal.SIG_DFL)  # a second one acts at once
+        if self.repeat_acts:
+            signal.signal(signum, signal.SIG_DFL)  # a second one acts at once
 
 
 @contextmanager
-def signals_caught() -> Iterator[Interruption]:
-    """Record SIGINT and SIGTERM in an Interruption while the block runs, then restore the handlers."""
-    interruption = Interruption()
+def signals_caught(interruption: Interruption | None = None) -> Iterator[Interruption]:
+    """Record SIGINT and SIGTERM in ``interruption`` (a new one if None) while the block runs, then restore the
+    handlers."""
+    interruption = interruption or Interruption()
     previous = {s: signal.getsignal(s) for s in SIGNALS}
     for s in SIGNALS:
         signal.signal(s, interruption._handle)

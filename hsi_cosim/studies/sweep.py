@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import os
 import shutil
 import signal
 import tempfile
@@ -26,7 +27,7 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
-from hsi_cosim.engine.interrupt import SIGNALS, Interruption
+from hsi_cosim.engine.interrupt import Interruption, signals_caught
 from hsi_cosim.errors import InputError
 from hsi_cosim.studies.sweep_plots import HEATMAPS, heatmap
 from hsi_cosim.studies.sweep_spec import load_cases, prepare
@@ -74,24 +75,6 @@ def security(scheduler: str | None, tls: dict[str, str | None] | None = None) ->
 
 
 @contextlib.contextmanager
-def _signals_recorded(interruption: Interruption) -> Iterator[None]:
-    """SIGINT and SIGTERM recorded (the first one counts) until the sweep has cleaned up: a second signal
-    does not cut the clean-up short; it is bounded by CLOSE_TIMEOUT_S."""
-    def handle(signum: int, frame: object) -> None:
-        if interruption.signum is None:
-            interruption.signum = signum
-
-    previous = {s: signal.getsignal(s) for s in SIGNALS}
-    for s in SIGNALS:
-        signal.signal(s, handle)
-    try:
-        yield
-    finally:
-        for s, handler in previous.items():
-            signal.signal(s, handler)
-
-
-@contextlib.contextmanager
 def _client(scheduler: str | None, workers: int, sec: Any) -> Iterator[Any]:
     """A Dask client: of the scheduler at ``scheduler``, or of a local cluster of ``workers`` processes (loopback
     only, no dashboard, a worker lost mid-case retried once) whose scratch folder is removed at the end."""
@@ -105,8 +88,7 @@ def _client(scheduler: str | None, workers: int, sec: Any) -> Iterator[Any]:
             scratch = tempfile.mkdtemp(prefix="hsi_sweep_")
             ignored = signal.signal(signal.SIGINT, signal.SIG_IGN)  # the workers inherit it: Ctrl-C is for us
             try:
-                with dask.config.set({"distributed.scheduler.allowed-failures": 1, "temporary-directory": scratch,
-                                      "distributed.worker.daemon": True}):
+                with dask.config.set({"distributed.scheduler.allowed-failures": 1, "temporary-directory": scratch}):
                     cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
                                            host="127.0.0.1", dashboard_address=None, local_directory=scratch)
             finally:
@@ -133,14 +115,16 @@ def _failed(exc: BaseException) -> dict[str, Any]:
     return dict.fromkeys(METRICS) | {"bounded": False, "settled": False, "error": reason}
 
 
-def _collect(client: Any, todo: dict[int, dict[str, Any]], results: dict[int, dict[str, Any]],
-             args: tuple, keys: list[str], store: Store, interruption: Interruption, bar: Any) -> None:
-    """Run the cases ``todo`` (by index) and put each result into ``results`` and the store as it finishes;
-    stop early when a signal is recorded (the cases not finished are cancelled, not failed)."""
+def _collect(client: Any, todo: dict[int, dict[str, Any]], blobs: dict[str, bytes], settings: tuple,
+             results: dict[int, dict[str, Any]], keys: list[str], store: Store, interruption: Interruption,
+             bar: Any) -> None:
+    """Run the cases ``todo`` (by index; ``settings``: run_case's settle, bound, storage) and put each result
+    into ``results`` and the store as it finishes; stop early when a signal is recorded (the cases not
+    finished are cancelled, not failed)."""
     from dask.distributed import wait
 
-    blob_future = client.scatter(args[0], broadcast=True)
-    pending = {client.submit(run_case, raw, blob_future, *args[1:], pure=False): k for k, raw in todo.items()}
+    blob_future = client.scatter(blobs, broadcast=True)
+    pending = {client.submit(run_case, raw, blob_future, *settings, pure=False): k for k, raw in todo.items()}
     while pending and interruption.signum is None:
         try:
             done, _ = wait(list(pending), timeout=POLL_S, return_when="FIRST_COMPLETED")
@@ -167,8 +151,6 @@ def run_sweep(path: Path, out: Path, scheduler: str | None = None, workers: int 
     ``scheduler``: an existing scheduler's address (tls:// with ``tls``, see :func:`security`); else a local
     cluster of ``workers`` processes. ``interruption``: a signal recorded there stops the sweep (see above).
     """
-    import os
-
     from tqdm import tqdm
 
     spec, base, cases = load_cases(path)
@@ -187,11 +169,14 @@ def run_sweep(path: Path, out: Path, scheduler: str | None = None, workers: int 
         store.report()
     todo = {k: raw for k, raw in enumerate(prepared) if k not in results}
     n_workers, address = 0, None
-    with _signals_recorded(interruption):
+    # the first signal counts and later ones are recorded too: a second Ctrl-C does not cut the clean-up
+    # (bounded by CLOSE_TIMEOUT_S) short
+    interruption.repeat_acts = False
+    with signals_caught(interruption):
         if todo:
             with _client(scheduler, workers, sec) as client:
                 bar = tqdm(total=len(cases), initial=len(results), unit="case", disable=not progress, leave=False)
-                _collect(client, todo, results, (blobs, settle, bound, storage), keys, store, interruption, bar)
+                _collect(client, todo, blobs, (settle, bound, storage), results, keys, store, interruption, bar)
                 bar.close()
                 info = client.scheduler_info()
                 n_workers, address = len(info.get("workers", {})), info.get("address")
