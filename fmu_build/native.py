@@ -25,7 +25,8 @@ import warnings
 import zipfile
 from pathlib import Path
 
-LOADER_SOURCE = Path(__file__).resolve().parent / "native" / "loader.c"
+NATIVE = Path(__file__).resolve().parent / "native"
+LOADER_SOURCES = (NATIVE / "loader.c", NATIVE / "direct.c")  # and direct.h, which both include
 ENVIRONMENT_FILE = "resources/python_environment.txt"
 PYTHONFMU_SUFFIX = "_pythonfmu.so"
 # What every FMU's bundled code imports from the environment (numba is optional: the numpy path runs without it).
@@ -69,7 +70,8 @@ def stamp() -> dict[str, str] | None:
     None when no loader can be built here."""
     if loader_binary(2) is None:
         return None
-    digest = hashlib.sha256(LOADER_SOURCE.read_bytes() + " ".join(CFLAGS).encode()).hexdigest()[:16]
+    sources = b"".join(p.read_bytes() for p in (*LOADER_SOURCES, NATIVE / "direct.h"))
+    digest = hashlib.sha256(sources + " ".join(CFLAGS).encode()).hexdigest()[:16]
     return {"loader": digest, "python": sys.executable}
 
 
@@ -83,7 +85,7 @@ def loader_binary(fmi_version: int) -> bytes | None:
     if not why:
         with tempfile.TemporaryDirectory(prefix="hsi_loader_") as tmp:
             out = Path(tmp) / "loader.so"
-            command = [cc, *CFLAGS, f"-DHSI_FMI_VERSION={fmi_version}", f"-I{include}", str(LOADER_SOURCE),
+            command = [cc, *CFLAGS, f"-DHSI_FMI_VERSION={fmi_version}", f"-I{include}", *map(str, LOADER_SOURCES),
                        "-o", str(out), "-ldl", "-lpthread"]
             done = subprocess.run(command, capture_output=True, text=True)
             if done.returncode == 0:

@@ -3,13 +3,25 @@
 :class:`ValueAccess` is a mixin of :class:`~components.fmus.model_base.HsiModel`: each list's
 plan is made once, and a batched get or set of vector elements is one numpy operation on the
 contiguous store that every vector attribute is a view of.
+
+Direct access: the FMU's binary (fmu_build/native/direct.c) serves getReal/setReal of vector elements
+and doStep itself, without pythonfmu's per-call conversions. While it instantiates a slave it leaves an
+empty list in ``sys._hsi_cosim_direct`` under the thread's ident; the slave puts :meth:`ValueAccess._direct_access`
+there (``offer_direct_access``). The loader then copies values between the host's arrays and the store,
+sets the stale flag as ``_touch`` would, and calls back into Python only to recompute stale outputs,
+to step, and once per new valueReference list (``_direct_list``). Whatever it cannot serve (scalars,
+parameters, other types) goes through pythonfmu as before (docs/fmus.md, "Direct access").
 """
 from __future__ import annotations
 
+import sys
+import threading
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+
+from components.fmus.declarations import Status
 
 
 @dataclass(frozen=True)
@@ -101,12 +113,58 @@ class ValueAccess:
             setattr(self, name, str(value))
         self._touch(plan)
 
+    # ---- direct access (see the module docstring) ---------------------------------------------
+    def _direct_access(self) -> tuple:
+        """(protocol, store, flags, refresh, do_step, list, log queue): what the loader calls and shares."""
+        return (DIRECT_PROTOCOL, self._store, self._flags, self._direct_refresh, self.do_step, self._direct_list,
+                self.log_queue)
+
+    def _direct_list(self, vrs: list[int], setting: bool) -> tuple[bytes, int] | None:
+        """How the loader serves a Real valueReference list: the store positions of its elements (int64) and,
+        for a set, when it makes the outputs stale (bit 0: running, bit 1: in Initialization Mode, as _touch
+        decides); None where it needs Python (a scalar variable, a parameter set, an invalid list)."""
+        try:
+            plan = self._real_plan(vrs, setting)
+        except Exception:  # pythonfmu's path reports it
+            return None
+        if plan.scalars or (plan.flat is None and vrs) or (setting and plan.parameters):
+            return None
+        positions = np.arange(self._store.size, dtype=np.int64)[plan.flat if plan.flat is not None else slice(0)]
+        mask = (1 if plan.feedthrough else 0) | (2 if plan.feedthrough_init else 0) if setting else 0
+        return positions.tobytes(), mask
+
+    def _real_plan(self, vrs: list[int], setting: bool) -> Plan:
+        """The plan of a Real valueReference list of the FMI version (raises for an invalid list)."""
+        raise NotImplementedError
+
+    def _direct_refresh(self) -> bool:
+        """The loader's getReal of stale outputs: recompute them; False (the cause logged) if that fails."""
+        try:
+            if self._has_outputs:
+                self._refresh()
+            return True
+        except Exception as exc:  # the host sees an error status and this message
+            self.log(f"{self.instance_name}: outputs at t={self.time:.9g}: {type(exc).__name__}: {exc}",
+                     Status.error)
+            return False
+
     def _touch(self, plan: Plan) -> None:
         if plan.parameters:
             self._configured = False
             self._stale = True
         elif plan.feedthrough_init if self._initializing else plan.feedthrough:
             self._stale = True
+
+
+DIRECT_PROTOCOL = 1  # what direct.c expects of _direct_access; a loader of another protocol ignores the offer
+
+
+def offer_direct_access(slave: Any) -> None:
+    """Give the slave's direct access to the loader instantiating it on this thread, if one waits for it."""
+    waiting = getattr(sys, "_hsi_cosim_direct", None)
+    box = waiting.get(threading.get_ident()) if isinstance(waiting, dict) else None
+    if isinstance(box, list):
+        box.append(slave._direct_access())
 
 
 def _indices(ks: list[int] | None) -> slice | np.ndarray | None:

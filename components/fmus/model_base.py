@@ -28,10 +28,11 @@ that is in neither fails getFMUstate, naming it. It serializes with pickle.
 Errors: a parameter that makes no sense raises :class:`ParameterError` when the
 FMU initializes; an exception inside doStep is logged with its text (category
 logStatusError) and doStep returns fmi2Discard; an exception inside getReal
-(e.g. a singular Jacobian) propagates, and pythonfmu reports its text as
-fmi2Fatal -- except in Initialization Mode, where a host may read outputs before
-it has set consistent inputs: there the failure is logged as a warning and the
-outputs are left as they are.
+(e.g. a singular Jacobian) reaches the host's logger with fmi2Error (fmi2Fatal
+where pythonfmu serves the call, see components/fmus/access.py) -- except in
+Initialization Mode, where a host may read outputs before it has set consistent
+inputs: there the failure is logged as a warning and the outputs are left as
+they are.
 """
 from __future__ import annotations
 
@@ -43,7 +44,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from components.fmus.access import Plan, ValueAccess
+from components.fmus.access import Plan, ValueAccess, offer_direct_access
 from components.fmus.declarations import (
     UNITS,
     ParameterError,
@@ -113,12 +114,32 @@ class HsiModel(Description, ValueAccess):
         self._parameters = {v.name for v in self._vars if v.causality == "parameter"}
         self._has_outputs = any(v.causality == "output" for v in self._vars)
         self.time = 0.0
-        self._initializing = False
+        # [stale, initializing]: one bytearray, so that the FMU's loader reads and writes them in C (see _stale)
+        self._flags = bytearray(2)
         self._configured = False
         self._stale = True
         self._plans: dict[tuple[int, ...], Plan] = {}
         self._last_get: tuple[list[int] | None, Plan | None] = (None, None)  # (list, plan) of the last call
         self._last_set: tuple[list[int] | None, Plan | None] = (None, None)
+        offer_direct_access(self)
+
+    # The outputs are stale when an input they depend on, the time or the state changed since they were
+    # computed; the loader's direct access (components/fmus/access.py) reads and sets the flag as well.
+    @property
+    def _stale(self) -> bool:
+        return self._flags[0] != 0
+
+    @_stale.setter
+    def _stale(self, value: bool) -> None:
+        self._flags[0] = value
+
+    @property
+    def _initializing(self) -> bool:
+        return self._flags[1] != 0
+
+    @_initializing.setter
+    def _initializing(self, value: bool) -> None:
+        self._flags[1] = value
 
     # ---- structure ------------------------------------------------------------------
     @classmethod
@@ -231,7 +252,7 @@ class HsiModel(Description, ValueAccess):
     # getFMUstate, naming it, instead of being left out silently.
     STATE: ClassVar[tuple[str, ...]] = ()
     NOT_STATE: ClassVar[tuple[str, ...]] = ()
-    _LIFECYCLE: ClassVar[tuple[str, ...]] = ("time", "_configured", "_initializing", "_stale")
+    _LIFECYCLE: ClassVar[tuple[str, ...]] = ("time", "_configured", "_flags")
 
     def _state_names(self) -> list[str]:
         undeclared = set(self.__dict__) - self._made_at_init() - set(self.STATE) - set(self.NOT_STATE)
@@ -254,6 +275,7 @@ class HsiModel(Description, ValueAccess):
     def _set_fmu_state(self, state: dict[str, Any]) -> None:
         state = copy.deepcopy(state)
         self._store[:] = state.pop("_store")  # in place: the views stay attached
+        self._flags[:] = state.pop("_flags")  # in place: the loader holds both buffers
         self.__dict__.update(state)
         if self._configured:
             self.bind_kernels()  # the restored arrays are new objects

@@ -19,6 +19,7 @@ from pythonfmu import Fmi2Slave as _PythonFmuSlave
 from components.fmus.model_base import (
     HsiModel,
     ParameterError,
+    Plan,
     Status,
     Var,
     _balance_release,
@@ -101,6 +102,9 @@ class HsiSlave(HsiModel, _PythonFmuSlave):
         return root
 
     # ---- FMI calls (valueReferences of scalars) ----------------------------------------
+    def _real_plan(self, vrs: list[int], setting: bool) -> Plan:
+        return self._plan(vrs, "Real")
+
     def get_real(self, vrs: list[int]) -> list[float]:
         try:
             last = self._last_get  # a host repeats its last list (every master does): its plan at once

@@ -116,6 +116,12 @@ class HsiSlave(HsiModel, _PythonFmu3Slave):
             plan = self._plans[key] = self._make_plan(elements, kind)
         return plan
 
+    def _real_plan(self, vrs: list[int], setting: bool) -> Plan:
+        plan = self._plan3(vrs, "Real")
+        if setting and any(name == "time" for name, _, _ in plan.runs):
+            raise KeyError(f"{self.instance_name}: time is the independent variable; it cannot be set")
+        return plan
+
     def get_float64(self, vrs: list[int]) -> list[float]:
         try:
             last = self._last_get
@@ -130,10 +136,7 @@ class HsiSlave(HsiModel, _PythonFmu3Slave):
         try:
             last = self._last_set
             if last[0] != vrs:
-                plan = self._plan3(vrs, "Real")
-                if any(name == "time" for name, _, _ in plan.runs):
-                    raise KeyError(f"{self.instance_name}: time is the independent variable; it cannot be set")
-                last = self._last_set = (list(vrs), plan)
+                last = self._last_set = (list(vrs), self._real_plan(vrs, True))
             self._set_reals(last[1], values)
         except Exception:
             _balance_release(self)

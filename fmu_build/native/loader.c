@@ -32,58 +32,69 @@
 #include <string.h>
 #include <sys/stat.h>
 
+#include "direct.h"
+
 #define EXPORT __attribute__((visibility("default")))
 #define MESSAGE 1024
 #define PATHLEN 4096
 
-/* The FMI functions forwarded unchanged; the instantiate and version functions are written out below. */
+/* The FMI functions forwarded unchanged (the component the host passes is our record: the trampolines load
+ * pythonfmu's from it); WRAPPED are written out in direct.c, the instantiate and version functions below. */
 #if HSI_FMI_VERSION == 2
 #define FORWARDED(X) \
-    X(fmi2SetDebugLogging) X(fmi2FreeInstance) X(fmi2SetupExperiment) X(fmi2EnterInitializationMode) \
-    X(fmi2ExitInitializationMode) X(fmi2Terminate) X(fmi2Reset) X(fmi2GetReal) X(fmi2GetInteger) \
-    X(fmi2GetBoolean) X(fmi2GetString) X(fmi2SetReal) X(fmi2SetInteger) X(fmi2SetBoolean) X(fmi2SetString) \
+    X(fmi2SetDebugLogging) X(fmi2SetupExperiment) X(fmi2EnterInitializationMode) \
+    X(fmi2ExitInitializationMode) X(fmi2Terminate) X(fmi2GetInteger) \
+    X(fmi2GetBoolean) X(fmi2GetString) X(fmi2SetInteger) X(fmi2SetBoolean) X(fmi2SetString) \
     X(fmi2GetFMUstate) X(fmi2SetFMUstate) X(fmi2FreeFMUstate) X(fmi2SerializedFMUstateSize) \
     X(fmi2SerializeFMUstate) X(fmi2DeSerializeFMUstate) X(fmi2GetDirectionalDerivative) \
-    X(fmi2SetRealInputDerivatives) X(fmi2GetRealOutputDerivatives) X(fmi2DoStep) X(fmi2CancelStep) \
-    X(fmi2GetStatus) X(fmi2GetRealStatus) X(fmi2GetIntegerStatus) X(fmi2GetBooleanStatus) X(fmi2GetStringStatus)
+    X(fmi2SetRealInputDerivatives) X(fmi2GetRealOutputDerivatives) X(fmi2CancelStep) \
+    X(fmi2GetStatus) X(fmi2GetIntegerStatus) X(fmi2GetStringStatus)
+#define WRAPPED(X) \
+    X(fmi2FreeInstance) X(fmi2Reset) X(fmi2GetReal) X(fmi2SetReal) X(fmi2DoStep) X(fmi2GetRealStatus) \
+    X(fmi2GetBooleanStatus)
 #elif HSI_FMI_VERSION == 3
 #define FORWARDED(X) \
-    X(fmi3ActivateModelPartition) X(fmi3CompletedIntegratorStep) X(fmi3DeserializeFMUState) X(fmi3DoStep) \
+    X(fmi3ActivateModelPartition) X(fmi3CompletedIntegratorStep) X(fmi3DeserializeFMUState) \
     X(fmi3EnterConfigurationMode) X(fmi3EnterContinuousTimeMode) X(fmi3EnterEventMode) \
     X(fmi3EnterInitializationMode) X(fmi3EnterStepMode) X(fmi3EvaluateDiscreteStates) \
-    X(fmi3ExitConfigurationMode) X(fmi3ExitInitializationMode) X(fmi3FreeFMUState) X(fmi3FreeInstance) \
+    X(fmi3ExitConfigurationMode) X(fmi3ExitInitializationMode) X(fmi3FreeFMUState) \
     X(fmi3GetAdjointDerivative) X(fmi3GetBinary) X(fmi3GetBoolean) X(fmi3GetClock) \
     X(fmi3GetContinuousStateDerivatives) X(fmi3GetContinuousStates) X(fmi3GetDirectionalDerivative) \
-    X(fmi3GetEventIndicators) X(fmi3GetFMUState) X(fmi3GetFloat32) X(fmi3GetFloat64) X(fmi3GetInt16) \
+    X(fmi3GetEventIndicators) X(fmi3GetFMUState) X(fmi3GetFloat32) X(fmi3GetInt16) \
     X(fmi3GetInt32) X(fmi3GetInt64) X(fmi3GetInt8) X(fmi3GetIntervalDecimal) X(fmi3GetIntervalFraction) \
     X(fmi3GetNominalsOfContinuousStates) X(fmi3GetNumberOfContinuousStates) \
     X(fmi3GetNumberOfEventIndicators) X(fmi3GetNumberOfVariableDependencies) X(fmi3GetOutputDerivatives) \
     X(fmi3GetShiftDecimal) X(fmi3GetShiftFraction) X(fmi3GetString) X(fmi3GetUInt16) X(fmi3GetUInt32) \
-    X(fmi3GetUInt64) X(fmi3GetUInt8) X(fmi3GetVariableDependencies) X(fmi3Reset) X(fmi3SerializeFMUState) \
+    X(fmi3GetUInt64) X(fmi3GetUInt8) X(fmi3GetVariableDependencies) X(fmi3SerializeFMUState) \
     X(fmi3SerializedFMUStateSize) X(fmi3SetBinary) X(fmi3SetBoolean) X(fmi3SetClock) \
     X(fmi3SetContinuousStates) X(fmi3SetDebugLogging) X(fmi3SetFMUState) X(fmi3SetFloat32) \
-    X(fmi3SetFloat64) X(fmi3SetInt16) X(fmi3SetInt32) X(fmi3SetInt64) X(fmi3SetInt8) \
+    X(fmi3SetInt16) X(fmi3SetInt32) X(fmi3SetInt64) X(fmi3SetInt8) \
     X(fmi3SetIntervalDecimal) X(fmi3SetIntervalFraction) X(fmi3SetShiftDecimal) X(fmi3SetShiftFraction) \
     X(fmi3SetString) X(fmi3SetTime) X(fmi3SetUInt16) X(fmi3SetUInt32) X(fmi3SetUInt64) X(fmi3SetUInt8) \
     X(fmi3Terminate) X(fmi3UpdateDiscreteStates)
+#define WRAPPED(X) X(fmi3FreeInstance) X(fmi3Reset) X(fmi3GetFloat64) X(fmi3SetFloat64) X(fmi3DoStep)
 #else
 #error HSI_FMI_VERSION must be 2 or 3
 #endif
 
-/* A call made before a successful instantiation has no component to act on: fmi2Error / fmi3Error. */
-static int refused(void) { return 3; }
+/* A call made before a successful instantiation, or with no component: fmi2Error / fmi3Error. */
+__attribute__((visibility("hidden"), used)) int hsi_refused(void) { return 3; }
 
-/* One pointer per forwarded function, pointing at pythonfmu's once it is loaded, and one trampoline that
- * jumps through it with every argument register and the stack untouched. */
-#define POINTER(name) __attribute__((visibility("hidden"))) void *hsi_fwd_##name = (void *)refused;
+/* One pointer per forwarded or wrapped function, pointing at pythonfmu's once it is loaded, and one
+ * trampoline per forwarded function that puts pythonfmu's component (the first field of our record) in
+ * place of the host's and jumps through the pointer, every other argument register and the stack untouched. */
+#define POINTER(name) __attribute__((visibility("hidden"))) void *hsi_fwd_##name = (void *)hsi_refused;
 FORWARDED(POINTER)
+WRAPPED(POINTER)
 #if defined(__x86_64__)
 #define TRAMPOLINE(name) \
     __asm__(".text\n.globl " #name "\n.type " #name ",@function\n" #name ":\n" \
+            "\ttest %rdi, %rdi\n\tjz hsi_refused\n\tmov (%rdi), %rdi\n" \
             "\tjmp *hsi_fwd_" #name "(%rip)\n.size " #name ",.-" #name "\n");
 #elif defined(__aarch64__)
 #define TRAMPOLINE(name) \
     __asm__(".text\n.globl " #name "\n.type " #name ",%function\n" #name ":\n" \
+            "\tcbz x0, hsi_refused\n\tldr x0, [x0]\n" \
             "\tadrp x16, hsi_fwd_" #name "\n\tldr x16, [x16, :lo12:hsi_fwd_" #name "]\n\tbr x16\n" \
             ".size " #name ",.-" #name "\n");
 #else
@@ -432,6 +443,7 @@ static int load(void)
         } else {
 #define RESOLVE(name) { void *f = dlsym(lib, #name); if (f) hsi_fwd_##name = f; }
             FORWARDED(RESOLVE)
+            WRAPPED(RESOLVE)
 #undef RESOLVE
             pythonfmu_finalize = (void (*)(void))dlsym(lib, "finalizePythonInterpreter");
             atexit(finish); /* registered after pythonfmu's static objects: runs before their destructors */
@@ -467,7 +479,10 @@ EXPORT void *fmi2Instantiate(const char *name, int type, const char *guid, const
                              const Fmi2Callbacks *callbacks, int visible, int logging)
 {
     Fmi2Instantiate forward = (Fmi2Instantiate)instantiate_function("fmi2Instantiate");
-    if (forward) return forward(name, type, guid, resources, callbacks, visible, logging);
+    if (forward) {
+        HsiInstance *in = hsi_begin();
+        return in ? hsi_end(in, forward(name, type, guid, resources, callbacks, visible, logging)) : NULL;
+    }
     char text[2 * MESSAGE];
     size_t j = 0;
     for (const char *p = failure; *p && j + 2 < sizeof text; p++) {
@@ -503,17 +518,19 @@ EXPORT void *fmi3InstantiateCoSimulation(const char *name, const char *token, co
                                          size_t nrequired, void *environment, Fmi3Log log, void *intermediate)
 {
     Fmi3InstantiateCS forward = (Fmi3InstantiateCS)instantiate_function("fmi3InstantiateCoSimulation");
-    return forward ? forward(name, token, resources, visible, logging, event_mode, early_return, required, nrequired,
-                             environment, log, intermediate)
-                   : refuse(name, environment, log);
+    HsiInstance *in = forward ? hsi_begin() : NULL;
+    return in ? hsi_end(in, forward(name, token, resources, visible, logging, event_mode, early_return, required,
+                                    nrequired, environment, log, intermediate))
+              : refuse(name, environment, log);
 }
 
 EXPORT void *fmi3InstantiateModelExchange(const char *name, const char *token, const char *resources, int visible,
                                           int logging, void *environment, Fmi3Log log)
 {
     Fmi3InstantiateME forward = (Fmi3InstantiateME)instantiate_function("fmi3InstantiateModelExchange");
-    return forward ? forward(name, token, resources, visible, logging, environment, log)
-                   : refuse(name, environment, log);
+    HsiInstance *in = forward ? hsi_begin() : NULL;
+    return in ? hsi_end(in, forward(name, token, resources, visible, logging, environment, log))
+              : refuse(name, environment, log);
 }
 
 EXPORT void *fmi3InstantiateScheduledExecution(const char *name, const char *token, const char *resources,
@@ -521,8 +538,9 @@ EXPORT void *fmi3InstantiateScheduledExecution(const char *name, const char *tok
                                                void *clock_update, void *lock_preemption, void *unlock_preemption)
 {
     Fmi3InstantiateSE forward = (Fmi3InstantiateSE)instantiate_function("fmi3InstantiateScheduledExecution");
-    return forward ? forward(name, token, resources, visible, logging, environment, log, clock_update,
-                             lock_preemption, unlock_preemption)
-                   : refuse(name, environment, log);
+    HsiInstance *in = forward ? hsi_begin() : NULL;
+    return in ? hsi_end(in, forward(name, token, resources, visible, logging, environment, log, clock_update,
+                                    lock_preemption, unlock_preemption))
+              : refuse(name, environment, log);
 }
 #endif

@@ -1,13 +1,13 @@
 """An FMI 2.0 co-simulation instance, driven through fmpy.fmi2.FMU2Slave.
 
 Value references are resolved once; each batched getReal/setReal reuses preallocated
-ctypes buffers, and the per-step calls go straight to the library's functions
-(FMPy has set their argument types), without FMPy's Python wrapper.
+ctypes buffers and arguments, and the per-step calls go straight to the library's
+functions (fmu_base.raw_function), without FMPy's Python wrapper.
 """
 from __future__ import annotations
 
 import ctypes
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from fmpy import calloc, free
@@ -21,7 +21,7 @@ from fmpy.fmi2 import (
     fmi2ValueReference,
 )
 
-from hsi_cosim.engine.fmu_base import FmuBase
+from hsi_cosim.engine.fmu_base import FmuBase, raw_function
 
 
 @dataclass(frozen=True)
@@ -32,6 +32,10 @@ class ValueBuffers:
     values: ctypes.Array
     view: np.ndarray
     size: int
+    c_size: ctypes.c_size_t = field(init=False, repr=False)  # size, as the raw call takes it
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "c_size", ctypes.c_size_t(self.size))
 
     @classmethod
     def of(cls, vrs: list[int]) -> ValueBuffers:
@@ -58,9 +62,9 @@ class Fmu2Instance(FmuBase):
     def instantiate(self, start_time: float, stop_time: float | None) -> None:
         self.call("fmi2Instantiate", self.slave.instantiate, False, self._callbacks, True)
         self._instantiated = True
-        dll, self._component = self.slave.dll, self.slave.component
-        self._set_real, self._get_real, self._do_step = (getattr(dll, f) for f in ("fmi2SetReal", "fmi2GetReal",
-                                                                                    "fmi2DoStep"))
+        dll, self._component = self.slave.dll, ctypes.c_void_p(self.slave.component)
+        self._set_real, self._get_real = (raw_function(dll, f) for f in ("fmi2SetReal", "fmi2GetReal"))
+        self._do_step = dll.fmi2DoStep  # FMPy's prototype converts the two floats
         self.time = start_time
         self.call("fmi2SetupExperiment", self.slave.setupExperiment, None, start_time, stop_time)
 
@@ -92,7 +96,7 @@ class Fmu2Instance(FmuBase):
     def send(self, buf: ValueBuffers) -> None:
         """One batched fmi2SetReal of the values already in ``buf`` (see buffers)."""
         if buf.size:
-            status = self._set_real(self._component, buf.value_references, buf.size, buf.values)
+            status = self._set_real(self._component, buf.value_references, buf.c_size, buf.values)
             if status > 1:  # checked here, not in a call per step: the hot path stays a ctypes call
                 self.check("fmi2SetReal", status)
 
@@ -100,7 +104,7 @@ class Fmu2Instance(FmuBase):
         """One batched fmi2GetReal of the bound outputs (a view, valid until the next call)."""
         buf = self._out
         if buf.size:
-            status = self._get_real(self._component, buf.value_references, buf.size, buf.values)
+            status = self._get_real(self._component, buf.value_references, buf.c_size, buf.values)
             if status > 1:
                 self.check("fmi2GetReal", status)
         return buf.view

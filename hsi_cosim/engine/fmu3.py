@@ -7,13 +7,13 @@ elements of an array sends the others unchanged.
 from __future__ import annotations
 
 import ctypes
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from fmpy.fmi2 import fmi2Real, fmi2ValueReference
 
 from hsi_cosim.engine.fmu2 import ValueBuffers
-from hsi_cosim.engine.fmu_base import FmuBase
+from hsi_cosim.engine.fmu_base import FmuBase, raw_function
 from hsi_cosim.engine.interface import VariableInfo
 from hsi_cosim.engine.signals import split_element
 
@@ -33,6 +33,11 @@ class ValueBuffers3(ValueBuffers):
     count: int = 0
     full: np.ndarray | None = None
     inputs: np.ndarray | None = None
+    c_count: ctypes.c_size_t = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        object.__setattr__(self, "c_count", ctypes.c_size_t(self.count))
 
 
 class Fmu3Instance(FmuBase):
@@ -64,9 +69,10 @@ class Fmu3Instance(FmuBase):
     def instantiate(self, start_time: float, stop_time: float | None) -> None:
         self.call("fmi3InstantiateCoSimulation", self.slave.instantiate, False, True, False, False, self._log)
         self._instantiated = True
-        dll, self._component = self.slave.dll, self.slave.component
-        self._set_real, self._get_real, self._do_step = (getattr(dll, f) for f in ("fmi3SetFloat64",
-                                                                                    "fmi3GetFloat64", "fmi3DoStep"))
+        dll, self._component = self.slave.dll, ctypes.c_void_p(self.slave.component)
+        self._set_real, self._get_real = (raw_function(dll, f) for f in ("fmi3SetFloat64", "fmi3GetFloat64"))
+        self._do_step = dll.fmi3DoStep  # FMPy's prototype converts the two floats
+        self._step_results = (*map(ctypes.byref, self._flags), ctypes.byref(self._last_time))
         self.time = start_time
         self._experiment = (start_time, stop_time)  # FMI 3.0 takes them at fmi3EnterInitializationMode
 
@@ -133,14 +139,14 @@ class Fmu3Instance(FmuBase):
             buf.full[:] = self._input_record[buf.inputs]
             buf.full[buf.positions] = buf.view
         self._input_record[buf.inputs] = buf.full
-        status = self._set_real(self._component, buf.value_references, buf.count, buf.values, buf.size)
+        status = self._set_real(self._component, buf.value_references, buf.c_count, buf.values, buf.c_size)
         if status > 1:  # checked here, not in a call per step: the hot path stays a ctypes call
             self.check("fmi3SetFloat64", status)
 
     def get_outputs(self) -> np.ndarray:
         buf = self._out
         if buf.size:
-            status = self._get_real(self._component, buf.value_references, buf.count, buf.values, buf.size)
+            status = self._get_real(self._component, buf.value_references, buf.c_count, buf.values, buf.c_size)
             if status > 1:
                 self.check("fmi3GetFloat64", status)
             if buf.positions is not None:
@@ -148,9 +154,7 @@ class Fmu3Instance(FmuBase):
         return buf.view
 
     def do_step(self, t: float, h: float) -> None:
-        event, terminate, early = self._flags
-        status = self._do_step(self._component, t, h, True, ctypes.byref(event), ctypes.byref(terminate),
-                               ctypes.byref(early), ctypes.byref(self._last_time))
+        status = self._do_step(self._component, t, h, True, *self._step_results)
         if status > 1:
             self.time = t
             self.check(f"fmi3DoStep({t:.6g}, {h:.6g})", status)

@@ -7,6 +7,7 @@ failure can be reported with the FMU's own words.
 """
 from __future__ import annotations
 
+import ctypes
 from typing import Any
 
 import numpy as np
@@ -16,6 +17,13 @@ from hsi_cosim.engine.interface import interface
 from hsi_cosim.errors import SimulationError
 
 STATUS = {0: "ok", 1: "warning", 2: "discard", 3: "error", 4: "fatal", 5: "pending"}
+_RAW = ctypes.CFUNCTYPE(ctypes.c_int)
+
+
+def raw_function(dll: ctypes.CDLL, name: str) -> Any:
+    """An FMI function of the library without argument types, for the per-step calls: given ready ctypes
+    arguments (c_void_p, c_size_t, arrays) it converts nothing, 0.4 us a call less than FMPy's prototypes."""
+    return _RAW(ctypes.cast(getattr(dll, name), ctypes.c_void_p).value)
 
 
 class FmuBase:

@@ -1,0 +1,481 @@
+/* hsi-cosim's direct access: getReal/setReal (getFloat64/setFloat64) of vector elements and doStep served by
+ * the FMU's binary itself, without pythonfmu's per-call conversions (lists of Python ints and floats, method
+ * lookup by name, a log flush that builds strings: 1-2 us a call, and 30 ns a value).
+ *
+ * Every Real vector of an hsi-cosim FMU lives in one contiguous float64 store (components/fmus/model_base.py).
+ * While pythonfmu instantiates the slave, the slave hands over (components/fmus/access.py, protocol 1):
+ * the store, its flags [stale, initializing] (a bytearray), and the callables that recompute stale
+ * outputs, step, and plan a valueReference list. Then
+ * - setReal copies the host's values into the store at the list's positions and marks the outputs stale
+ *   where an output depends on the list (as the slave's own _touch would): no Python at all;
+ * - getReal recomputes stale outputs (one Python call) and copies them out;
+ * - doStep calls the slave's do_step directly;
+ * - a list seen for the first time is planned once by the slave (up to LISTS lists per direction are kept).
+ * Whatever it cannot serve -- a scalar variable, a parameter, another type, a slave of another protocol --
+ * goes through pythonfmu as before, and so do all other functions. Messages the slave logs during a direct
+ * call are passed to the host by an empty pythonfmu setReal, which flushes pythonfmu's log queue.
+ * HSI_COSIM_DIRECT=0 in the environment turns direct access off (docs/fmus.md, "Direct access").
+ *
+ * Compiled into the loader (fmu_build/native.py); every Python function is looked up with dlsym.
+ */
+#define PY_SSIZE_T_CLEAN
+#include <Python.h>
+#include <dlfcn.h>
+#include <pthread.h>
+#include <stdbool.h>
+#include <stdint.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "direct.h"
+
+#define EXPORT __attribute__((visibility("default")))
+#define LISTS 8
+#define PROTOCOL 1
+enum { OK = 0, DISCARD = 2, ERROR = 3, FATAL = 4 };
+enum { STALE = 0, INITIALIZING = 1 };
+
+typedef struct {
+    int used;
+    unsigned *vrs; /* the host's list, copied */
+    size_t nvr;
+    int served; /* 0: pythonfmu serves it */
+    int64_t *positions; /* of its elements in the store */
+    size_t count;
+    int mask; /* a set marks the outputs stale: bit 0 while running, bit 1 in Initialization Mode */
+} List;
+
+struct HsiInstance {
+    void *component; /* pythonfmu's: first, the trampolines load it */
+    PyObject *slot; /* the list the slave offers its access in, during instantiation */
+    PyObject *access; /* the offered tuple, which owns the objects below; NULL: no direct access */
+    PyObject *refresh, *do_step, *plan, *log_queue;
+    Py_buffer store, flags;
+    double *values;
+    unsigned char *flag;
+    List gets[LISTS], sets[LISTS];
+    unsigned next_get, next_set;
+    double last_successful_time;
+    int terminated;
+};
+
+/* ---- the Python functions ------------------------------------------------------------------------ */
+
+static struct {
+    int bound;
+    __typeof__(PyGILState_Ensure) *Ensure;
+    __typeof__(PyGILState_Release) *Release;
+    __typeof__(PySys_GetObject) *SysGet;
+    __typeof__(PySys_SetObject) *SysSet;
+    __typeof__(PyDict_New) *DictNew;
+    __typeof__(PyDict_SetItem) *DictSet;
+    __typeof__(PyDict_DelItem) *DictDel;
+    __typeof__(PyLong_FromUnsignedLong) *FromUnsigned;
+    __typeof__(PyLong_AsLong) *AsLong;
+    __typeof__(PyThread_get_thread_ident) *ThreadIdent;
+    __typeof__(PyList_New) *ListNew;
+    __typeof__(PyList_Size) *ListSize;
+    __typeof__(PyList_GetItem) *ListGet;
+    __typeof__(PyList_SetItem) *ListSet;
+    __typeof__(PyTuple_Size) *TupleSize;
+    __typeof__(PyTuple_GetItem) *TupleGet;
+    __typeof__(PyObject_GetBuffer) *GetBuffer;
+    __typeof__(PyBuffer_Release) *BufferRelease;
+    __typeof__(PyBytes_AsStringAndSize) *BytesData;
+    __typeof__(PyFloat_FromDouble) *FromDouble;
+    __typeof__(PyBool_FromLong) *FromBool;
+    __typeof__(PyObject_Vectorcall) *Vectorcall;
+    __typeof__(PyObject_CallNoArgs) *CallNoArgs;
+    __typeof__(PyObject_IsTrue) *IsTrue;
+    __typeof__(PyErr_Clear) *ErrClear;
+    __typeof__(Py_IncRef) *IncRef;
+    __typeof__(Py_DecRef) *DecRef;
+} py;
+
+static pthread_once_t bound_once = PTHREAD_ONCE_INIT;
+
+/* Python is running when this is called (loader.c has started it or found the host's). */
+static void bind_python(void)
+{
+#define BIND(field, name) if (!(py.field = (__typeof__(py.field))dlsym(RTLD_DEFAULT, #name))) return;
+    BIND(Ensure, PyGILState_Ensure) BIND(Release, PyGILState_Release) BIND(SysGet, PySys_GetObject)
+    BIND(SysSet, PySys_SetObject) BIND(DictNew, PyDict_New) BIND(DictSet, PyDict_SetItem)
+    BIND(DictDel, PyDict_DelItem) BIND(FromUnsigned, PyLong_FromUnsignedLong) BIND(AsLong, PyLong_AsLong)
+    BIND(ThreadIdent, PyThread_get_thread_ident) BIND(ListNew, PyList_New) BIND(ListSize, PyList_Size)
+    BIND(ListGet, PyList_GetItem) BIND(ListSet, PyList_SetItem) BIND(TupleSize, PyTuple_Size)
+    BIND(TupleGet, PyTuple_GetItem) BIND(GetBuffer, PyObject_GetBuffer) BIND(BufferRelease, PyBuffer_Release)
+    BIND(BytesData, PyBytes_AsStringAndSize) BIND(FromDouble, PyFloat_FromDouble) BIND(FromBool, PyBool_FromLong)
+    BIND(Vectorcall, PyObject_Vectorcall) BIND(CallNoArgs, PyObject_CallNoArgs) BIND(IsTrue, PyObject_IsTrue)
+    BIND(ErrClear, PyErr_Clear) BIND(IncRef, Py_IncRef) BIND(DecRef, Py_DecRef)
+#undef BIND
+    py.bound = 1;
+}
+
+/* ---- the record and the slave's offer -------------------------------------------------------------- */
+
+static void forget_lists(List *lists)
+{
+    for (int i = 0; i < LISTS; i++) {
+        free(lists[i].vrs);
+        free(lists[i].positions);
+        memset(&lists[i], 0, sizeof lists[i]);
+    }
+}
+
+/* With the GIL: sys._hsi_cosim_direct[this thread] = a new list, kept in in->slot. */
+static void open_slot(HsiInstance *in)
+{
+    PyObject *waiting = py.SysGet("_hsi_cosim_direct"); /* borrowed */
+    if (!waiting) {
+        PyObject *made = py.DictNew();
+        if (!made || py.SysSet("_hsi_cosim_direct", made) < 0) {
+            if (made) py.DecRef(made);
+            py.ErrClear();
+            return;
+        }
+        py.DecRef(made);
+        waiting = py.SysGet("_hsi_cosim_direct");
+    }
+    PyObject *key = py.FromUnsigned(py.ThreadIdent());
+    in->slot = py.ListNew(0);
+    if (!key || !in->slot || !waiting || py.DictSet(waiting, key, in->slot) < 0) {
+        py.ErrClear();
+        if (in->slot) py.DecRef(in->slot);
+        in->slot = NULL;
+    }
+    if (key) py.DecRef(key);
+}
+
+/* With the GIL: the offered access taken from the slot (if it is one of this protocol), the slot closed. */
+static void take_offer(HsiInstance *in)
+{
+    if (!in->slot) return;
+    PyObject *waiting = py.SysGet("_hsi_cosim_direct");
+    PyObject *key = py.FromUnsigned(py.ThreadIdent());
+    if (waiting && key && py.DictDel(waiting, key) < 0) py.ErrClear();
+    if (key) py.DecRef(key);
+    PyObject *access = py.ListSize(in->slot) == 1 ? py.ListGet(in->slot, 0) : NULL;
+    if (access && py.TupleSize(access) == 7 && py.AsLong(py.TupleGet(access, 0)) == PROTOCOL) {
+        Py_buffer *store = &in->store, *flags = &in->flags;
+        if (py.GetBuffer(py.TupleGet(access, 1), store, PyBUF_WRITABLE | PyBUF_FORMAT | PyBUF_C_CONTIGUOUS) == 0) {
+            int doubles = store->itemsize == 8 && store->format && strchr(store->format, 'd');
+            if (doubles && py.GetBuffer(py.TupleGet(access, 2), flags, PyBUF_WRITABLE) == 0) {
+                if (flags->len >= 2) {
+                    in->access = access;
+                    py.IncRef(access);
+                    in->values = store->buf;
+                    in->flag = flags->buf;
+                    in->refresh = py.TupleGet(access, 3);
+                    in->do_step = py.TupleGet(access, 4);
+                    in->plan = py.TupleGet(access, 5);
+                    in->log_queue = py.TupleGet(access, 6);
+                } else {
+                    py.BufferRelease(flags);
+                }
+            }
+            if (!in->access) py.BufferRelease(store);
+        }
+    }
+    py.ErrClear();
+    py.DecRef(in->slot);
+    in->slot = NULL;
+}
+
+/* With the GIL: direct access given up (before a reset or at free). */
+static void drop_access(HsiInstance *in)
+{
+    if (in->access) {
+        py.BufferRelease(&in->store);
+        py.BufferRelease(&in->flags);
+        py.DecRef(in->access);
+        in->access = in->refresh = in->do_step = in->plan = in->log_queue = NULL;
+    }
+    forget_lists(in->gets);
+    forget_lists(in->sets);
+}
+
+static int wanted(void)
+{
+    const char *setting = getenv("HSI_COSIM_DIRECT");
+    return !(setting && !strcmp(setting, "0"));
+}
+
+HsiInstance *hsi_begin(void)
+{
+    HsiInstance *in = calloc(1, sizeof *in);
+    pthread_once(&bound_once, bind_python);
+    if (in && py.bound && wanted()) {
+        PyGILState_STATE gil = py.Ensure();
+        open_slot(in);
+        py.Release(gil);
+    }
+    return in;
+}
+
+void *hsi_end(HsiInstance *in, void *component)
+{
+    if (!in) return NULL;
+    if (in->slot) {
+        PyGILState_STATE gil = py.Ensure();
+        take_offer(in);
+        if (!component) drop_access(in);
+        py.Release(gil);
+    }
+    if (!component) {
+        free(in);
+        return NULL;
+    }
+    in->component = component;
+    return in;
+}
+
+static void release(HsiInstance *in)
+{
+    if (in->access) {
+        PyGILState_STATE gil = py.Ensure();
+        drop_access(in);
+        py.Release(gil);
+    }
+}
+
+/* ---- the direct calls -------------------------------------------------------------------------- */
+
+/* The plan of a list (made by the slave the first time it is seen). */
+static const List *list_of(HsiInstance *in, int setting, const unsigned *vr, size_t nvr)
+{
+    List *lists = setting ? in->sets : in->gets;
+    for (int i = 0; i < LISTS; i++)
+        if (lists[i].used && lists[i].nvr == nvr && (!nvr || !memcmp(lists[i].vrs, vr, nvr * sizeof *vr)))
+            return &lists[i];
+    unsigned *next = setting ? &in->next_set : &in->next_get;
+    List *l = &lists[(*next)++ % LISTS];
+    free(l->vrs);
+    free(l->positions);
+    memset(l, 0, sizeof *l);
+    l->vrs = malloc(nvr ? nvr * sizeof *vr : 1);
+    if (!l->vrs) return NULL;
+    if (nvr) memcpy(l->vrs, vr, nvr * sizeof *vr);
+    l->nvr = nvr;
+    l->used = 1;
+    PyGILState_STATE gil = py.Ensure();
+    PyObject *vrs = py.ListNew((Py_ssize_t)nvr);
+    for (size_t i = 0; vrs && i < nvr; i++) py.ListSet(vrs, (Py_ssize_t)i, py.FromUnsigned(vr[i]));
+    PyObject *args[2] = {vrs, py.FromBool(setting)};
+    PyObject *answer = vrs && args[1] ? py.Vectorcall(in->plan, args, 2, NULL) : NULL;
+    char *data;
+    Py_ssize_t size;
+    if (answer && py.TupleSize(answer) == 2 && py.BytesData(py.TupleGet(answer, 0), &data, &size) == 0) {
+        size_t count = (size_t)size / sizeof(int64_t);
+        l->positions = malloc(size ? (size_t)size : 1);
+        if (l->positions) {
+            memcpy(l->positions, data, (size_t)size);
+            l->count = count;
+            l->mask = (int)py.AsLong(py.TupleGet(answer, 1));
+            l->served = 1;
+            for (size_t i = 0; i < count; i++) /* never outside the store, whatever the slave said */
+                if (l->positions[i] < 0 || l->positions[i] >= in->store.len / 8) l->served = 0;
+        }
+    }
+    py.ErrClear(); /* None, or anything unexpected: pythonfmu serves the list */
+    if (answer) py.DecRef(answer);
+    if (args[1]) py.DecRef(args[1]);
+    if (vrs) py.DecRef(vrs);
+    py.Release(gil);
+    return l;
+}
+
+/* pythonfmu passes what the slave logged to the host at its next call: an empty setReal. */
+static void flush_log(HsiInstance *in);
+
+/* With the GIL: a Python call's result as a status (its exception cleared), the log flushed after. */
+static int finish_call(HsiInstance *in, PyObject *result, PyGILState_STATE gil, int failed)
+{
+    int status = !result ? FATAL : py.IsTrue(result) == 1 ? OK : failed;
+    if (result) py.DecRef(result);
+    else py.ErrClear();
+    int pending = py.ListSize(in->log_queue) > 0;
+    py.ErrClear();
+    py.Release(gil);
+    if (pending) flush_log(in);
+    return status;
+}
+
+static int set_direct(HsiInstance *in, const unsigned *vr, size_t nvr, const double *value, size_t nvalue)
+{
+    const List *l = in->access ? list_of(in, 1, vr, nvr) : NULL;
+    if (!l || !l->served || l->count != nvalue) return 0;
+    double *store = in->values;
+    for (size_t i = 0; i < nvalue; i++) store[l->positions[i]] = value[i];
+    if (l->mask & (in->flag[INITIALIZING] ? 2 : 1)) in->flag[STALE] = 1;
+    return 1;
+}
+
+/* 1 with *status set when served here. */
+static int get_direct(HsiInstance *in, const unsigned *vr, size_t nvr, double *value, size_t nvalue, int *status)
+{
+    const List *l = in->access ? list_of(in, 0, vr, nvr) : NULL;
+    if (!l || !l->served || l->count != nvalue) return 0;
+    if (in->flag[STALE]) {
+        PyGILState_STATE gil = py.Ensure();
+        *status = finish_call(in, py.CallNoArgs(in->refresh), gil, ERROR); /* the instance itself is sound */
+        if (*status != OK) return 1;
+    }
+    const double *store = in->values;
+    for (size_t i = 0; i < nvalue; i++) value[i] = store[l->positions[i]];
+    *status = OK;
+    return 1;
+}
+
+static int step_direct(HsiInstance *in, double t, double h)
+{
+    PyGILState_STATE gil = py.Ensure();
+    PyObject *args[2] = {py.FromDouble(t), py.FromDouble(h)};
+    PyObject *result = args[0] && args[1] ? py.Vectorcall(in->do_step, args, 2, NULL) : NULL;
+    for (int i = 0; i < 2; i++)
+        if (args[i]) py.DecRef(args[i]);
+    int status = finish_call(in, result, gil, DISCARD); /* do_step returns False after logging why */
+    in->last_successful_time = status == OK ? t + h : t;
+    in->terminated = status != OK;
+    return status;
+}
+
+/* ---- the exported functions ---------------------------------------------------------------------- */
+
+#if HSI_FMI_VERSION == 2
+typedef int (*SetReal)(void *, const unsigned *, size_t, const double *);
+typedef int (*GetReal)(void *, const unsigned *, size_t, double *);
+extern void *hsi_fwd_fmi2SetReal, *hsi_fwd_fmi2GetReal, *hsi_fwd_fmi2DoStep, *hsi_fwd_fmi2GetRealStatus,
+    *hsi_fwd_fmi2GetBooleanStatus, *hsi_fwd_fmi2Reset, *hsi_fwd_fmi2FreeInstance;
+
+static void flush_log(HsiInstance *in) { ((SetReal)hsi_fwd_fmi2SetReal)(in->component, NULL, 0, NULL); }
+
+EXPORT int fmi2SetReal(void *c, const unsigned *vr, size_t nvr, const double *value)
+{
+    HsiInstance *in = c;
+    if (!in) return ERROR;
+    return set_direct(in, vr, nvr, value, nvr) ? OK : ((SetReal)hsi_fwd_fmi2SetReal)(in->component, vr, nvr, value);
+}
+
+EXPORT int fmi2GetReal(void *c, const unsigned *vr, size_t nvr, double *value)
+{
+    HsiInstance *in = c;
+    int status;
+    if (!in) return ERROR;
+    return get_direct(in, vr, nvr, value, nvr, &status) ? status
+                                                         : ((GetReal)hsi_fwd_fmi2GetReal)(in->component, vr, nvr, value);
+}
+
+EXPORT int fmi2DoStep(void *c, double t, double h, int no_set_state)
+{
+    HsiInstance *in = c;
+    if (!in) return ERROR;
+    if (in->access) return step_direct(in, t, h);
+    return ((int (*)(void *, double, double, int))hsi_fwd_fmi2DoStep)(in->component, t, h, no_set_state);
+}
+
+EXPORT int fmi2GetRealStatus(void *c, int kind, double *value)
+{
+    HsiInstance *in = c;
+    if (!in) return ERROR;
+    if (in->access && kind == 2 /* fmi2LastSuccessfulTime */) {
+        *value = in->last_successful_time;
+        return OK;
+    }
+    return ((int (*)(void *, int, double *))hsi_fwd_fmi2GetRealStatus)(in->component, kind, value);
+}
+
+EXPORT int fmi2GetBooleanStatus(void *c, int kind, int *value)
+{
+    HsiInstance *in = c;
+    if (!in) return ERROR;
+    if (in->access && kind == 3 /* fmi2Terminated */) {
+        *value = in->terminated;
+        return OK;
+    }
+    return ((int (*)(void *, int, int *))hsi_fwd_fmi2GetBooleanStatus)(in->component, kind, value);
+}
+
+#define RESET hsi_fwd_fmi2Reset
+#define FREE hsi_fwd_fmi2FreeInstance
+#define RESET_NAME fmi2Reset
+#define FREE_NAME fmi2FreeInstance
+#else
+typedef int (*SetFloat64)(void *, const unsigned *, size_t, const double *, size_t);
+typedef int (*GetFloat64)(void *, const unsigned *, size_t, double *, size_t);
+typedef int (*DoStep3)(void *, double, double, bool, bool *, bool *, bool *, double *);
+extern void *hsi_fwd_fmi3SetFloat64, *hsi_fwd_fmi3GetFloat64, *hsi_fwd_fmi3DoStep, *hsi_fwd_fmi3Reset,
+    *hsi_fwd_fmi3FreeInstance;
+
+static void flush_log(HsiInstance *in) { ((SetFloat64)hsi_fwd_fmi3SetFloat64)(in->component, NULL, 0, NULL, 0); }
+
+EXPORT int fmi3SetFloat64(void *c, const unsigned *vr, size_t nvr, const double *value, size_t nvalue)
+{
+    HsiInstance *in = c;
+    if (!in) return ERROR;
+    return set_direct(in, vr, nvr, value, nvalue)
+               ? OK : ((SetFloat64)hsi_fwd_fmi3SetFloat64)(in->component, vr, nvr, value, nvalue);
+}
+
+EXPORT int fmi3GetFloat64(void *c, const unsigned *vr, size_t nvr, double *value, size_t nvalue)
+{
+    HsiInstance *in = c;
+    int status;
+    if (!in) return ERROR;
+    return get_direct(in, vr, nvr, value, nvalue, &status)
+               ? status : ((GetFloat64)hsi_fwd_fmi3GetFloat64)(in->component, vr, nvr, value, nvalue);
+}
+
+EXPORT int fmi3DoStep(void *c, double t, double h, bool no_set_state, bool *event_handling_needed,
+                      bool *terminate, bool *early_return, double *last_successful_time)
+{
+    HsiInstance *in = c;
+    if (!in) return ERROR;
+    if (!in->access)
+        return ((DoStep3)hsi_fwd_fmi3DoStep)(in->component, t, h, no_set_state, event_handling_needed, terminate,
+                                             early_return, last_successful_time);
+    int status = step_direct(in, t, h);
+    if (event_handling_needed) *event_handling_needed = false;
+    if (terminate) *terminate = false;
+    if (early_return) *early_return = false;
+    if (last_successful_time) *last_successful_time = in->last_successful_time;
+    return status;
+}
+
+#define RESET hsi_fwd_fmi3Reset
+#define FREE hsi_fwd_fmi3FreeInstance
+#define RESET_NAME fmi3Reset
+#define FREE_NAME fmi3FreeInstance
+#endif
+
+/* pythonfmu's reset makes a new slave: its offer is taken as at instantiation. */
+EXPORT int RESET_NAME(void *c)
+{
+    HsiInstance *in = c;
+    if (!in) return ERROR;
+    release(in);
+    int offer = py.bound && wanted();
+    PyGILState_STATE gil;
+    if (offer) {
+        gil = py.Ensure();
+        open_slot(in);
+        py.Release(gil);
+    }
+    int status = ((int (*)(void *))RESET)(in->component);
+    if (in->slot) {
+        gil = py.Ensure();
+        take_offer(in);
+        py.Release(gil);
+    }
+    in->last_successful_time = 0.0;
+    in->terminated = 0;
+    return status;
+}
+
+EXPORT void FREE_NAME(void *c)
+{
+    HsiInstance *in = c;
+    if (!in) return;
+    ((void (*)(void *))FREE)(in->component);
+    release(in);
+    free(in);
+}
