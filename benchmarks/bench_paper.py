@@ -1,7 +1,7 @@
 """Speed of the paper scenario: CPU time and wall time per communication step, split by FMU instance.
 
     python benchmarks/bench_paper.py [--configs 0.001:gauss-seidel,0.001:jacobi,0.005:gauss-seidel]
-                                     [--stop-time 140] [--scenario scenarios/paper.json]
+                                     [--stop-time 140] [--scenario scenarios/paper.json] [--direct-off]
 
 For each configuration (communication step and algorithm) the scenario runs
 twice in this process. The first, plain run gives the wall time and the CPU
@@ -12,7 +12,10 @@ included; the rest is the master's); its timers add about 20 us per step, so
 its split is given in shares as well. The load average at the start is
 printed, with a warning above 0.5: figures taken on a loaded machine are
 inflated 2-3 times. HSI_COSIM_KERNELS=numpy in the environment measures the
-numpy path of the FMUs instead of the compiled one.
+numpy path of the FMUs instead of the compiled one. With --direct-off each plain
+run is followed by one with the FMUs' direct access turned off
+(HSI_COSIM_DIRECT=0: every call through pythonfmu; docs/fmus.md), interleaved
+in this process, so that the two are compared under the same load.
 """
 from __future__ import annotations
 
@@ -69,6 +72,8 @@ def main() -> None:
                    help="step:algorithm pairs, comma-separated")
     p.add_argument("--stop-time", type=float, default=140.0)
     p.add_argument("--scenario", default=str(ROOT / "scenarios" / "paper.json"))
+    p.add_argument("--direct-off", action="store_true",
+                   help="also run each configuration with the FMUs' direct access off, interleaved")
     args = p.parse_args()
     load = os.getloadavg()[0]
     kernels = os.environ.get("HSI_COSIM_KERNELS", "numba (when installed)")
@@ -80,12 +85,16 @@ def main() -> None:
         step = float(step_text)
         sc = scenario.load(Path(args.scenario), {"experiment.step": step, "experiment.stop_time": args.stop_time,
                                                  "experiment.algorithm": algorithm})
-        summary, cpu = plain_run(sc)
-        wall, n = summary["wall_time_s"], summary["steps"]
-        simulated = summary["time_reached"] - summary["start_time"]
-        print(f"{Path(args.scenario).stem} step {step:g} s, {algorithm}: {n} steps; wall {wall:.1f} s "
-              f"({1e6 * wall / n:.0f} us/step, real-time factor {summary['real_time_factor']:.2f}); "
-              f"CPU {cpu:.1f} s ({1e6 * cpu / n:.0f} us/step, real-time factor {simulated / cpu:.2f})")
+        for direct in ("1", "0") if args.direct_off else ("1",):
+            os.environ["HSI_COSIM_DIRECT"] = direct  # read by each FMU's loader at instantiation
+            summary, cpu = plain_run(sc)
+            wall, n = summary["wall_time_s"], summary["steps"]
+            simulated = summary["time_reached"] - summary["start_time"]
+            label = "" if direct == "1" else " (direct access off)"
+            print(f"{Path(args.scenario).stem} step {step:g} s, {algorithm}{label}: {n} steps; wall {wall:.1f} s "
+                  f"({1e6 * wall / n:.0f} us/step, real-time factor {summary['real_time_factor']:.2f}); "
+                  f"CPU {cpu:.1f} s ({1e6 * cpu / n:.0f} us/step, real-time factor {simulated / cpu:.2f})")
+        os.environ["HSI_COSIM_DIRECT"] = "1"
         spent, cpu = timed_run(sc)
         print(f"  split (a run with per-call timers, CPU {1e6 * cpu / n:.0f} us/step):")
         for name, t in sorted(spent.items(), key=lambda kv: -kv[1]):

@@ -13,10 +13,13 @@ deadline is a deadline miss, whatever the cause. The garbage collector is frozen
 and disabled while the loop is paced (the recorder is preallocated by the
 master). Asked to (``realtime``), the pacer takes one CPU and real-time scheduling
 for the loop where the system allows (:mod:`hsi_cosim.engine.realtime`), and says
-what it got; once its margin is more than half the step (the machine's sleeps
-are too coarse for the step: this VM's overslept by 1.3 ms at the 99.9th
-percentile), the wait is a spin, and real-time scheduling is given back, since
-the kernel throttles a real-time task that never sleeps. The machine cannot keep
+what it got. A wall-clock step of at most SPIN_ONLY (the haptic rates) spins its
+whole wait: sleeps are too coarse for it (this VM's overslept by 1.3 ms at the
+99.9th percentile, and 200 calibration sleeps do not see that tail), and sleeping
+would save little of a core that is busy anyway. Once a longer step's margin is
+more than half the step, its wait is a spin too. A loop that spins gives
+real-time scheduling back, since the kernel throttles a real-time task that never
+sleeps. The machine cannot keep
 up when a window of steady points (0.1 s of wall time, WINDOW to MAX_WINDOW
 points) stays more than BEHIND steps late without catching
 up; the pacer says so once and keeps going, or asks the master to end the run
@@ -38,6 +41,7 @@ from hsi_cosim.errors import SimulationError
 
 SPIN = 0.0005  # s: the first spin margin, before any oversleep was measured
 SPIN_MIN = 0.0001  # s: the least margin; the largest is the step itself (the whole wait spins)
+SPIN_ONLY = 0.002  # s: a wall-clock step this short or shorter always spins its whole wait
 CALIBRATION = 200  # sleeps measured before the clock starts (live runs), at most 0.2 s
 LATE = 50e-6  # s: a point released later than this after its deadline is a miss
 BEHIND = 10  # communication steps of lateness that, held over a window, mean the machine cannot keep up
@@ -78,9 +82,15 @@ class Pacer:
         self._oversleep = 0.0  # recent largest, decaying
         self.warned = False
         self.misses = 0  # deadline misses so far
+        if self._step <= SPIN_ONLY:
+            self.margin = self._step
         if self.realtime:  # the last observer to start: a process another one started keeps its CPUs
             self.granted = request()
-            self._calibrate()
+            if self._step > SPIN_ONLY:
+                self._calibrate()
+            elif self.granted.realtime:
+                self.granted.give_back(f"a step of {1e3 * self._step:.3g} ms spins its whole wait, and the kernel "
+                                       "throttles a real-time task that never sleeps")
             if self.status is not None:
                 print(f"hsi-cosim live: {self.granted.describe()}; spin margin {1e3 * self.margin:.2f} ms",
                       file=self.status, flush=True)
