@@ -26,7 +26,7 @@ import zipfile
 from pathlib import Path
 
 NATIVE = Path(__file__).resolve().parent / "native"
-LOADER_SOURCES = (NATIVE / "loader.c", NATIVE / "direct.c")  # and direct.h, which both include
+LOADER_SOURCES = (NATIVE / "loader.c", NATIVE / "direct.c", NATIVE / "wrapped.c")  # and direct.h, which all include
 ENVIRONMENT_FILE = "resources/python_environment.txt"
 PYTHONFMU_SUFFIX = "_pythonfmu.so"
 # What every FMU's bundled code imports from the environment (numba is optional: the numpy path runs without it).

@@ -16,48 +16,18 @@
  * call are passed to the host by an empty pythonfmu setReal, which flushes pythonfmu's log queue.
  * HSI_COSIM_DIRECT=0 in the environment turns direct access off (docs/fmus.md, "Direct access").
  *
- * Compiled into the loader (fmu_build/native.py); every Python function is looked up with dlsym.
+ * The exported FMI functions that use it are in wrapped.c. Compiled into the loader (fmu_build/native.py);
+ * every Python function is looked up with dlsym.
  */
-#define PY_SSIZE_T_CLEAN
-#include <Python.h>
+#include "direct.h"
+
 #include <dlfcn.h>
 #include <pthread.h>
-#include <stdbool.h>
-#include <stdint.h>
 #include <stdlib.h>
 #include <string.h>
 
-#include "direct.h"
-
-#define EXPORT __attribute__((visibility("default")))
-#define LISTS 8
 #define PROTOCOL 1
-enum { OK = 0, DISCARD = 2, ERROR = 3, FATAL = 4 };
 enum { STALE = 0, INITIALIZING = 1 };
-
-typedef struct {
-    int used;
-    unsigned *vrs; /* the host's list, copied */
-    size_t nvr;
-    int served; /* 0: pythonfmu serves it */
-    int64_t *positions; /* of its elements in the store */
-    size_t count;
-    int mask; /* a set marks the outputs stale: bit 0 while running, bit 1 in Initialization Mode */
-} List;
-
-struct HsiInstance {
-    void *component; /* pythonfmu's: first, the trampolines load it */
-    PyObject *slot; /* the list the slave offers its access in, during instantiation */
-    PyObject *access; /* the offered tuple, which owns the objects below; NULL: no direct access */
-    PyObject *refresh, *do_step, *plan, *log_queue;
-    Py_buffer store, flags;
-    double *values;
-    unsigned char *flag;
-    List gets[LISTS], sets[LISTS];
-    unsigned next_get, next_set;
-    double last_successful_time;
-    int terminated;
-};
 
 /* ---- the Python functions ------------------------------------------------------------------------ */
 
@@ -229,7 +199,7 @@ void *hsi_end(HsiInstance *in, void *component)
     return in;
 }
 
-static void release(HsiInstance *in)
+void hsi_release(HsiInstance *in)
 {
     if (in->access) {
         PyGILState_STATE gil = py.Ensure();
@@ -284,9 +254,6 @@ static const List *list_of(HsiInstance *in, int setting, const unsigned *vr, siz
     return l;
 }
 
-/* pythonfmu passes what the slave logged to the host at its next call: an empty setReal. */
-static void flush_log(HsiInstance *in);
-
 /* With the GIL: a Python call's result as a status (its exception cleared), the log flushed after. */
 static int finish_call(HsiInstance *in, PyObject *result, PyGILState_STATE gil, int failed)
 {
@@ -296,11 +263,11 @@ static int finish_call(HsiInstance *in, PyObject *result, PyGILState_STATE gil, 
     int pending = py.ListSize(in->log_queue) > 0;
     py.ErrClear();
     py.Release(gil);
-    if (pending) flush_log(in);
+    if (pending) hsi_flush_log(in);
     return status;
 }
 
-static int set_direct(HsiInstance *in, const unsigned *vr, size_t nvr, const double *value, size_t nvalue)
+int hsi_set(HsiInstance *in, const unsigned *vr, size_t nvr, const double *value, size_t nvalue)
 {
     const List *l = in->access ? list_of(in, 1, vr, nvr) : NULL;
     if (!l || !l->served || l->count != nvalue) return 0;
@@ -310,8 +277,7 @@ static int set_direct(HsiInstance *in, const unsigned *vr, size_t nvr, const dou
     return 1;
 }
 
-/* 1 with *status set when served here. */
-static int get_direct(HsiInstance *in, const unsigned *vr, size_t nvr, double *value, size_t nvalue, int *status)
+int hsi_get(HsiInstance *in, const unsigned *vr, size_t nvr, double *value, size_t nvalue, int *status)
 {
     const List *l = in->access ? list_of(in, 0, vr, nvr) : NULL;
     if (!l || !l->served || l->count != nvalue) return 0;
@@ -326,7 +292,7 @@ static int get_direct(HsiInstance *in, const unsigned *vr, size_t nvr, double *v
     return 1;
 }
 
-static int step_direct(HsiInstance *in, double t, double h)
+int hsi_step(HsiInstance *in, double t, double h)
 {
     PyGILState_STATE gil = py.Ensure();
     PyObject *args[2] = {py.FromDouble(t), py.FromDouble(h)};
@@ -339,128 +305,16 @@ static int step_direct(HsiInstance *in, double t, double h)
     return status;
 }
 
-/* ---- the exported functions ---------------------------------------------------------------------- */
-
-#if HSI_FMI_VERSION == 2
-typedef int (*SetReal)(void *, const unsigned *, size_t, const double *);
-typedef int (*GetReal)(void *, const unsigned *, size_t, double *);
-extern void *hsi_fwd_fmi2SetReal, *hsi_fwd_fmi2GetReal, *hsi_fwd_fmi2DoStep, *hsi_fwd_fmi2GetRealStatus,
-    *hsi_fwd_fmi2GetBooleanStatus, *hsi_fwd_fmi2Reset, *hsi_fwd_fmi2FreeInstance;
-
-static void flush_log(HsiInstance *in) { ((SetReal)hsi_fwd_fmi2SetReal)(in->component, NULL, 0, NULL); }
-
-EXPORT int fmi2SetReal(void *c, const unsigned *vr, size_t nvr, const double *value)
+int hsi_reset(HsiInstance *in, int (*reset)(void *))
 {
-    HsiInstance *in = c;
-    if (!in) return ERROR;
-    return set_direct(in, vr, nvr, value, nvr) ? OK : ((SetReal)hsi_fwd_fmi2SetReal)(in->component, vr, nvr, value);
-}
-
-EXPORT int fmi2GetReal(void *c, const unsigned *vr, size_t nvr, double *value)
-{
-    HsiInstance *in = c;
-    int status;
-    if (!in) return ERROR;
-    return get_direct(in, vr, nvr, value, nvr, &status) ? status
-                                                         : ((GetReal)hsi_fwd_fmi2GetReal)(in->component, vr, nvr, value);
-}
-
-EXPORT int fmi2DoStep(void *c, double t, double h, int no_set_state)
-{
-    HsiInstance *in = c;
-    if (!in) return ERROR;
-    if (in->access) return step_direct(in, t, h);
-    return ((int (*)(void *, double, double, int))hsi_fwd_fmi2DoStep)(in->component, t, h, no_set_state);
-}
-
-EXPORT int fmi2GetRealStatus(void *c, int kind, double *value)
-{
-    HsiInstance *in = c;
-    if (!in) return ERROR;
-    if (in->access && kind == 2 /* fmi2LastSuccessfulTime */) {
-        *value = in->last_successful_time;
-        return OK;
-    }
-    return ((int (*)(void *, int, double *))hsi_fwd_fmi2GetRealStatus)(in->component, kind, value);
-}
-
-EXPORT int fmi2GetBooleanStatus(void *c, int kind, int *value)
-{
-    HsiInstance *in = c;
-    if (!in) return ERROR;
-    if (in->access && kind == 3 /* fmi2Terminated */) {
-        *value = in->terminated;
-        return OK;
-    }
-    return ((int (*)(void *, int, int *))hsi_fwd_fmi2GetBooleanStatus)(in->component, kind, value);
-}
-
-#define RESET hsi_fwd_fmi2Reset
-#define FREE hsi_fwd_fmi2FreeInstance
-#define RESET_NAME fmi2Reset
-#define FREE_NAME fmi2FreeInstance
-#else
-typedef int (*SetFloat64)(void *, const unsigned *, size_t, const double *, size_t);
-typedef int (*GetFloat64)(void *, const unsigned *, size_t, double *, size_t);
-typedef int (*DoStep3)(void *, double, double, bool, bool *, bool *, bool *, double *);
-extern void *hsi_fwd_fmi3SetFloat64, *hsi_fwd_fmi3GetFloat64, *hsi_fwd_fmi3DoStep, *hsi_fwd_fmi3Reset,
-    *hsi_fwd_fmi3FreeInstance;
-
-static void flush_log(HsiInstance *in) { ((SetFloat64)hsi_fwd_fmi3SetFloat64)(in->component, NULL, 0, NULL, 0); }
-
-EXPORT int fmi3SetFloat64(void *c, const unsigned *vr, size_t nvr, const double *value, size_t nvalue)
-{
-    HsiInstance *in = c;
-    if (!in) return ERROR;
-    return set_direct(in, vr, nvr, value, nvalue)
-               ? OK : ((SetFloat64)hsi_fwd_fmi3SetFloat64)(in->component, vr, nvr, value, nvalue);
-}
-
-EXPORT int fmi3GetFloat64(void *c, const unsigned *vr, size_t nvr, double *value, size_t nvalue)
-{
-    HsiInstance *in = c;
-    int status;
-    if (!in) return ERROR;
-    return get_direct(in, vr, nvr, value, nvalue, &status)
-               ? status : ((GetFloat64)hsi_fwd_fmi3GetFloat64)(in->component, vr, nvr, value, nvalue);
-}
-
-EXPORT int fmi3DoStep(void *c, double t, double h, bool no_set_state, bool *event_handling_needed,
-                      bool *terminate, bool *early_return, double *last_successful_time)
-{
-    HsiInstance *in = c;
-    if (!in) return ERROR;
-    if (!in->access)
-        return ((DoStep3)hsi_fwd_fmi3DoStep)(in->component, t, h, no_set_state, event_handling_needed, terminate,
-                                             early_return, last_successful_time);
-    int status = step_direct(in, t, h);
-    if (event_handling_needed) *event_handling_needed = false;
-    if (terminate) *terminate = false;
-    if (early_return) *early_return = false;
-    if (last_successful_time) *last_successful_time = in->last_successful_time;
-    return status;
-}
-
-#define RESET hsi_fwd_fmi3Reset
-#define FREE hsi_fwd_fmi3FreeInstance
-#define RESET_NAME fmi3Reset
-#define FREE_NAME fmi3FreeInstance
-#endif
-
-/* pythonfmu's reset makes a new slave: its offer is taken as at instantiation. */
-EXPORT int RESET_NAME(void *c)
-{
-    HsiInstance *in = c;
-    if (!in) return ERROR;
-    release(in);
-    int offer = py.bound && wanted();
+    hsi_release(in);
     PyGILState_STATE gil;
-    if (offer) {
+    if (py.bound && wanted()) {
         gil = py.Ensure();
         open_slot(in);
         py.Release(gil);
     }
-    int status = ((int (*)(void *))RESET)(in->component);
+    int status = reset(in->component);
     if (in->slot) {
         gil = py.Ensure();
         take_offer(in);
@@ -471,11 +325,10 @@ EXPORT int RESET_NAME(void *c)
     return status;
 }
 
-EXPORT void FREE_NAME(void *c)
+void hsi_free(HsiInstance *in, void (*free_instance)(void *))
 {
-    HsiInstance *in = c;
     if (!in) return;
-    ((void (*)(void *))FREE)(in->component);
-    release(in);
+    free_instance(in->component);
+    hsi_release(in);
     free(in);
 }

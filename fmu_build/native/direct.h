@@ -1,13 +1,44 @@
-/* The loader's instance record and its direct access (direct.c): what loader.c instantiates through.
+/* The loader's instance record and its direct access (direct.c), and what the exported FMI functions that use
+ * it (wrapped.c) and the instantiation (loader.c) call.
  *
  * The host's component is an HsiInstance whose first field is pythonfmu's component: the forwarding
- * trampolines of loader.c load it from there, and direct.c serves getReal/setReal of vector elements and
- * doStep without pythonfmu (components/fmus/access.py says what the slave shares).
+ * trampolines of loader.c load it from there, and wrapped.c serves getReal/setReal of vector elements and
+ * doStep through direct.c without pythonfmu (components/fmus/access.py says what the slave shares).
  */
 #ifndef HSI_DIRECT_H
 #define HSI_DIRECT_H
 
-typedef struct HsiInstance HsiInstance;
+#define PY_SSIZE_T_CLEAN
+#include <Python.h>
+#include <stddef.h>
+#include <stdint.h>
+
+#define LISTS 8 /* valueReference lists kept per direction */
+enum { OK = 0, DISCARD = 2, ERROR = 3, FATAL = 4 }; /* the FMI 2.0 and 3.0 status values */
+
+typedef struct {
+    int used;
+    unsigned *vrs; /* the host's list, copied */
+    size_t nvr;
+    int served; /* 0: pythonfmu serves it */
+    int64_t *positions; /* of its elements in the store */
+    size_t count;
+    int mask; /* a set marks the outputs stale: bit 0 while running, bit 1 in Initialization Mode */
+} List;
+
+typedef struct HsiInstance {
+    void *component; /* pythonfmu's: first, the trampolines load it */
+    PyObject *slot; /* the list the slave offers its access in, during instantiation */
+    PyObject *access; /* the offered tuple, which owns the objects below; NULL: no direct access */
+    PyObject *refresh, *do_step, *plan, *log_queue;
+    Py_buffer store, flags;
+    double *values;
+    unsigned char *flag;
+    List gets[LISTS], sets[LISTS];
+    unsigned next_get, next_set;
+    double last_successful_time; /* of the last direct doStep */
+    int terminated;
+} HsiInstance;
 
 /* Before pythonfmu instantiates: a new record, and the slot in which the slave offers its direct access
  * (NULL when out of memory). */
@@ -15,5 +46,19 @@ HsiInstance *hsi_begin(void);
 
 /* After: the record, now the host's component, or NULL (the record freed) when pythonfmu's is NULL. */
 void *hsi_end(HsiInstance *in, void *component);
+
+/* A set, a get (its status in *status) or a doStep served directly: 1 when served, 0 for pythonfmu's path. */
+int hsi_set(HsiInstance *in, const unsigned *vr, size_t nvr, const double *value, size_t nvalue);
+int hsi_get(HsiInstance *in, const unsigned *vr, size_t nvr, double *value, size_t nvalue, int *status);
+int hsi_step(HsiInstance *in, double t, double h); /* the status; only where in->access */
+
+/* pythonfmu's reset (a new slave, whose offer is taken as at instantiation), its free (the record freed too),
+ * and direct access given up. */
+int hsi_reset(HsiInstance *in, int (*reset)(void *));
+void hsi_free(HsiInstance *in, void (*free_instance)(void *));
+void hsi_release(HsiInstance *in);
+
+/* What the slave logged during a direct call, passed to the host (wrapped.c: an empty pythonfmu setReal). */
+void hsi_flush_log(HsiInstance *in);
 
 #endif
