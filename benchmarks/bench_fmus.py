@@ -6,10 +6,10 @@ Each FMU is driven alone through hsi_cosim.engine.fmu.FmuInstance (the master's 
 calls): inputs are set to fixed plausible values, then setReal(all inputs),
 getReal(all outputs) and doStep are timed separately, averaged over N repeats.
 
-The loader's cost (fmu_build.native: the FMU's binary forwards every call to pythonfmu's
-library) is the difference between one getReal of a DelayLine through the loader and
-the same call straight into pythonfmu's library, on the same instance, timed in
-alternating blocks of calls (CPU time of this thread).
+The loader (fmu_build.native, the FMU's binary): one getReal of a DelayLine's outputs
+through it (served by its direct access) against the same call straight into
+pythonfmu's library, and one getInteger (which its trampoline forwards) both ways,
+on the same instance, timed in alternating blocks of calls (CPU time of this thread).
 """
 from __future__ import annotations
 
@@ -24,6 +24,7 @@ import numpy as np
 
 from fmu_build import build_fmu, native
 from hsi_cosim.engine.fmu import interface, open_instance
+from hsi_cosim.engine.fmu_base import raw_function
 
 SWARM_Q = [40.0, 14.0, 48.0, 14.0, 56.0, 14.0, 64.0, 14.0, 40.0, 24.0, 48.0, 24.0, 56.0, 24.0, 64.0, 24.0]
 INPUTS = {  # plausible input values per FMU type
@@ -73,29 +74,42 @@ def bench(fmu_type: str, fmu_dir: str, repeat: int, h: float) -> dict[str, float
 
 
 def bench_loader(fmu_dir: str, blocks: int = 60, calls: int = 2000) -> dict[str, float]:
-    """Per-call CPU time of getReal through the loader and straight into pythonfmu's library (microseconds)."""
+    """Per-call CPU time (microseconds) of a DelayLine's getReal of its outputs through the loader (direct access)
+    and straight into pythonfmu's library, and of its getInteger (forwarded by a trampoline) both ways."""
     path = str(build_fmu("DelayLine", fmu_dir))
     inst = open_instance("loader", path)
     inst.bind([], [n for n, v in interface(path).variables.items() if v.causality == "output"])
     inst.instantiate(0.0, None)
+    inst.enter_initialization()
+    inst.exit_initialization()
+    inst.get_outputs()  # computed once: the getReal below is the transfer alone
     folder = os.path.join(inst.slave.unzipDirectory, "binaries", "linux64")
-    direct = ctypes.CDLL(os.path.join(folder, f"DelayLine{native.PYTHONFMU_SUFFIX}")).fmi2GetReal  # the same library
-    forwarded = inst._get_real
-    direct.argtypes, direct.restype = forwarded.argtypes, forwarded.restype
+    library = ctypes.CDLL(os.path.join(folder, f"DelayLine{native.PYTHONFMU_SUFFIX}"))  # the same library
+    pythonfmus = ctypes.c_void_p(ctypes.c_void_p.from_address(inst._component.value).value)  # the record's first field
     buf = inst._out
-    args = (inst._component, buf.value_references, buf.size, buf.values)
-    times: dict[str, list[float]] = {"loader": [], "direct": []}
+    width = (ctypes.c_uint * 1)(inst.vars["width"].valueReference)
+    value = (ctypes.c_int * 1)()
+    one = ctypes.c_size_t(1)
+    get_int = raw_function(inst.slave.dll, "fmi2GetInteger")
+    prepared = {  # (function, arguments): prototypes and arguments made once, outside the timed loops
+        "getReal loader": (inst._get_real, (inst._component, buf.value_references, buf.c_size, buf.values)),
+        "getReal pythonfmu": (raw_function(library, "fmi2GetReal"),
+                              (pythonfmus, buf.value_references, buf.c_size, buf.values)),
+        "getInteger loader": (get_int, (inst._component, width, one, value)),
+        "getInteger pythonfmu": (raw_function(library, "fmi2GetInteger"), (pythonfmus, width, one, value)),
+    }
+    times: dict[str, list[float]] = {name: [] for name in prepared}
     for block in range(blocks):
-        for name, fn in (("loader", forwarded), ("direct", direct))[:: 1 if block % 2 else -1]:
+        for name, (fn, args) in list(prepared.items())[:: 1 if block % 2 else -1]:
             a = time.thread_time()
             for _ in range(calls):
                 fn(*args)
             times[name].append((time.thread_time() - a) / calls * 1e6)
     inst.close()
-    loader, straight = np.median(times["loader"]), np.median(times["direct"])
-    diff = np.array(times["loader"]) - np.array(times["direct"])
-    return {"loader_us": loader, "direct_us": straight, "added_us": loader - straight,
-            "spread_us": float(np.std(diff) / np.sqrt(blocks))}
+    median = {name: float(np.median(t)) for name, t in times.items()}
+    diff = np.array(times["getInteger loader"]) - np.array(times["getInteger pythonfmu"])
+    return median | {"trampoline_us": median["getInteger loader"] - median["getInteger pythonfmu"],
+                     "spread_us": float(np.std(diff) / np.sqrt(blocks))}
 
 
 def main() -> None:
@@ -118,9 +132,11 @@ def main() -> None:
             print("native loader: not built here (no C compiler)")
         else:
             r = bench_loader(d)
-            print(f"DelayLine getReal, CPU per call: {r['loader_us']:.3f} us through the native loader, "
-                  f"{r['direct_us']:.3f} us straight into pythonfmu's library: the loader adds "
-                  f"{r['added_us']:+.3f} us (standard error {r['spread_us']:.3f} us)")
+            print(f"DelayLine getReal of its 6 outputs, CPU per call: {r['getReal loader']:.3f} us through the "
+                  f"loader (direct access), {r['getReal pythonfmu']:.3f} us straight into pythonfmu's library")
+            print(f"DelayLine getInteger (forwarded): {r['getInteger loader']:.3f} us through the loader, "
+                  f"{r['getInteger pythonfmu']:.3f} us straight: the trampoline adds {r['trampoline_us']:+.3f} us "
+                  f"(standard error {r['spread_us']:.3f} us)")
 
 
 if __name__ == "__main__":
