@@ -1,4 +1,5 @@
-"""The FMU's binary for hosts without Python: ``native/loader.c``, compiled at build time with the system C compiler.
+"""The FMU's binary for hosts without Python: ``native/*.c`` (the loader, its interpreter, its direct access),
+compiled at build time with the system C compiler.
 
 pythonfmu's export library needs a Python interpreter in its process; a native host (a C program, libcosim's
 C API, the FMU Compliance Checker, OMSimulator) has none. Each FMU therefore carries our loader as
@@ -26,7 +27,8 @@ import zipfile
 from pathlib import Path
 
 NATIVE = Path(__file__).resolve().parent / "native"
-LOADER_SOURCES = (NATIVE / "loader.c", NATIVE / "direct.c", NATIVE / "wrapped.c")  # and direct.h, which all include
+LOADER_SOURCES = tuple(NATIVE / f for f in ("loader.c", "python_env.c", "direct.c", "wrapped.c"))
+LOADER_HEADERS = (NATIVE / "direct.h", NATIVE / "python_env.h")
 ENVIRONMENT_FILE = "resources/python_environment.txt"
 PYTHONFMU_SUFFIX = "_pythonfmu.so"
 # What every FMU's bundled code imports from the environment (numba is optional: the numpy path runs without it).
@@ -70,7 +72,7 @@ def stamp() -> dict[str, str] | None:
     None when no loader can be built here."""
     if loader_binary(2) is None:
         return None
-    sources = b"".join(p.read_bytes() for p in (*LOADER_SOURCES, NATIVE / "direct.h"))
+    sources = b"".join(p.read_bytes() for p in (*LOADER_SOURCES, *LOADER_HEADERS))
     digest = hashlib.sha256(sources + " ".join(CFLAGS).encode()).hexdigest()[:16]
     return {"loader": digest, "python": sys.executable}
 

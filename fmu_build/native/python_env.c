@@ -1,0 +1,329 @@
+/* The Python interpreter the loader's FMU runs in: the host's, or one started on the environment the FMU was
+ * built from (resources/python_environment.txt) or on the one that HSI_COSIM_PYTHON names (loader.c; docs/fmus.md,
+ * "Native hosts"). Every Python function is looked up with dlsym.
+ */
+#define _GNU_SOURCE
+#define PY_SSIZE_T_CLEAN
+#include <Python.h>
+#include <dirent.h>
+#include <dlfcn.h>
+#include <errno.h>
+#include <link.h>
+#include <stdarg.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <sys/stat.h>
+
+#include "python_env.h"
+
+char hsi_failure[MESSAGE];
+
+/* ---- the Python environment ------------------------------------------------------------------------ */
+
+typedef struct {
+    char version[16];      /* "3.11" */
+    char executable[PATHLEN]; /* its python, from which Python finds its prefix and a venv's site-packages */
+    char libpython[PATHLEN];
+    char sites[8][PATHLEN];   /* site-packages folders added with site.addsitedir */
+    int nsites;
+    char requires[512];    /* comma-separated modules the FMU imports */
+    char origin[PATHLEN];     /* where the environment came from, for messages */
+} Environment;
+
+
+void hsi_fail(const char *format, ...)
+{
+    va_list args;
+    va_start(args, format);
+    vsnprintf(hsi_failure, sizeof hsi_failure, format, args);
+    va_end(args);
+    for (char *p = hsi_failure; *p; p++)
+        if (*p == '\n' || *p == '\r') *p = ' '; /* one line */
+}
+
+static int is_file(const char *path)
+{
+    struct stat st;
+    return stat(path, &st) == 0 && S_ISREG(st.st_mode);
+}
+
+static int is_dir(const char *path)
+{
+    struct stat st;
+    return stat(path, &st) == 0 && S_ISDIR(st.st_mode);
+}
+
+/* This library's folder (binaries/<platform>), found from the address of one of its functions. */
+int hsi_own_folder(char *out, size_t size)
+{
+    Dl_info info;
+    if (!dladdr((void *)hsi_own_folder, &info) || !info.dli_fname) return 0;
+    snprintf(out, size, "%s", info.dli_fname);
+    char *slash = strrchr(out, '/');
+    if (!slash) return 0;
+    *slash = '\0';
+    return 1;
+}
+
+static void trim(char *s)
+{
+    size_t n = strlen(s);
+    while (n && (s[n - 1] == '\n' || s[n - 1] == '\r' || s[n - 1] == ' ')) s[--n] = '\0';
+}
+
+/* resources/python_environment.txt: key=value lines ("site" may repeat), written at build time. */
+static int read_record(const char *path, Environment *env)
+{
+    FILE *f = fopen(path, "r");
+    if (!f) {
+        hsi_fail("cannot read %s (%s): the FMU's resources are incomplete", path, strerror(errno));
+        return 0;
+    }
+    char line[PATHLEN];
+    while (fgets(line, sizeof line, f)) {
+        trim(line);
+        char *value = strchr(line, '=');
+        if (line[0] == '#' || !value) continue;
+        *value++ = '\0';
+        if (!strcmp(line, "version")) snprintf(env->version, sizeof env->version, "%s", value);
+        else if (!strcmp(line, "executable")) snprintf(env->executable, sizeof env->executable, "%s", value);
+        else if (!strcmp(line, "libpython")) snprintf(env->libpython, sizeof env->libpython, "%s", value);
+        else if (!strcmp(line, "requires")) snprintf(env->requires, sizeof env->requires, "%s", value);
+        else if (!strcmp(line, "site") && env->nsites < 8)
+            snprintf(env->sites[env->nsites++], sizeof env->sites[0], "%s", value);
+    }
+    fclose(f);
+    if (!env->version[0]) {
+        hsi_fail("%s names no Python version", path);
+        return 0;
+    }
+    return 1;
+}
+
+/* HSI_COSIM_PYTHON: a Python environment's folder (a venv, or an installation prefix such as /usr). */
+static int from_variable(const char *root, Environment *env)
+{
+    char path[PATHLEN];
+    snprintf(env->origin, sizeof env->origin, "HSI_COSIM_PYTHON=%s", root);
+    env->nsites = 0; /* the build machine's folders mean nothing here; site finds the environment's own */
+    snprintf(path, sizeof path, "%s/lib/python%s", root, env->version);
+    if (!is_dir(path)) {
+        char found[64] = "no Python";
+        snprintf(path, sizeof path, "%s/lib", root);
+        DIR *lib = opendir(path);
+        for (struct dirent *e; lib && (e = readdir(lib));)
+            if (!strncmp(e->d_name, "python3.", 8)) snprintf(found, sizeof found, "Python %s", e->d_name + 6);
+        if (lib) closedir(lib);
+        hsi_fail("%s holds %s; this FMU needs a Python %s environment's folder", env->origin, found, env->version);
+        return 0;
+    }
+    const char *names[] = {"python%s", "python3", "python"};
+    env->executable[0] = '\0';
+    for (int i = 0; i < 3 && !env->executable[0]; i++) {
+        char name[32];
+        snprintf(name, sizeof name, names[i], env->version);
+        snprintf(path, sizeof path, "%s/bin/%s", root, name);
+        if (is_file(path)) snprintf(env->executable, sizeof env->executable, "%s", path);
+    }
+    if (!env->executable[0]) {
+        hsi_fail("%s has no bin/python3", env->origin);
+        return 0;
+    }
+    /* libpython lives with the base installation: a venv names it in pyvenv.cfg ("home = <base>/bin"). */
+    char base[PATHLEN];
+    snprintf(base, sizeof base, "%s", root);
+    snprintf(path, sizeof path, "%s/pyvenv.cfg", root);
+    FILE *f = fopen(path, "r");
+    if (f) {
+        char line[PATHLEN];
+        while (fgets(line, sizeof line, f)) {
+            trim(line);
+            if (strncmp(line, "home", 4)) continue;
+            char *value = strchr(line, '=');
+            if (!value) continue;
+            for (value++; *value == ' '; value++) {}
+            snprintf(base, sizeof base, "%s", value);
+            char *slash = strrchr(base, '/');
+            if (slash && !strcmp(slash, "/bin")) *slash = '\0';
+        }
+        fclose(f);
+    }
+#if defined(__x86_64__)
+    const char *multiarch = "x86_64-linux-gnu";
+#else
+    const char *multiarch = "aarch64-linux-gnu";
+#endif
+    const char *patterns[] = {"%s/lib/libpython%s.so.1.0", "%s/lib/libpython%s.so", "%s/lib/%s/libpython%s.so.1.0"};
+    env->libpython[0] = '\0';
+    for (int i = 0; i < 3 && !env->libpython[0]; i++) {
+        if (i < 2) snprintf(path, sizeof path, patterns[i], base, env->version);
+        else snprintf(path, sizeof path, patterns[i], base, multiarch, env->version);
+        if (is_file(path)) snprintf(env->libpython, sizeof env->libpython, "%s", path);
+    }
+    if (!env->libpython[0]) /* the system's, by its soname */
+        snprintf(env->libpython, sizeof env->libpython, "libpython%s.so.1.0", env->version);
+    return 1;
+}
+
+/* The environment to start: the one recorded at build time, or HSI_COSIM_PYTHON's. */
+static int find_environment(Environment *env)
+{
+    char folder[PATHLEN], path[PATHLEN];
+    if (!hsi_own_folder(folder, sizeof folder)) {
+        hsi_fail("cannot find the FMU's own folder");
+        return 0;
+    }
+    snprintf(path, sizeof path, "%s/../../resources/python_environment.txt", folder);
+    if (!read_record(path, env)) return 0;
+    const char *variable = getenv("HSI_COSIM_PYTHON");
+    if (variable && *variable) return from_variable(variable, env);
+    snprintf(env->origin, sizeof env->origin, "the Python environment the FMU was built from (%s)", env->executable);
+    if (!is_file(env->executable)) {
+        hsi_fail("%s is gone: set HSI_COSIM_PYTHON to a Python %s environment that has %s", env->origin,
+             env->version, env->requires);
+        return 0;
+    }
+    return 1;
+}
+
+/* ---- the interpreter ----------------------------------------------------------------------------- */
+
+typedef struct {
+    void *lib;
+    __typeof__(Py_IsInitialized) *IsInitialized;
+    __typeof__(Py_GetVersion) *GetVersion;
+    __typeof__(PyConfig_InitIsolatedConfig) *InitIsolatedConfig;
+    __typeof__(PyConfig_SetBytesString) *SetBytesString;
+    __typeof__(PyConfig_Clear) *Clear;
+    __typeof__(Py_InitializeFromConfig) *InitializeFromConfig;
+    __typeof__(PyStatus_Exception) *Exception;
+    __typeof__(PyEval_SaveThread) *SaveThread;
+    __typeof__(PyImport_ImportModule) *ImportModule;
+    __typeof__(PyObject_CallMethod) *CallMethod;
+    __typeof__(PyErr_Fetch) *ErrFetch;
+    __typeof__(PyObject_Str) *Str;
+    __typeof__(PyUnicode_AsUTF8) *AsUTF8;
+    __typeof__(Py_DecRef) *DecRef;
+} Python;
+
+static int bind(Python *py)
+{
+#define BIND(field, name) if (!(py->field = (__typeof__(py->field))dlsym(py->lib, #name))) return 0;
+    BIND(IsInitialized, Py_IsInitialized) BIND(GetVersion, Py_GetVersion)
+    BIND(InitIsolatedConfig, PyConfig_InitIsolatedConfig) BIND(SetBytesString, PyConfig_SetBytesString)
+    BIND(Clear, PyConfig_Clear) BIND(InitializeFromConfig, Py_InitializeFromConfig)
+    BIND(Exception, PyStatus_Exception) BIND(SaveThread, PyEval_SaveThread)
+    BIND(ImportModule, PyImport_ImportModule) BIND(CallMethod, PyObject_CallMethod) BIND(ErrFetch, PyErr_Fetch)
+    BIND(Str, PyObject_Str) BIND(AsUTF8, PyUnicode_AsUTF8) BIND(DecRef, Py_DecRef)
+#undef BIND
+    return 1;
+}
+
+/* The text of the pending Python exception (cleared). */
+static const char *exception_text(Python *py, char *out, size_t size)
+{
+    PyObject *type, *value, *traceback;
+    py->ErrFetch(&type, &value, &traceback);
+    PyObject *text = value ? py->Str(value) : NULL;
+    const char *utf8 = text ? py->AsUTF8(text) : NULL;
+    snprintf(out, size, "%s", utf8 ? utf8 : "unknown error");
+    if (text) py->DecRef(text);
+    if (type) py->DecRef(type);
+    if (value) py->DecRef(value);
+    if (traceback) py->DecRef(traceback);
+    return out;
+}
+
+/* With the GIL held: the recorded site folders added, and every required module importable. */
+static int prepare(Python *py, Environment *env)
+{
+    char text[512];
+    PyObject *site = py->ImportModule("site");
+    if (!site) {
+        hsi_fail("%s: cannot import site (%s)", env->origin, exception_text(py, text, sizeof text));
+        return 0;
+    }
+    for (int i = 0; i < env->nsites; i++) {
+        PyObject *done = is_dir(env->sites[i]) ? py->CallMethod(site, "addsitedir", "s", env->sites[i]) : NULL;
+        if (done) py->DecRef(done);
+        else if (is_dir(env->sites[i])) exception_text(py, text, sizeof text);
+    }
+    py->DecRef(site);
+    char modules[512];
+    snprintf(modules, sizeof modules, "%s", env->requires);
+    for (char *save = NULL, *name = strtok_r(modules, ",", &save); name; name = strtok_r(NULL, ",", &save)) {
+        PyObject *module = py->ImportModule(name);
+        if (!module) {
+            hsi_fail("%s cannot import %s (%s); set HSI_COSIM_PYTHON to a Python %s environment that has %s",
+                 env->origin, name, exception_text(py, text, sizeof text), env->version, env->requires);
+            return 0;
+        }
+        py->DecRef(module);
+    }
+    return 1;
+}
+
+/* Start Python on the environment: isolated from the host's PYTHON* variables, no signal handlers. */
+static int start(Python *py, Environment *env)
+{
+    PyConfig config;
+    py->InitIsolatedConfig(&config);
+    config.install_signal_handlers = 0; /* the host owns SIGINT */
+    PyStatus status = py->SetBytesString(&config, &config.program_name, env->executable);
+    if (!py->Exception(status)) status = py->InitializeFromConfig(&config);
+    py->Clear(&config);
+    if (py->Exception(status)) {
+        hsi_fail("%s did not start: %s", env->origin, status.err_msg ? status.err_msg : "unknown error");
+        return 0;
+    }
+    int ready = prepare(py, env);
+    py->SaveThread(); /* pythonfmu takes the GIL in every call, from any thread */
+    return ready;
+}
+
+/* A libpython already in the process, loaded locally by its host (its path, to make it global). */
+static int find_loaded(struct dl_phdr_info *info, size_t size, void *out)
+{
+    (void)size;
+    const char *slash = strrchr(info->dlpi_name, '/');
+    const char *name = slash ? slash + 1 : info->dlpi_name;
+    if (strncmp(name, "libpython3", 10)) return 0;
+    snprintf(out, PATHLEN, "%s", info->dlpi_name);
+    return 1;
+}
+
+static int running(Python *py)
+{
+    return py->lib && bind(py) && py->IsInitialized();
+}
+
+/* A Python interpreter for pythonfmu: the host's, or one started here. */
+int hsi_ensure_python(void)
+{
+    Python py = {RTLD_DEFAULT};
+    if (running(&py)) return 1; /* a Python host, or an FMU loaded before this one */
+    char loaded[PATHLEN] = "";
+    dl_iterate_phdr(find_loaded, loaded); /* dlopen only after the iteration, which holds the loader's lock */
+    py.lib = loaded[0] ? dlopen(loaded, RTLD_NOW | RTLD_GLOBAL | RTLD_NOLOAD) : NULL;
+    if (running(&py)) return 1;
+    Environment env = {0};
+    if (!find_environment(&env)) return 0;
+    py.lib = dlopen(env.libpython, RTLD_NOW | RTLD_GLOBAL);
+    if (!py.lib) {
+        hsi_fail("%s: cannot load libpython%s (%s); set HSI_COSIM_PYTHON to a Python %s environment", env.origin,
+             env.version, dlerror(), env.version);
+        return 0;
+    }
+    if (!bind(&py)) {
+        hsi_fail("%s: %s lacks the Python C API", env.origin, env.libpython);
+        return 0;
+    }
+    char prefix[20];
+    snprintf(prefix, sizeof prefix, "%s.", env.version);
+    if (strncmp(py.GetVersion(), prefix, strlen(prefix))) {
+        hsi_fail("%s is Python %.*s; this FMU needs Python %s", env.origin, 5, py.GetVersion(), env.version);
+        return 0;
+    }
+    return py.IsInitialized() || start(&py, &env);
+}

@@ -1,0 +1,21 @@
+/* Finding or starting the Python interpreter (python_env.c), for loader.c. */
+#ifndef HSI_PYTHON_ENV_H
+#define HSI_PYTHON_ENV_H
+
+#include <stddef.h>
+
+#define MESSAGE 1024
+#define PATHLEN 4096
+
+/* Why loading failed (one line), repeated at every later instantiation; empty while nothing failed. */
+extern char hsi_failure[MESSAGE];
+void hsi_fail(const char *format, ...) __attribute__((format(printf, 1, 2)));
+
+/* This library's folder (binaries/<platform>): 1 when found. */
+int hsi_own_folder(char *out, size_t size);
+
+/* 1 when a Python interpreter runs in the process (the host's, or one started here), else hsi_failure says why.
+ * Called with the loader's lock held. */
+int hsi_ensure_python(void);
+
+#endif
