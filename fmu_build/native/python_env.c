@@ -31,7 +31,6 @@ typedef struct {
     char origin[PATHLEN];     /* where the environment came from, for messages */
 } Environment;
 
-
 void hsi_fail(const char *format, ...)
 {
     va_list args;
