@@ -73,24 +73,26 @@ def test_the_direct_path_gives_pythonfmus_numbers_bit_for_bit(monkeypatch, fmu_d
         assert np.array_equal(runs["1"][1], runs["0"][1], equal_nan=False), fmi_version
 
 
-def test_a_reset_instance_is_served_directly_from_its_start(slave):
-    s = slave("MasterArm", name="reset_probe")
-    s.init()
-    first = []
+def _three_steps(s) -> np.ndarray:
+    """q_l after each of three steps of 1 ms with a fixed torque."""
+    q_l = []
     for _ in range(3):
         s.set(u_l=[0.1, -0.2, 0.05])
         s.step(0.001)
-        first.append(s.get("q_l"))
+        q_l.append(s.get("q_l"))
+    return np.array(q_l)
+
+
+def test_a_reset_instance_is_served_directly_from_its_start(slave):
+    s = slave("MasterArm", name="reset_probe")
+    s.init()
+    first = _three_steps(s)
     s.fmu.reset()
     s.fmu.setupExperiment(startTime=0.0)
     s.t = 0.0
     gc.collect()  # the slave before the reset is gone
     counts = _count_calls(_python_slave("reset_probe", "MasterArm"), "set_real", "get_real", "do_step")
     s.init()
-    again = []
-    for _ in range(3):
-        s.set(u_l=[0.1, -0.2, 0.05])
-        s.step(0.001)
-        again.append(s.get("q_l"))
+    again = _three_steps(s)
     assert counts == {"set_real": 0, "get_real": 0, "do_step": 0}
-    assert np.array_equal(np.array(first), np.array(again))
+    assert np.array_equal(first, again)

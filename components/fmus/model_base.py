@@ -60,6 +60,12 @@ from components.fmus.description import Description
 from components.fmus.guard import _balance_release, fmi_call
 
 
+def _flag(index: int) -> property:
+    """A boolean attribute kept as byte ``index`` of the instance's ``_flags`` bytearray."""
+    return property(lambda self: self._flags[index] != 0,
+                    lambda self, value: self._flags.__setitem__(index, value))
+
+
 class HsiModel(Description, ValueAccess):
     """Base class of the hsi-cosim FMUs, before an FMI version's slave class (see the module). Subclasses define:
 
@@ -124,22 +130,9 @@ class HsiModel(Description, ValueAccess):
         offer_direct_access(self)
 
     # The outputs are stale when an input they depend on, the time or the state changed since they were
-    # computed; the loader's direct access (components/fmus/access.py) reads and sets the flag as well.
-    @property
-    def _stale(self) -> bool:
-        return self._flags[0] != 0
-
-    @_stale.setter
-    def _stale(self, value: bool) -> None:
-        self._flags[0] = value
-
-    @property
-    def _initializing(self) -> bool:
-        return self._flags[1] != 0
-
-    @_initializing.setter
-    def _initializing(self, value: bool) -> None:
-        self._flags[1] = value
+    # computed; the loader's direct access (components/fmus/access.py) reads and sets the flags as well.
+    _stale = _flag(0)
+    _initializing = _flag(1)
 
     # ---- structure ------------------------------------------------------------------
     @classmethod

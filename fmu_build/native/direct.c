@@ -170,27 +170,39 @@ static int wanted(void)
     return !(setting && !strcmp(setting, "0"));
 }
 
-HsiInstance *hsi_begin(void)
+/* The slot opened before pythonfmu makes a slave (at instantiation or reset), where direct access is wanted. */
+static void open_offer(HsiInstance *in)
 {
-    HsiInstance *in = calloc(1, sizeof *in);
-    pthread_once(&bound_once, bind_python);
-    if (in && py.bound && wanted()) {
+    if (py.bound && wanted()) {
         PyGILState_STATE gil = py.Ensure();
         open_slot(in);
         py.Release(gil);
     }
+}
+
+/* After: the offer taken (and given up again when pythonfmu made no slave). */
+static void close_offer(HsiInstance *in, int made)
+{
+    if (in->slot) {
+        PyGILState_STATE gil = py.Ensure();
+        take_offer(in);
+        if (!made) drop_access(in);
+        py.Release(gil);
+    }
+}
+
+HsiInstance *hsi_begin(void)
+{
+    HsiInstance *in = calloc(1, sizeof *in);
+    pthread_once(&bound_once, bind_python);
+    if (in) open_offer(in);
     return in;
 }
 
 void *hsi_end(HsiInstance *in, void *component)
 {
     if (!in) return NULL;
-    if (in->slot) {
-        PyGILState_STATE gil = py.Ensure();
-        take_offer(in);
-        if (!component) drop_access(in);
-        py.Release(gil);
-    }
+    close_offer(in, component != NULL);
     if (!component) {
         free(in);
         return NULL;
@@ -308,18 +320,9 @@ int hsi_step(HsiInstance *in, double t, double h)
 int hsi_reset(HsiInstance *in, int (*reset)(void *))
 {
     hsi_release(in);
-    PyGILState_STATE gil;
-    if (py.bound && wanted()) {
-        gil = py.Ensure();
-        open_slot(in);
-        py.Release(gil);
-    }
+    open_offer(in);
     int status = reset(in->component);
-    if (in->slot) {
-        gil = py.Ensure();
-        take_offer(in);
-        py.Release(gil);
-    }
+    close_offer(in, 1);
     in->last_successful_time = 0.0;
     in->terminated = 0;
     return status;
