@@ -149,6 +149,13 @@ def sweep_of(**spec):
     return make
 
 
+def ros_swarm(**parameters) -> str:
+    """scenarios/ros_swarm.json with the RosSwarm instance's parameters changed."""
+    raw = json.loads((SCENARIOS / "ros_swarm.json").read_text())
+    raw["instances"]["swarm"]["parameters"].update(parameters)
+    return json.dumps(raw)
+
+
 def bridge_port(port: int) -> dict:
     raw = json.loads((SCENARIOS / "device_emulator.json").read_text())
     raw["instances"]["master_arm"]["parameters"]["device_port"] = port

@@ -1,4 +1,4 @@
-"""The FMU sources: one module per block of Fig. 2, the NetworkChannel and DeviceBridge, and the
+"""The FMU sources: one module per block of Fig. 2, the NetworkChannel, DeviceBridge and RosSwarm, and the
 baselines that take the place of the controllers (P+d, wave variables, TDPA).
 
 Each module name is unique (``hsi_<block>``) because all Python FMUs loaded in
@@ -16,6 +16,7 @@ FMU_MODULES = {
     "SwarmController": "hsi_swarm_controller",
     "SwarmPlant": "hsi_swarm_plant",
     "DeviceBridge": "hsi_device_bridge",
+    "RosSwarm": "hsi_ros_swarm",
     "PdMasterController": "hsi_pd_master_controller",
     "PdSwarmController": "hsi_pd_swarm_controller",
     "WaveEncoder": "hsi_wave_encoder",

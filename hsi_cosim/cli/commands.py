@@ -146,6 +146,29 @@ def device_emulator(args: argparse.Namespace) -> int:
     return args.interruption.exit_status if args.interruption.requested else 0
 
 
+def ros_swarm(args: argparse.Namespace) -> int:
+    from hsi_cosim import scenario
+    from hsi_cosim.studies.ros_swarm import SwarmSimulator
+
+    sc = scenario.load(args.scenario, None, args.fmu_dir)
+    try:
+        sim = SwarmSimulator(sc, args.instance, args.rate, args.link_timeout,
+                             lambda s: print(f"hsi-cosim ros-swarm: {s}", file=sys.stderr, flush=True))
+    except ImportError as exc:
+        raise InputError("ros-swarm", "", f"needs the Python package cyclonedds (pip install 'hsi-cosim[ros]'): "
+                         f"{exc}") from None
+    mode = "lockstep on /clock" if sim.lockstep else f"free running at {sim.rate:g} Hz"
+    print(f"hsi-cosim ros-swarm: {sim.n} robots of {sc.source} ({sim.instance}) on DDS domain {sim.domain_id}, "
+          f"{sim.link.config}, {mode}", flush=True)
+    try:
+        sim.serve(lambda: args.interruption.requested)
+    finally:
+        sim.close()
+    print(f"hsi-cosim ros-swarm: {sim.runs} runs, {sim.steps} steps, {sim.late} late, {sim.invalid} invalid "
+          f"commands, {sim.outages} outages", flush=True)
+    return args.interruption.exit_status if args.interruption.requested else 0
+
+
 def _finish(sc: Scenario, result: RunResult, out: Path, args: argparse.Namespace, what: str) -> int:
     """Write a run's files, print its summary, and give the exit status."""
     from hsi_cosim.studies.run import write_outputs

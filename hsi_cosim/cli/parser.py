@@ -78,6 +78,17 @@ def _emulator_parser(sub: argparse._SubParsersAction) -> None:
     em.set_defaults(func=commands.device_emulator)
 
 
+def _ros_swarm_parser(sub: argparse._SubParsersAction) -> None:
+    rs = sub.add_parser("ros-swarm", help="the swarm's robots on ROS 2 topics, for a run with a RosSwarm instance")
+    rs.add_argument("scenario", help="a scenario with a RosSwarm instance (its topics, robots and parameters)")
+    rs.add_argument("--instance", help="the RosSwarm instance to serve (default: the scenario's only one)")
+    rs.add_argument("--rate", type=float, default=1000.0,
+                    help="free running (lockstep 0): steps per second of wall time (default: %(default)s)")
+    rs.add_argument("--link-timeout", type=float, default=0.25,
+                    help="seconds without a command after which every robot's force is zero (default: %(default)s)")
+    rs.set_defaults(func=commands.ros_swarm)
+
+
 def _reference_parser(sub: argparse._SubParsersAction) -> None:
     ref = sub.add_parser("reference", help="the same scenario as one monolithic delay ODE (no FMI), RK4")
     ref.add_argument("scenario")
@@ -163,7 +174,7 @@ def parser() -> argparse.ArgumentParser:
                                 "interaction with constant time delay (Liu).")
     p.add_argument("--fmu-dir", help="folder of built FMUs (default: $HSI_COSIM_FMU_DIR or ~/.cache/hsi-cosim/fmus)")
     sub = p.add_subparsers(dest="command", required=True)
-    for add in (_run_parser, _live_parser, _emulator_parser, _reference_parser, _convergence_parser,
+    for add in (_run_parser, _live_parser, _emulator_parser, _ros_swarm_parser, _reference_parser, _convergence_parser,
                 _linearize_parser, _sweep_parser, _fmu_parsers):
         add(sub)
     return p

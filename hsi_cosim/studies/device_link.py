@@ -1,4 +1,5 @@
-"""The health of a run's device links (DeviceBridge instances): summary.json "device", the console, a stop.
+"""The health of a run's links to hardware (DeviceBridge and RosSwarm instances): summary.json "device" and
+"ros", the console, a stop.
 
 Each bridge counts what it accepted and refused (components/fmus/hsi_device_bridge.py);
 this observer reads those counts at every point, says on the console when a link is
@@ -12,6 +13,7 @@ summary, and named by the live pacer when the run falls behind (``attack``).
 from __future__ import annotations
 
 import time
+from dataclasses import dataclass
 from typing import TextIO
 
 import numpy as np
@@ -20,21 +22,38 @@ from hsi_cosim.engine.master import RunView
 from hsi_cosim.engine.signals import Signal
 from hsi_cosim.errors import SimulationError
 
-COUNTERS = ("received", "late", "out_of_order", "future", "invalid", "bad", "forged", "foreign", "other_session",
-            "saturated", "outages", "outage_time")
-# datagrams refused, by reason
-REFUSED = ("out_of_order", "future", "invalid", "bad", "forged", "foreign", "other_session")
+
+@dataclass(frozen=True)
+class LinkKind:
+    """What the observer reads of one FMU type's link and how it names it."""
+    fmu_type: str
+    what: str  # "device link"
+    safe: str  # what the FMU sends when the link is lost
+    messages: str  # what it refuses: "datagrams"
+    counters: tuple[str, ...]
+    refused: tuple[str, ...]  # the counters of messages refused, by reason
+
+
+DEVICE = LinkKind("DeviceBridge", "device link", "zero torque", "datagrams",
+                  ("received", "late", "out_of_order", "future", "invalid", "bad", "forged", "foreign", "other_session",
+                   "saturated", "outages", "outage_time"),
+                  ("out_of_order", "future", "invalid", "bad", "forged", "foreign", "other_session"))
+ROS = LinkKind("RosSwarm", "ROS 2 link", "zero commands", "samples",
+               ("received", "late", "stale", "invalid", "malformed", "saturated", "outages"),
+               ("stale", "invalid", "malformed"))
+KINDS = (DEVICE, ROS)
 HEALTH_EVERY_S = 5.0
 FLOOD_RATE = 100.0  # datagrams refused per second of wall time that make a flood (a clean link refuses none)
 FLOOD_WINDOW_S = 0.2  # wall time over which that rate is measured
 
 
 class DeviceLink:
-    """Observer of the DeviceBridge instances ``bridges``; ``stop_if_lost`` ends the run at a lost link."""
+    """Observer of the instances ``bridges`` of one kind of link; ``stop_if_lost`` ends the run at a lost link."""
 
-    def __init__(self, bridges: list[str], stop_if_lost: bool = False, status: TextIO | None = None) -> None:
-        self.bridges, self.stop_if_lost, self.status = list(bridges), stop_if_lost, status
-        self.signals = [Signal(b, v) for b in self.bridges for v in (*COUNTERS, "link_lost")]
+    def __init__(self, bridges: list[str], stop_if_lost: bool = False, status: TextIO | None = None,
+                 kind: LinkKind = DEVICE) -> None:
+        self.bridges, self.stop_if_lost, self.status, self.kind = list(bridges), stop_if_lost, status, kind
+        self.signals = [Signal(b, v) for b in self.bridges for v in (*kind.counters, "link_lost")]
         self._last = np.zeros(len(self.signals))
         self.lost_at: dict[str, float] = {}
         self.stopped_at: tuple[str, float] | None = None
@@ -42,11 +61,12 @@ class DeviceLink:
     def on_start(self, view: RunView) -> None:
         self._view = view
         self._idx = view.indices(self.signals)
-        self._width = len(COUNTERS) + 1
+        self._width = len(self.kind.counters) + 1
         self._lost = np.zeros(len(self.bridges), dtype=bool)
         self._next_health = time.monotonic() + HEALTH_EVERY_S
         self._shown = np.zeros(len(self.signals))
-        self._refused_idx = [k * self._width + COUNTERS.index(c) for k in range(len(self.bridges)) for c in REFUSED]
+        self._refused_idx = [k * self._width + self.kind.counters.index(c) for k in range(len(self.bridges))
+                             for c in self.kind.refused]
         self._flood_mark = (time.monotonic(), 0.0)
         self.attack: str | None = None  # what the flood under way is (also in the view's conditions)
         self.floods: list[dict] = []
@@ -62,14 +82,14 @@ class DeviceLink:
             name = self.bridges[k]
             if lost[k]:
                 self.lost_at.setdefault(name, t)
-                self._say(f"device link of {name} lost at t = {t:.6g} s (zero torque sent)")
+                self._say(f"{self.kind.what} of {name} lost at t = {t:.6g} s ({self.kind.safe} sent)")
             else:
-                self._say(f"device link of {name} back at t = {t:.6g} s")
+                self._say(f"{self.kind.what} of {name} back at t = {t:.6g} s")
         self._lost = lost
         if self.stop_if_lost and lost.any():
             name = self.bridges[int(np.argmax(lost))]
             self.stopped_at = (name, t)
-            self._view.stop(name, t, "the device link was lost (no valid state for link_timeout); "
+            self._view.stop(name, t, f"the {self.kind.what} was lost (no valid state for link_timeout); "
                                      "--stop-if-link-lost ends the run")
             return
         now = time.monotonic()
@@ -82,27 +102,28 @@ class DeviceLink:
                 for name, c in self.summary().items():
                     refused = sum(c["refused"].values())
                     if refused or c["late"]:
-                        self._say(f"device link of {name} at t = {t:.6g} s: {c['received']:.0f} states, "
-                                  f"{c['late']:.0f} late steps, {refused:.0f} datagrams refused")
+                        self._say(f"{self.kind.what} of {name} at t = {t:.6g} s: {c['received']:.0f} states, "
+                                  f"{c['late']:.0f} late steps, {refused:.0f} {self.kind.messages} refused")
 
     def _flood(self, t: float, now: float) -> None:
-        """Whether datagrams are refused at a flood's rate: said once at its start, kept in ``floods``."""
+        """Whether messages are refused at a flood's rate: said once at its start, kept in ``floods``."""
         refused = float(self._last[self._refused_idx].sum())
         since, before = self._flood_mark
         rate = (refused - before) / (now - since)
         self._flood_mark = (now, refused)
         if rate < FLOOD_RATE:
             self.attack = None
-            self._view.conditions.pop("device link", None)
+            self._view.conditions.pop(self.kind.what, None)
             return
         if self.attack is None:
             counts = {n: c["refused"] for n, c in self.summary().items() if any(c["refused"].values())}
             reasons = "; ".join(f"{n}: " + ", ".join(f"{v:.0f} {r}" for r, v in c.items() if v)
                                 for n, c in counts.items())
-            self.attack = (f"the device link is flooded ({rate:.0f} datagrams refused a second; {reasons}): an "
+            self.attack = (f"the {self.kind.what} is flooded ({rate:.0f} {self.kind.messages} refused a second; "
+                           f"{reasons}): an "
                            "attack on the link or a misconfigured sender, not this machine")
             self.floods.append({"t": t, "rate_per_s": rate, "refused": counts})
-            self._view.conditions["device link"] = self.attack
+            self._view.conditions[self.kind.what] = self.attack
             self._say(f"warning: at t = {t:.6g} s {self.attack}")
         else:
             self.floods[-1]["rate_per_s"] = max(self.floods[-1]["rate_per_s"], rate)
@@ -114,9 +135,10 @@ class DeviceLink:
         """Every counter of every bridge at the last point reached, the refusals by reason, and the outages."""
         out = {}
         for k, name in enumerate(self.bridges):
-            row = dict(zip(COUNTERS, self._last[k * self._width:(k + 1) * self._width].tolist()))
-            out[name] = {**{c: row[c] for c in COUNTERS if c not in REFUSED},
-                         "refused": {c: row[c] for c in REFUSED},
+            counters, refused = self.kind.counters, self.kind.refused
+            row = dict(zip(counters, self._last[k * self._width:(k + 1) * self._width].tolist()))
+            out[name] = {**{c: row[c] for c in counters if c not in refused},
+                         "refused": {c: row[c] for c in refused},
                          "link_lost_at_end": bool(self._last[(k + 1) * self._width - 1] > 0.5),
                          "first_outage_at_s": self.lost_at.get(name)}
             if self.stopped_at and self.stopped_at[0] == name:

@@ -17,7 +17,7 @@ from hsi_cosim.paper.couplings import coupling_warnings
 from hsi_cosim.paper.storage import StorageObserver
 from hsi_cosim.paper.system import PaperSystem
 from hsi_cosim.scenario.loader import Scenario
-from hsi_cosim.studies.device_link import DeviceLink
+from hsi_cosim.studies.device_link import DEVICE, KINDS, ROS, DeviceLink
 
 # Every file a run writes into its output folder (results, summary, the operator's record, the figures).
 RESULT_FILES = ("results.csv", "summary.json", "operator.csv", "fig3_task_functions.png", "fig4_tracking_errors.png",
@@ -111,15 +111,14 @@ def simulate(sc: Scenario, progress: bool = False, extra_observers: list[Observe
         extra_observers = [*extra_observers, storage_obs]
     channels = analysis.ChannelStatistics([n for n, t in sc.fmu_types.items() if t == "NetworkChannel"])
     observe += channels.signals
-    bridges = [n for n, t in sc.fmu_types.items() if t == "DeviceBridge"]
-    device = DeviceLink(bridges, stop_if_link_lost, link_status) if bridges else None
-    observe += device.signals if device else []
+    links = {kind.fmu_type: DeviceLink(names, stop_if_link_lost, link_status, kind) for kind in KINDS
+             if (names := [n for n, t in sc.fmu_types.items() if t == kind.fmu_type])}
+    observe += [s for link in links.values() for s in link.signals]
     sim = CoSimulation(sc.instances, sc.connections, sc.experiment, observe=observe)
     observers: list[Observer] = [recorder, *([extremes] if extremes else []), *extra_observers]
     if channels.channels:
         observers.append(channels)
-    if device:
-        observers.append(device)
+    observers += links.values()
     if progress:
         observers.append(Progress())
     info = sim.run(observers, interruption, manipulators)
@@ -132,10 +131,11 @@ def simulate(sc: Scenario, progress: bool = False, extra_observers: list[Observe
     trajectory = _metrics(summary, sc, system, times, signals, values, extremes.minimum if extremes else None)
     if channels.channels:
         summary["channels"] = channels.summary()
-    if device:
-        summary["device"] = device.summary()
-        if device.floods:
-            summary["device_floods"] = device.floods
+    for key, kind in (("device", DEVICE), ("ros", ROS)):
+        if (link := links.get(kind.fmu_type)) is not None:
+            summary[key] = link.summary()
+            if link.floods:
+                summary[f"{key}_floods"] = link.floods
     if storage_obs is not None and len(times):
         summary["storage"] = _storage_summary(values[:, -3:], storage_obs.max_rise)
     return RunResult(info, summary, times, signals, values, system, trajectory)

@@ -1,0 +1,295 @@
+"""FMU source: the swarm as ROS 2 robots (or a simulator of them) in the SwarmPlant's place, over DDS."""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from components import swarm
+from components.fmus.slave_base import HsiSlave as Fmi2Slave  # the pythonfmu loader finds "class X(Fmi2Slave):"
+from components.fmus.slave_base import ParameterError, Status, Var, positive, require, robot_labels
+
+PROBE_S = 0.1  # how long the check for a robot n + 1 on the peers' side waits (discovery between known peers)
+COUNTS = ("received", "late", "stale", "invalid", "malformed", "saturated", "outages")
+
+
+class RosSwarm(Fmi2Slave):
+    """n robots reached over ROS 2 topics (docs/ros2.md): commands out, odometry in.
+
+    Robot i (1..n) lives in the namespace ``pattern`` with {i} = i. Each doStep(t, h)
+    sends every robot its command for the step from u = u_r + u_e: with ``command``
+    wrench (or wrench_stamped) the force u on <ns>/force, clamped element-wise at
+    f_max; with twist (or twist_stamped) on <ns>/cmd_vel the velocity that the
+    paper's robot m ddq + c dq = u (3)-(4) reaches at t + h from the state held under
+    u held over the step, clamped at v_max. States come as nav_msgs/Odometry on
+    <ns>/odom (x, y and, with dims 3, z; twist.linear the velocity). A state is taken
+    only if finite, within |q| <= q_max and |dq| <= dq_max (else ``invalid``) and
+    stamped later than the robot's state held (else ``stale``).
+
+    ``lockstep`` 1 (simulators): the step's commands go out, then rosgraph_msgs/Clock
+    t + h on /clock, the time to advance to; doStep waits, at most ``timeout`` of
+    wall time, for every robot's state stamped t + h; one missing then is an error
+    naming the robot, with zero commands sent to all. The clock at the start time
+    (exitInitializationMode) asks the simulator to reset to its initial state and
+    send it, stamped so. ``lockstep`` 0 (real robots): a step waits for nothing and
+    holds each robot's newest state (``age``: the oldest held, wall time); when some
+    robot has sent no valid state for ``link_timeout``, every robot gets zero commands
+    at once and until states come back (``link_lost`` 1, ``outages`` counted).
+    exitInitializationMode waits up to ``connect_timeout`` for the peers' topics to
+    match and for every robot's first state. At terminate (the run's end, an error,
+    Ctrl-C) every robot is sent one last zero command.
+
+    The link (components/ros2/link.py) is on loopback only unless ``interface``
+    names another (unauthenticated DDS: a warning says so); $CYCLONEDDS_URI, if set,
+    is used instead. Feedthrough: none. Initial output: q_r_0, dq_r_0 until the
+    robots' first states (read at exitInitializationMode).
+    """
+
+    STRUCTURE = {"robots": 8, "dims": 2}
+    model_description = "Swarm of ROS 2 robots over DDS in place of the SwarmPlant"
+    STATE = ("q", "dq", "stamps", "_taken")
+    NOT_STATE = ("link", "commands", "states", "wait", "zoh", "_last_valid", "_outage_start", "_sent_zero",
+                 "_outgoing", "_incoming", "_force", "_clock", "_topics")
+
+    @classmethod
+    def interface(cls, structure: dict[str, int]) -> list[Var]:
+        n, r = structure["robots"], structure["dims"]
+        rn, lab = n * r, robot_labels(n, r)
+        robots = tuple(f"robot {i + 1}" for i in range(n))
+        return [
+            Var("robots", "local", "Number of robots n (structural)", type="Integer", start=n),
+            Var("dims", "local", "Coordinates per robot r (structural)", type="Integer", start=r),
+            Var("u_r", "input", "Control forces u_r", "N", rn, labels=lab),
+            Var("u_e", "input", "External forces u_e (added to the command)", "N", rn, labels=lab),
+            Var("q_r", "output", "Robot positions q_r of the states held", "m", rn, labels=lab,
+                init_params=("q_r_0",)),
+            Var("dq_r", "output", "Robot velocities dq_r of the states held", "m/s", rn, labels=lab,
+                init_params=("dq_r_0",)),
+            Var("age", "output", "Simulation time since the oldest state held was taken", "s"),
+            Var("received", "output", "Valid states accepted"),
+            Var("late", "output", "Steps at which some robot's state did not arrive in time (free running)"),
+            Var("stale", "output", "States refused for a stamp not later than the state held"),
+            Var("invalid", "output", "States refused for non-finite or out-of-range values"),
+            Var("malformed", "output", "Samples refused for their encoding"),
+            Var("saturated", "output", "Steps whose command was clamped at f_max or v_max"),
+            Var("link_lost", "output", "1 while some robot has sent no valid state for link_timeout (zero "
+                "commands sent), else 0"),
+            Var("outages", "output", "Times the link was lost"),
+            Var("m", "parameter", "Mass of each robot (the velocity command's model; the simulator's)", "kg", n,
+                start=2.0, labels=robots),
+            Var("c", "parameter", "Damping of each robot (likewise)", "kg/s", n, start=1.0, min=0.0, labels=robots),
+            Var("q_r_0", "parameter", "Positions before the first state (the simulator's start)", "m", rn,
+                start=swarm.default_grid(n, r), labels=lab),
+            Var("dq_r_0", "parameter", "Velocities before the first state (the simulator's start)", "m/s", rn,
+                start=0.0, labels=lab),
+            Var("pattern", "parameter", "Namespace of robot i, with {i} = 1..n", type="String", start="robot_{i}"),
+            Var("command", "parameter", "Command kind: wrench, wrench_stamped (<ns>/force), twist or "
+                "twist_stamped (<ns>/cmd_vel)", type="String", start="wrench"),
+            Var("domain_id", "parameter", "DDS domain id (ROS_DOMAIN_ID)", start=0.0, min=0.0),
+            Var("interface", "parameter", "Network interface ('': loopback only)", type="String", start=""),
+            Var("lockstep", "parameter", "1: step a simulator by /clock and wait for its states; 0: free running",
+                start=0.0, min=0.0),
+            Var("timeout", "parameter", "Longest wait for a lockstep step's states", "s", start=2.0, min=0.0),
+            Var("link_timeout", "parameter", "Wall time without a valid state after which the link is lost "
+                "(free running)", "s", start=0.25, min=0.0),
+            Var("connect_timeout", "parameter", "Longest wait for the peers and the first states", "s", start=1.0,
+                min=0.0),
+            Var("f_max", "parameter", "Force command limit per coordinate", "N", start=1000.0, min=0.0),
+            Var("v_max", "parameter", "Velocity command limit per coordinate", "m/s", start=10.0, min=0.0),
+            Var("q_max", "parameter", "Largest |coordinate| a state may report", "m", start=1.0e4, min=0.0),
+            Var("dq_max", "parameter", "Largest |velocity| a state may report", "m/s", start=1.0e3, min=0.0),
+        ]
+
+    def configure(self) -> None:
+        from components.ros2 import link, robots
+
+        n, r = self.structure["robots"], self.structure["dims"]
+        positive("m", self.m)
+        require(r <= 3, "dims", f"a robot's state has at most 3 coordinates (x, y, z), got {r}")
+        for name, why in (("pattern", robots.check_pattern(self.pattern)), ("domain_id", link.check_domain(
+                self.domain_id)), ("interface", link.check_interface(self.interface))):
+            require(why is None, name, str(why))
+        require(self.command in robots.COMMANDS, "command", f"must be one of {', '.join(robots.COMMANDS)}, got "
+                f"{self.command!r}")
+        require(self.lockstep in (0.0, 1.0), "lockstep", f"must be 1 or 0, got {self.lockstep:g}")
+        require(not self.lockstep or self.timeout > 0.0, "timeout", "must be > 0 in lockstep (a wait of 0 never "
+                "sees a state)")
+        for name in ("link_timeout", "connect_timeout", "f_max", "v_max", "q_max", "dq_max"):
+            positive(name, getattr(self, name))
+        self.zoh = swarm.ZohSwarm(self.m, self.c, r)
+        self.q, self.dq = self.q_r_0.copy(), self.dq_r_0.copy()
+        self.stamps = [-1] * n  # ns of each robot's state held
+        if getattr(self, "link", None) is not None:
+            self.link.close()
+        try:
+            self.link = link.Link(int(self.domain_id), self.interface, lambda s: self.log(s, Status.warning))
+        except ImportError as exc:
+            raise ParameterError("command", f"the ROS 2 bridge needs the Python package cyclonedds (pip install "
+                                 f"'hsi-cosim[ros]'): {exc}") from None
+        kind = robots.COMMANDS[self.command]
+        self._force = kind.suffix == "force"
+        self._outgoing = [robots.Outgoing(kind, r) for _ in range(n)]
+        self._incoming = robots.Incoming(robots.ODOMETRY, r)
+        self._topics = [robots.topic(self.pattern, i + 1, robots.ODOMETRY) for i in range(n)]
+        self.commands = [self.link.writer(robots.topic(self.pattern, i + 1, kind), kind.ros_type) for i in range(n)]
+        self.states = [self.link.reader(name, robots.ODOMETRY.ros_type) for name in self._topics]
+        self._clock = self.link.writer(robots.CLOCK_TOPIC, robots.CLOCK_TYPE) if self.lockstep else None
+        self.wait = self.link.waitset(self.states)
+        self._last_valid = np.full(n, time.monotonic())
+        self._taken = np.full(n, self.time)  # the simulation time at which each robot's state held was taken
+        self._outage_start = 0.0
+        self._sent_zero = False
+
+    def start(self) -> None:
+        from components.ros2.messages import stamp
+
+        matched = self.link.matched(self.connect_timeout)
+        self._check_count(matched)
+        if not matched and self.lockstep:
+            raise RuntimeError(f"{self.instance_name}: no ROS 2 peer on {', '.join(self.link.unmatched()[:3])} "
+                               f"within connect_timeout = {self.connect_timeout:g} s: start the robots' simulator "
+                               "(`hsi-cosim ros-swarm SCENARIO`)")
+        self._taken[:] = self.time
+        if self._clock is not None:  # the start: the simulator resets and sends its initial states
+            self._clock.write(list(stamp(self.time)))
+            missing = self._gather(round(self.time * 1e9), time.monotonic() + self.connect_timeout)
+            if missing:
+                raise RuntimeError(f"{self.instance_name}: no initial state from {self._topics[missing[0]]} within "
+                                   f"connect_timeout = {self.connect_timeout:g} s")
+            return
+        missing = self._gather(None, time.monotonic() + (self.connect_timeout if matched else 0.0))
+        if missing:  # free running: the safe state until every robot has spoken
+            self.link_lost, self.outages = 1.0, self.outages + 1.0
+            self.zero()
+            self.log(f"{self.instance_name}: no state from robot {missing[0] + 1} ({self._topics[missing[0]]}) "
+                     f"within connect_timeout = {self.connect_timeout:g} s; holding q_r_0, zero commands until "
+                     f"every robot has sent one", Status.warning)
+
+    def _check_count(self, matched: bool) -> None:
+        """The peers serve as many robots as the scenario has (ParameterError naming the first odd one)."""
+        from components.ros2 import robots
+
+        n = len(self.states)
+        served = [bool(reader.entity.get_matched_publications()) for reader in self.states]
+        if not matched and any(served):
+            first, count = served.index(False), sum(served)
+            raise ParameterError("robots", f"the peers serve {count} robots, not {n} ({self._topics[first]} has no "
+                                 "publisher)")
+        if matched:
+            probe = self.link.reader(robots.topic(self.pattern, n + 1, robots.ODOMETRY), robots.ODOMETRY.ros_type)
+            deadline = time.monotonic() + PROBE_S
+            while time.monotonic() < deadline and not probe.entity.get_matched_publications():
+                time.sleep(0.005)
+            extra = bool(probe.entity.get_matched_publications())
+            self.link.drop(probe)
+            require(not extra, "robots", f"the peers serve more robots than {n} "
+                    f"({robots.topic(self.pattern, n + 1, robots.ODOMETRY)} has a publisher)")
+
+    def compute_outputs(self) -> None:
+        self.q_r[:] = self.q
+        self.dq_r[:] = self.dq
+        self.age = float(self.time - self._taken.min())
+
+    def _gather(self, t_ns: int | None, deadline: float) -> list[int]:
+        """Take the robots' states until each has one stamped t_ns (any when None) or the deadline passes; the
+        robots still without one."""
+        waiting = list(range(len(self.states)))
+        while True:
+            waiting = [i for i in waiting if not self._take(i, t_ns)]
+            self.malformed = float(sum(reader.malformed for reader in self.states))
+            left = deadline - time.monotonic()
+            if not waiting or left <= 0.0:
+                return waiting
+            self.wait(left)
+
+    def _take(self, i: int, t_ns: int | None) -> bool:
+        """Take robot i's states waiting (refusals counted); whether one stamped t_ns (any, when None) came."""
+        codec, r, q_max, dq_max = self._incoming, self.structure["dims"], self.q_max, self.dq_max
+        found = False
+        for values in self.states[i].take():
+            ns = codec.stamp_ns(values)
+            q, dq = codec.vector(values), codec.rates(values)
+            if ns <= self.stamps[i]:
+                self.stale += 1.0
+            elif not (all(abs(x) <= q_max for x in q) and all(abs(x) <= dq_max for x in dq)):  # NaN fails too
+                self.invalid += 1.0
+            else:
+                self.q[i * r:(i + 1) * r], self.dq[i * r:(i + 1) * r] = q, dq
+                self.stamps[i] = ns
+                self.received += 1.0
+                self._last_valid[i] = time.monotonic()
+                self._taken[i] = self.time
+                found |= t_ns is None or ns == t_ns
+        return found
+
+    def _command(self, u: np.ndarray, h: float) -> np.ndarray:
+        """The command vector per coordinate: the force, or the velocity reached at t + h, clamped."""
+        if self._force:
+            limit, v = self.f_max, u
+        else:  # m ddq + c dq = u over h from the state held, u held: dq(t + h) of the exact discretization
+            p11, p12, p21, p22, g1, g2 = self.zoh.coefficients(h)
+            limit, v = self.v_max, p21 * self.q + p22 * self.dq + g2 * u
+        clamped = np.clip(v, -limit, limit)
+        if np.any(clamped != v):
+            self.saturated += 1.0
+        return clamped
+
+    def _send(self, v: np.ndarray, t: float) -> None:
+        r, t_ns, values = self.structure["dims"], round(t * 1e9), v.tolist()
+        for i, (writer, message) in enumerate(zip(self.commands, self._outgoing)):
+            writer.send(message.encode(values[i * r:(i + 1) * r], t_ns))
+
+    def advance(self, t: float, h: float) -> None:
+        from components.ros2.messages import stamp
+
+        if not self.link_lost:
+            self._send(self._command(self.u_r + self.u_e, h), t)
+        if self._clock is not None:
+            self._clock.write(list(stamp(t + h)))
+            missing = self._gather(round((t + h) * 1e9), time.monotonic() + self.timeout)
+            if missing:
+                self.zero()
+                raise RuntimeError(f"no state stamped t = {t + h:.9g} s from robot {missing[0] + 1} "
+                                   f"({self._topics[missing[0]]}) within timeout = {self.timeout:g} s of wall time "
+                                   f"(lockstep; {len(missing)} of {len(self.states)} robots silent): is the "
+                                   "simulator running? Zero commands sent to every robot")
+            return
+        before = self.received
+        self._gather(None, 0.0)
+        if self.received - before < len(self.states):
+            self.late += 1.0
+        self._watch()
+
+    def _watch(self) -> None:
+        """The watchdog (free running): zero commands to all while some robot is silent for link_timeout."""
+        now = time.monotonic()
+        silent = now - self._last_valid >= self.link_timeout
+        if silent.any() and not self.link_lost:
+            self.link_lost, self._outage_start = 1.0, now
+            self.outages += 1.0
+            i = int(np.argmax(silent))
+            self.zero()
+            self.log(f"{self.instance_name}: ROS 2 link lost at t = {self.time:.6g} s: no valid state from robot "
+                     f"{i + 1} ({self._topics[i]}) for {now - self._last_valid[i]:.3f} s; zero commands sent",
+                     Status.warning)
+        elif self.link_lost and not silent.any():
+            self.link_lost = 0.0
+            self.log(f"{self.instance_name}: ROS 2 link back after {now - self._outage_start:.3f} s", Status.warning)
+
+    def zero(self) -> None:
+        """Zero commands to every robot (the safe state)."""
+        self._send(np.zeros_like(self.q), self.time)
+
+    def terminate(self) -> None:
+        link = getattr(self, "link", None)
+        if link is not None:
+            try:
+                self.zero()  # the run's end, an error or an interrupt: every robot stops being driven
+            except OSError:
+                pass
+            link.close()
+            self.link = None
+        super().terminate()
+
+
+__all__ = ["COUNTS", "RosSwarm"]

@@ -1,0 +1,204 @@
+"""The ROS 2 messages the bridges speak, from their .msg definitions, and their CDR encoding (docs/ros2.md).
+
+A ROS 2 node sees a message type ``pkg/msg/Type`` on DDS as ``pkg::msg::dds_::Type_``, encoded as plain
+(XCDR1) little-endian CDR behind the 4-byte encapsulation header 00 01 00 00: primitives aligned to their
+size (at most 8) from the start of the payload, a string as uint32 length (with its NUL), its bytes and a
+NUL, a fixed array as its elements. Each message here is its definition (``DEFINITIONS``: the fields of
+the .msg files of builtin_interfaces, std_msgs, geometry_msgs, nav_msgs and rosgraph_msgs) and a
+:class:`Codec` made from it: the message flattened to its leaves ("pose.pose.position.x"), runs of
+fixed-size leaves packed by one precompiled ``struct`` per alignment, strings between them. That costs a
+few microseconds a message where a generic serializer walks the tree in Python (tests/test_ros2.py
+checks every byte against rosbags, an independent implementation).
+"""
+from __future__ import annotations
+
+import struct
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+# (field, type): a primitive, "string", (primitive, n) for a fixed array, or another message of this table
+DEFINITIONS: dict[str, tuple[tuple[str, object], ...]] = {
+    "builtin_interfaces/msg/Time": (("sec", "int32"), ("nanosec", "uint32")),
+    "std_msgs/msg/Header": (("stamp", "builtin_interfaces/msg/Time"), ("frame_id", "string")),
+    "geometry_msgs/msg/Vector3": (("x", "float64"), ("y", "float64"), ("z", "float64")),
+    "geometry_msgs/msg/Point": (("x", "float64"), ("y", "float64"), ("z", "float64")),
+    "geometry_msgs/msg/Quaternion": (("x", "float64"), ("y", "float64"), ("z", "float64"), ("w", "float64")),
+    "geometry_msgs/msg/Pose": (("position", "geometry_msgs/msg/Point"),
+                               ("orientation", "geometry_msgs/msg/Quaternion")),
+    "geometry_msgs/msg/PoseStamped": (("header", "std_msgs/msg/Header"), ("pose", "geometry_msgs/msg/Pose")),
+    "geometry_msgs/msg/PoseWithCovariance": (("pose", "geometry_msgs/msg/Pose"), ("covariance", ("float64", 36))),
+    "geometry_msgs/msg/Twist": (("linear", "geometry_msgs/msg/Vector3"), ("angular", "geometry_msgs/msg/Vector3")),
+    "geometry_msgs/msg/TwistStamped": (("header", "std_msgs/msg/Header"), ("twist", "geometry_msgs/msg/Twist")),
+    "geometry_msgs/msg/TwistWithCovariance": (("twist", "geometry_msgs/msg/Twist"),
+                                              ("covariance", ("float64", 36))),
+    "geometry_msgs/msg/Wrench": (("force", "geometry_msgs/msg/Vector3"), ("torque", "geometry_msgs/msg/Vector3")),
+    "geometry_msgs/msg/WrenchStamped": (("header", "std_msgs/msg/Header"), ("wrench", "geometry_msgs/msg/Wrench")),
+    "nav_msgs/msg/Odometry": (("header", "std_msgs/msg/Header"), ("child_frame_id", "string"),
+                              ("pose", "geometry_msgs/msg/PoseWithCovariance"),
+                              ("twist", "geometry_msgs/msg/TwistWithCovariance")),
+    "rosgraph_msgs/msg/Clock": (("clock", "builtin_interfaces/msg/Time"),),
+}
+PRIMITIVES = {"int32": "i", "uint32": "I", "float64": "d", "float32": "f", "int64": "q", "uint64": "Q",
+              "uint8": "B", "int8": "b", "bool": "?", "int16": "h", "uint16": "H"}
+HEADER = b"\x00\x01\x00\x00"  # CDR_LE encapsulation, no options
+
+
+def dds_name(ros_type: str) -> str:
+    """The DDS type name of a ROS 2 message: geometry_msgs/msg/Wrench -> geometry_msgs::msg::dds_::Wrench_."""
+    pkg, kind, name = ros_type.split("/")
+    return f"{pkg}::{kind}::dds_::{name}_"
+
+
+def leaves(ros_type: str, prefix: str = "") -> list[tuple[str, str]]:
+    """The message's primitive and string fields in wire order, as (dotted path, primitive or "string")."""
+    out: list[tuple[str, str]] = []
+    for name, kind in DEFINITIONS[ros_type]:
+        path = f"{prefix}{name}"
+        if isinstance(kind, tuple):
+            out += [(f"{path}[{k}]", kind[0]) for k in range(kind[1])]
+        elif kind in DEFINITIONS:
+            out += leaves(kind, f"{path}.")
+        else:
+            out.append((path, kind))
+    return out
+
+
+@dataclass(frozen=True)
+class _Run:
+    """Consecutive fixed-size leaves: their struct for each start residue (offset mod 8) and first alignment."""
+    first: int  # index of its first leaf
+    count: int
+    align: int
+    packers: dict[int, struct.Struct]
+
+
+def _run(kinds: Sequence[str], first: int) -> _Run:
+    align = struct.calcsize(PRIMITIVES[kinds[0]])
+    packers = {}
+    for residue in range(0, 8, align):
+        fmt, pos = "<", residue
+        for kind in kinds:
+            size = struct.calcsize(PRIMITIVES[kind])
+            pad = -pos % min(size, 8)
+            fmt += "x" * pad + PRIMITIVES[kind]
+            pos += pad + size
+        packers[residue] = struct.Struct(fmt)
+    return _Run(first, len(kinds), align, packers)
+
+
+class Codec:
+    """CDR encoder and decoder of one message type over its flat leaf values (``paths`` gives their order)."""
+
+    def __init__(self, ros_type: str) -> None:
+        self.ros_type, self.dds_name = ros_type, dds_name(ros_type)
+        flat = leaves(ros_type)
+        self.paths = [p for p, _ in flat]
+        self.kinds = [k for _, k in flat]
+        self.index = {p: k for k, p in enumerate(self.paths)}
+        self._parts: list[_Run | int] = []  # runs, and the leaf indices of strings
+        start = 0
+        for k, (_, kind) in enumerate([*flat, ("", "string")]):
+            if kind == "string":
+                if k > start:
+                    self._parts.append(_run([kd for _, kd in flat[start:k]], start))
+                if k < len(flat):
+                    self._parts.append(k)
+                start = k + 1
+        self.defaults = [("" if kind == "string" else 0) for _, kind in flat]
+
+    def encode(self, values: Sequence[object]) -> bytes:
+        """The serialized message (header included, padded to 4 bytes as DDS sends it) of the leaf values."""
+        return self.layout(values)[0]
+
+    def layout(self, values: Sequence[object]) -> tuple[bytes, list[int]]:
+        """The serialized message and the byte offset of each leaf in it (a string's: its length's)."""
+        out, pos = bytearray(HEADER), 0
+        offsets = [0] * len(self.paths)
+        for part in self._parts:
+            if isinstance(part, int):
+                text = str(values[part]).encode() + b"\x00"
+                pad = -pos % 4
+                offsets[part] = 4 + pos + pad
+                out += b"\x00" * pad + struct.pack("<I", len(text)) + text
+                pos += pad + 4 + len(text)
+            else:
+                pad = -pos % part.align
+                pos += pad
+                packer = part.packers[pos % 8]
+                start = pos
+                for k in range(part.first, part.first + part.count):  # each leaf's place: sizes and pads
+                    size = struct.calcsize(PRIMITIVES[self.kinds[k]])
+                    start += -start % min(size, 8)
+                    offsets[k] = 4 + start
+                    start += size
+                out += b"\x00" * pad + packer.pack(*values[part.first:part.first + part.count])
+                pos += packer.size
+        out += b"\x00" * (-len(out) % 4)
+        return bytes(out), offsets
+
+    def decode(self, data: bytes) -> list[object]:
+        """The leaf values of a serialized message (ValueError for one that is not this type's CDR_LE)."""
+        if data[:2] != HEADER[:2]:
+            raise ValueError(f"{self.ros_type}: not little-endian plain CDR (encapsulation {data[:2].hex()})")
+        values: list[object] = []
+        base, pos = 4, 0
+        try:
+            for part in self._parts:
+                if isinstance(part, int):
+                    pos += -pos % 4
+                    (n,) = struct.unpack_from("<I", data, base + pos)
+                    raw = data[base + pos + 4:base + pos + 4 + n]
+                    if n == 0 or len(raw) != n or raw[-1] != 0:
+                        raise ValueError(f"{self.ros_type}: malformed string at byte {pos}")
+                    values.append(raw[:-1].decode())
+                    pos += 4 + n
+                else:
+                    pos += -pos % part.align
+                    packer = part.packers[pos % 8]
+                    values += packer.unpack_from(data, base + pos)
+                    pos += packer.size
+        except (struct.error, UnicodeDecodeError) as exc:
+            raise ValueError(f"{self.ros_type}: truncated or malformed ({exc})") from None
+        return values
+
+    def values(self, **fields: object) -> list[object]:
+        """Leaf values with the named ones set (dotted paths with "__" for "."), the rest zero or empty."""
+        out = list(self.defaults)
+        for key, value in fields.items():
+            out[self.index[key.replace("__", ".")]] = value
+        return out
+
+
+CODECS = {name: Codec(name) for name in DEFINITIONS}
+
+
+class Template:
+    """A message whose strings are fixed (frame ids): its bytes made once, then runs of its numbers packed in
+    place, which is what a bridge sends at every step."""
+
+    def __init__(self, codec: Codec, values: Sequence[object]) -> None:
+        encoded, self._offsets = codec.layout(values)
+        self.data, self.codec = bytearray(encoded), codec
+
+    def field(self, path: str, count: int = 1) -> tuple[struct.Struct, int]:
+        """(packer, offset) of ``count`` consecutive leaves from ``path``, all of one size and unpadded."""
+        first = self.codec.index[path]
+        kinds = self.codec.kinds[first:first + count]
+        if "string" in kinds or len(kinds) != count:
+            raise ValueError(f"{self.codec.ros_type}: {count} leaves from {path} are not one unpadded run")
+        packer = struct.Struct("<" + "".join(PRIMITIVES[k] for k in kinds))
+        start = self._offsets[first]
+        size = struct.calcsize(PRIMITIVES[kinds[0]])
+        if packer.size != count * size or self._offsets[first + count - 1] - start != packer.size - size:
+            raise ValueError(f"{self.codec.ros_type}: {count} leaves from {path} are not one unpadded run")
+        return packer, start
+
+
+def stamp(t: float) -> tuple[int, int]:
+    """builtin_interfaces/Time (sec, nanosec) of a time in seconds, to the nanosecond."""
+    ns = round(t * 1e9)
+    return ns // 1_000_000_000, ns % 1_000_000_000
+
+
+def nanoseconds(sec: int, nanosec: int) -> int:
+    return sec * 1_000_000_000 + nanosec

@@ -1,0 +1,242 @@
+"""The ROS 2 bridge (docs/ros2.md): the messages against rosbags, an independent implementation of ROS 2's
+message definitions and CDR; RosSwarm against `hsi-cosim ros-swarm` in lockstep (the paper run again) and free
+running (the link lost when the simulator dies); the bad inputs it refuses."""
+import csv
+import json
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from hsi_cosim import scenario
+from hsi_cosim.studies.run import simulate
+
+pytest.importorskip("cyclonedds", reason="the ROS 2 bridge needs cyclonedds (pip install 'hsi-cosim[ros]')")
+rosbags = pytest.importorskip("rosbags.typesys", reason="rosbags checks the CDR bytes")
+
+from components.ros2 import link, robots  # noqa: E402
+from components.ros2.messages import CODECS, DEFINITIONS, Template, leaves  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+ROS_SWARM = ROOT / "scenarios" / "ros_swarm.json"
+PAPER = ROOT / "scenarios" / "paper.json"
+STORE = rosbags.get_typestore(rosbags.Stores.ROS2_JAZZY)
+
+
+def random_values(ros_type: str, rng: np.random.Generator) -> list[object]:
+    """Leaf values of every kind: strings of lengths that move the alignment after them."""
+    out: list[object] = []
+    for _, kind in leaves(ros_type):
+        if kind == "string":
+            out.append("frame_" + "x" * int(rng.integers(0, 9)))
+        elif kind == "int32":
+            out.append(int(rng.integers(-2**31, 2**31)))
+        elif kind == "uint32":
+            out.append(int(rng.integers(0, 2**32)))
+        else:
+            out.append(float(rng.normal() * 10.0 ** rng.integers(-3, 4)))
+    return out
+
+
+@pytest.mark.parametrize("ros_type", sorted(DEFINITIONS))
+def test_every_message_is_the_bytes_rosbags_makes_and_decodes_from_them(ros_type):
+    # our definitions are rosbags' (field names and order, from the .msg files)
+    assert [f for f, _ in DEFINITIONS[ros_type]] == [f[0] for f in STORE.fielddefs[ros_type][1]]
+    rng = np.random.default_rng(abs(hash(ros_type)) % 2**32)
+    codec = CODECS[ros_type]
+    for _ in range(5):
+        values = random_values(ros_type, rng)
+        ours = codec.encode(values)
+        flat = _flatten(STORE.deserialize_cdr(ours, ros_type))
+        assert flat == values  # rosbags decodes what we send, every leaf
+        theirs = bytes(STORE.serialize_cdr(STORE.deserialize_cdr(ours, ros_type), ros_type))
+        assert ours == theirs + b"\x00" * (-len(theirs) % 4)  # DDS pads the sample to 4 bytes
+        assert codec.decode(theirs) == values
+
+
+def _flatten(message) -> list[object]:
+    out: list[object] = []
+    for name in message.__dataclass_fields__:
+        if name == "__msgtype__":
+            continue
+        value = getattr(message, name)
+        if hasattr(value, "__dataclass_fields__"):
+            out += _flatten(value)
+        elif isinstance(value, np.ndarray):
+            out += value.tolist()
+        else:
+            out.append(value)
+    return out
+
+
+def test_the_dds_types_serialize_as_the_codecs_and_a_template_packs_in_place():
+    """The cyclonedds data types (what discovery announces) and the codecs are one definition."""
+    types = link._idl_types()
+    rng = np.random.default_rng(3)
+    for ros_type, cls in types.items():
+        values = random_values(ros_type, rng)
+        data = CODECS[ros_type].encode(values)
+        assert cls.deserialize(data).serialize() == data, ros_type
+    message = robots.Outgoing(robots.ODOMETRY, 2, child="robot_3")
+    data = message.encode([1.5, -2.5], 7_000_000_123, [0.25, 4.0])
+    values = CODECS["nav_msgs/msg/Odometry"].decode(data)
+    incoming = robots.Incoming(robots.ODOMETRY, 2)
+    assert incoming.vector(values) == [1.5, -2.5] and incoming.rates(values) == [0.25, 4.0]
+    assert incoming.stamp_ns(values) == 7_000_000_123
+    assert values[1:3] == [123, "odom"] and "robot_3" in values
+    with pytest.raises(ValueError, match="not one unpadded run"):
+        Template(CODECS["nav_msgs/msg/Odometry"], CODECS["nav_msgs/msg/Odometry"].defaults).field(
+            "header.stamp.nanosec", 2)
+
+
+def write_scenario(folder: Path, stop: float, domain_id: int, robots_n: int = 8, record: tuple[str, ...] = (),
+                   **parameters: object) -> Path:
+    """scenarios/ros_swarm.json on its own DDS domain (no test hears another's), for ``stop`` s."""
+    raw = json.loads(ROS_SWARM.read_text())
+    raw["experiment"]["stop_time"] = stop
+    swarm = raw["instances"]["swarm"]
+    swarm["parameters"].update(domain_id=domain_id, **parameters)
+    if robots_n != 8:
+        for name in ("swarm", "swarm_ctrl"):
+            raw["instances"][name]["structure"]["robots"] = robots_n
+        swarm["parameters"]["q_r_0"] = swarm["parameters"]["q_r_0"][:2 * robots_n]
+    raw["record"] += list(record)
+    path = folder / f"ros_{domain_id}_{robots_n}.json"
+    path.write_text(json.dumps(raw))
+    return path
+
+
+class Simulator:
+    """`hsi-cosim ros-swarm` in a process of its own, started and ready (its first line printed)."""
+
+    def __init__(self, path: Path, fmu_dir: Path, *args: str) -> None:
+        self.proc = subprocess.Popen([sys.executable, "-m", "hsi_cosim.cli", "--fmu-dir", str(fmu_dir), "ros-swarm",
+                                      str(path), *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        self.ready = self.proc.stdout.readline()
+        assert "hsi-cosim ros-swarm:" in self.ready, self.proc.stderr.read()
+
+    def __enter__(self) -> "Simulator":
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGINT)
+        self.out, self.err = self.proc.communicate(timeout=30)
+
+
+def test_lockstep_with_the_simulator_is_the_paper_run_and_it_serves_one_run_after_another(fmu_dir, tmp_path):
+    path = write_scenario(tmp_path, 2.0, 201)
+    sc = scenario.load(path, None, fmu_dir)
+    with Simulator(path, fmu_dir) as sim:
+        first, second = simulate(sc), simulate(sc)
+    paper = simulate(scenario.load(PAPER, {"experiment.stop_time": 2.0}, fmu_dir))
+    shared = [c for c in paper.columns if c in first.columns]
+    assert len(shared) == len(paper.columns)
+    pick = [first.columns.index(c) for c in shared]
+    for run in (first, second):
+        assert not run.info.error and np.array_equal(run.values[:, pick], paper.values)  # bit for bit
+    saturated = first.values[:, first.columns.index("swarm.saturated")]
+    assert saturated[-1] == 0.0
+    assert "2 runs, 4000 steps, 0 late" in sim.out, sim.out
+
+
+class CommandRecorder:
+    """A subscriber of robot 1's force commands of its own (what a robot would see), with their arrival times."""
+
+    def __init__(self, domain_id: int) -> None:
+        self.link = link.Link(domain_id, "", print)
+        self.reader = self.link.reader("robot_1/force", "geometry_msgs/msg/Wrench")
+        self.wait = self.link.waitset([self.reader])
+        self.got: list[tuple[float, list[float]]] = []
+        self.stop = threading.Event()
+        self.thread = threading.Thread(target=self._run, daemon=True)
+        self.thread.start()
+
+    def _run(self) -> None:
+        at = robots.Incoming(robots.COMMANDS["wrench"], 2)
+        while not self.stop.is_set():
+            self.wait(0.05)
+            for values in self.reader.take(64):
+                self.got.append((time.monotonic(), at.vector(values)))
+
+    def wait_for(self, n: int, timeout: float = 120.0) -> None:
+        deadline = time.monotonic() + timeout
+        while len(self.got) < n and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert len(self.got) >= n, f"{len(self.got)} commands in {timeout} s"
+
+    def close(self) -> None:
+        self.stop.set()
+        self.thread.join()
+        self.link.close()
+
+
+def test_a_simulator_that_dies_in_lockstep_ends_the_run_naming_the_robot(fmu_dir, tmp_path):
+    path = write_scenario(tmp_path, 60.0, 202, timeout=0.3)
+    out = tmp_path / "out"
+    recorder = CommandRecorder(202)
+    try:
+        with Simulator(path, fmu_dir) as sim:
+            run = subprocess.Popen([sys.executable, "-m", "hsi_cosim.cli", "--fmu-dir", str(fmu_dir), "run",
+                                    str(path), "--out", str(out), "--quiet", "--no-plots"], stderr=subprocess.PIPE,
+                                   text=True)
+            recorder.wait_for(1000)  # a second of the run stepped in lockstep
+            sim.proc.kill()
+            killed = time.monotonic()
+            _, err = run.communicate(timeout=60)
+    finally:
+        recorder.close()
+    assert run.returncode == 1 and time.monotonic() - killed < 10.0
+    assert "instance 'swarm' failed at t = " in err and "from robot 1 (robot_1/odom) within timeout = 0.3 s" in err
+    assert "Zero commands sent to every robot" in err
+    assert (out / "results.csv").read_text().count("\n") > 2  # the results up to the failure are kept
+
+
+def test_a_simulator_serving_fewer_robots_is_refused_in_one_line(fmu_dir, tmp_path, capsys):
+    from hsi_cosim.cli import main
+
+    smaller = write_scenario(tmp_path, 1.0, 203, robots_n=4)
+    path = write_scenario(tmp_path, 1.0, 203)
+    with Simulator(smaller, fmu_dir):
+        assert main(["--fmu-dir", str(fmu_dir), "run", str(path), "--out", str(tmp_path / "out"), "--quiet"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1
+    assert err.endswith("instances.swarm.parameters.robots: refused by the FMU: the peers serve 4 robots, not 8 "
+                        "(robot_5/odom has no publisher)"), err
+    assert not (tmp_path / "out").exists()
+
+
+def test_free_running_the_link_is_lost_when_the_robots_fall_silent_and_every_robot_gets_zero(fmu_dir, tmp_path):
+    link_timeout, step = 0.1, 0.001
+    path = write_scenario(tmp_path, 5.0, 204, record=("swarm.link_lost", "swarm.outages", "swarm.late"),
+                          lockstep=0, link_timeout=link_timeout)
+    out = tmp_path / "out"
+    recorder = CommandRecorder(204)
+    try:
+        with Simulator(path, fmu_dir, "--rate", "500") as sim:
+            live = subprocess.Popen([sys.executable, "-m", "hsi_cosim.cli", "--fmu-dir", str(fmu_dir), "live",
+                                     str(path), "--out", str(out), "--no-plots"], stdout=subprocess.PIPE,
+                                    stderr=subprocess.PIPE, text=True)
+            recorder.wait_for(1000)
+            sim.proc.kill()
+            killed = time.monotonic()
+            printed, err = live.communicate(timeout=60)
+    finally:
+        recorder.close()
+    assert live.returncode == 0, err
+    moving = [t for t, v in recorder.got if any(v)]
+    zero = [t for t, v in recorder.got if t > killed and not any(v)]
+    assert moving and zero and max(moving) < zero[0]  # once zero, zero until the run's end
+    assert zero[0] - killed <= link_timeout + step + 0.05, zero[0] - killed  # 50 ms for this machine's scheduling
+    assert all(not any(v) for t, v in recorder.got if t >= zero[0])
+    with open(out / "results.csv") as f:
+        header, *rows = list(csv.reader(f))
+    last = dict(zip(header, map(float, rows[-1])))
+    assert last["swarm.link_lost"] == 1.0 and last["swarm.outages"] == 1.0
+    assert "ROS 2 link of swarm lost at t = " in err and "(zero commands sent)" in err, err
+    assert json.loads((out / "summary.json").read_text())["ros"]["swarm"]["outages"] == 1.0
