@@ -3,6 +3,7 @@ message definitions and CDR; RosSwarm against `hsi-cosim ros-swarm` in lockstep 
 running (the link lost when the simulator dies); the bad inputs it refuses."""
 import csv
 import json
+import shutil
 import signal
 import subprocess
 import sys
@@ -145,6 +146,33 @@ def test_lockstep_with_the_simulator_is_the_paper_run_and_it_serves_one_run_afte
     assert "2 runs, 4000 steps, 0 late" in sim.out, sim.out
 
 
+def test_velocity_commands_are_met_exactly_so_the_run_is_the_force_commanded_one(fmu_dir, tmp_path):
+    """With Twist commands the robots are driven by velocity: what (3)-(4) reaches at the step's end, which the
+    simulator meets with the force that reaches it, so the run is the Wrench run to rounding."""
+    forces = write_scenario(tmp_path, 1.0, 206)
+    velocities = write_scenario(tmp_path, 1.0, 207, command="twist", v_max=1e3)
+    runs = []
+    for path in (forces, velocities):
+        with Simulator(path, fmu_dir):
+            runs.append(simulate(scenario.load(path, None, fmu_dir)))
+    a, b = runs
+    assert a.columns == b.columns and not a.info.error and not b.info.error
+    span = np.ptp(a.values, axis=0)
+    moving = span > 0
+    assert np.max(np.abs(a.values - b.values)[:, moving] / span[moving]) < 1e-9
+    assert b.values[-1, b.columns.index("swarm.saturated")] == 0.0
+
+
+def test_a_users_cyclonedds_uri_is_honoured_and_said(monkeypatch):
+    said: list[str] = []
+    monkeypatch.setenv("CYCLONEDDS_URI", link.config_xml())
+    dds = link.Link(221, "", said.append)
+    try:
+        assert dds.config == "CYCLONEDDS_URI" and len(said) == 1 and "$CYCLONEDDS_URI" in said[0]
+    finally:
+        dds.close()
+
+
 class CommandRecorder:
     """A subscriber of robot 1's force commands of its own (what a robot would see), with their arrival times."""
 
@@ -240,3 +268,61 @@ def test_free_running_the_link_is_lost_when_the_robots_fall_silent_and_every_rob
     assert last["swarm.link_lost"] == 1.0 and last["swarm.outages"] == 1.0
     assert "ROS 2 link of swarm lost at t = " in err and "(zero commands sent)" in err, err
     assert json.loads((out / "summary.json").read_text())["ros"]["swarm"]["outages"] == 1.0
+
+
+PEER_SOURCE = ROOT / "tests" / "native" / "fastdds_peer.cpp"
+
+
+@pytest.fixture(scope="module")
+def fastdds_peer(tmp_path_factory) -> Path:
+    """The Fast DDS peer, compiled here (Debian's libfastrtps-dev 2.9, which .ci/run installs)."""
+    if not Path("/usr/include/fastdds/dds/domain/DomainParticipant.hpp").is_file() or not shutil.which("g++"):
+        pytest.skip("g++ and Debian's libfastrtps-dev (Fast DDS 2.9) are not installed: .ci/run installs them")
+    out = tmp_path_factory.mktemp("fastdds") / "fastdds_peer"
+    done = subprocess.run(["g++", "-std=c++17", "-O1", "-o", str(out), str(PEER_SOURCE), "-lfastrtps", "-lfastcdr"],
+                          capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr[-3000:]
+    return out
+
+
+def test_the_loop_closes_through_a_fast_dds_peer_that_decodes_our_commands(fmu_dir, tmp_path, fastdds_peer):
+    """RosSwarm against a robot simulator on eProsima Fast DDS and Fast CDR: it decodes the commands the swarm
+    controller sent, and the run holds the states it encoded, bit for bit both ways."""
+    step, stop = 0.001, 0.3
+    path = write_scenario(tmp_path, stop, 205, record=("swarm_ctrl.u_r",), connect_timeout=20.0)
+    raw = json.loads(path.read_text())
+    raw["experiment"]["output_interval"] = step
+    path.write_text(json.dumps(raw))
+    q0 = raw["instances"]["swarm"]["parameters"]["q_r_0"]
+    log = tmp_path / "peer.txt"  # a file, not a pipe: a full pipe would stall the peer mid-run
+    with open(log, "w") as out:
+        peer = subprocess.Popen([str(fastdds_peer), "205", "8", "2", "1", *map(str, q0)], stdout=out,
+                                stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 30
+        while not log.read_text().startswith("ready\n") and peer.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert log.read_text().startswith("ready\n"), peer.stderr.read()
+        result = simulate(scenario.load(path, None, fmu_dir))
+    finally:
+        peer.kill()
+        peer.communicate(timeout=30)
+    printed = log.read_text().split("\n", 1)[1]
+    assert not result.info.error, result.info.error
+    commands, states = {}, {}
+    for line in printed.splitlines():
+        kind, ns, robot, *values = line.split()
+        (commands if kind == "command" else states)[int(ns), int(robot)] = [float(v) for v in values]
+    times = result.times
+    steps = len(times)
+    assert steps == round(stop / step) + 1
+    u_r = result.values[:, [result.columns.index(f"swarm_ctrl.u_r[{k}]") for k in range(1, 17)]]
+    q_r = result.values[:, [result.columns.index(f"swarm.q_r[{k}]") for k in range(1, 17)]]
+    for k in range(steps):
+        t_ns = round(times[k] * 1e9)
+        for i in range(8):
+            x, y, _, _ = states[t_ns, i + 1]
+            assert [x, y] == q_r[k, 2 * i:2 * i + 2].tolist(), (k, i)  # what Fast CDR encoded, we hold
+            if k + 1 < steps:  # the step from t_k: the forces of t_k, decoded by Fast CDR
+                assert commands[round(times[k + 1] * 1e9), i + 1] == u_r[k, 2 * i:2 * i + 2].tolist(), (k, i)
+    assert np.ptp(u_r) > 1.0  # the controller moved the robots
