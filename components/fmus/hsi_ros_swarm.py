@@ -7,10 +7,19 @@ import numpy as np
 
 from components import swarm
 from components.fmus.slave_base import HsiSlave as Fmi2Slave  # the pythonfmu loader finds "class X(Fmi2Slave):"
-from components.fmus.slave_base import ParameterError, Status, Var, positive, require, robot_labels
+from components.fmus.slave_base import ParameterError, Status, Var, positive, require
+from components.fmus.swarm_common import plant_ports, robot_parameters
 
 PROBE_S = 0.1  # how long the check for a robot n + 1 on the peers' side waits (discovery between known peers)
-COUNTS = ("received", "late", "stale", "invalid", "malformed", "saturated", "outages")
+COUNTS = {  # the link's counters, outputs
+    "received": "Valid states accepted",
+    "late": "Steps at which some robot sent no new state (free running)",
+    "stale": "States refused for a stamp not later than the state held",
+    "invalid": "States refused for non-finite or out-of-range values",
+    "malformed": "Samples refused for their encoding",
+    "saturated": "Steps whose command was clamped at f_max or v_max",
+    "outages": "Times the link was lost",
+}
 
 
 class RosSwarm(Fmi2Slave):
@@ -48,40 +57,19 @@ class RosSwarm(Fmi2Slave):
     STRUCTURE = {"robots": 8, "dims": 2}
     model_description = "Swarm of ROS 2 robots over DDS in place of the SwarmPlant"
     STATE = ("q", "dq", "stamps", "_taken")
-    NOT_STATE = ("link", "commands", "states", "wait", "zoh", "_last_valid", "_outage_start", "_sent_zero",
-                 "_outgoing", "_incoming", "_force", "_clock", "_topics")
+    # the link and its wall-clock times, and what configure derives
+    NOT_STATE = ("link", "commands", "states", "wait", "zoh", "_last_valid", "_outage_start", "_outgoing",
+                 "_incoming", "_force", "_clock", "_topics")
 
     @classmethod
     def interface(cls, structure: dict[str, int]) -> list[Var]:
-        n, r = structure["robots"], structure["dims"]
-        rn, lab = n * r, robot_labels(n, r)
-        robots = tuple(f"robot {i + 1}" for i in range(n))
         return [
-            Var("robots", "local", "Number of robots n (structural)", type="Integer", start=n),
-            Var("dims", "local", "Coordinates per robot r (structural)", type="Integer", start=r),
-            Var("u_r", "input", "Control forces u_r", "N", rn, labels=lab),
-            Var("u_e", "input", "External forces u_e (added to the command)", "N", rn, labels=lab),
-            Var("q_r", "output", "Robot positions q_r of the states held", "m", rn, labels=lab,
-                init_params=("q_r_0",)),
-            Var("dq_r", "output", "Robot velocities dq_r of the states held", "m/s", rn, labels=lab,
-                init_params=("dq_r_0",)),
+            *plant_ports(structure),
             Var("age", "output", "Simulation time since the oldest state held was taken", "s"),
-            Var("received", "output", "Valid states accepted"),
-            Var("late", "output", "Steps at which some robot's state did not arrive in time (free running)"),
-            Var("stale", "output", "States refused for a stamp not later than the state held"),
-            Var("invalid", "output", "States refused for non-finite or out-of-range values"),
-            Var("malformed", "output", "Samples refused for their encoding"),
-            Var("saturated", "output", "Steps whose command was clamped at f_max or v_max"),
+            *(Var(name, "output", why) for name, why in COUNTS.items()),
             Var("link_lost", "output", "1 while some robot has sent no valid state for link_timeout (zero "
                 "commands sent), else 0"),
-            Var("outages", "output", "Times the link was lost"),
-            Var("m", "parameter", "Mass of each robot (the velocity command's model; the simulator's)", "kg", n,
-                start=2.0, labels=robots),
-            Var("c", "parameter", "Damping of each robot (likewise)", "kg/s", n, start=1.0, min=0.0, labels=robots),
-            Var("q_r_0", "parameter", "Positions before the first state (the simulator's start)", "m", rn,
-                start=swarm.default_grid(n, r), labels=lab),
-            Var("dq_r_0", "parameter", "Velocities before the first state (the simulator's start)", "m/s", rn,
-                start=0.0, labels=lab),
+            *robot_parameters(structure),
             Var("pattern", "parameter", "Namespace of robot i, with {i} = 1..n", type="String", start="robot_{i}"),
             Var("command", "parameter", "Command kind: wrench, wrench_stamped (<ns>/force), twist or "
                 "twist_stamped (<ns>/cmd_vel)", type="String", start="wrench"),
@@ -138,7 +126,6 @@ class RosSwarm(Fmi2Slave):
         self._last_valid = np.full(n, time.monotonic())
         self._taken = np.full(n, self.time)  # the simulation time at which each robot's state held was taken
         self._outage_start = 0.0
-        self._sent_zero = False
 
     def start(self) -> None:
         from components.ros2.messages import stamp
@@ -242,8 +229,8 @@ class RosSwarm(Fmi2Slave):
     def advance(self, t: float, h: float) -> None:
         from components.ros2.messages import stamp
 
-        if not self.link_lost:
-            self._send(self._command(self.u_r + self.u_e, h), t)
+        # while the link is lost, every step's command is zero: the safe state, whatever the controller asks
+        self._send(np.zeros_like(self.q) if self.link_lost else self._command(self.u_r + self.u_e, h), t)
         if self._clock is not None:
             self._clock.write(list(stamp(t + h)))
             missing = self._gather(round((t + h) * 1e9), time.monotonic() + self.timeout)

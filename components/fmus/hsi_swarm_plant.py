@@ -4,7 +4,8 @@ from __future__ import annotations
 from components import swarm
 from components.compiled import KERNELS
 from components.fmus.slave_base import HsiSlave as Fmi2Slave  # the pythonfmu loader finds "class X(Fmi2Slave):"
-from components.fmus.slave_base import Var, all_finite, positive, robot_labels
+from components.fmus.slave_base import Var, all_finite, positive
+from components.fmus.swarm_common import plant_ports, robot_parameters
 
 
 class SwarmPlant(Fmi2Slave):
@@ -25,23 +26,10 @@ class SwarmPlant(Fmi2Slave):
 
     @classmethod
     def interface(cls, structure: dict[str, int]) -> list[Var]:
-        n, r = structure["robots"], structure["dims"]
-        rn, lab = n * r, robot_labels(n, r)
-        robots = tuple(f"robot {i + 1}" for i in range(n))
-        return [
-            Var("robots", "local", "Number of robots n (structural)", type="Integer", start=n),
-            Var("dims", "local", "Coordinates per robot r (structural)", type="Integer", start=r),
-            Var("u_r", "input", "Control forces u_r", "N", rn, labels=lab),
-            Var("u_e", "input", "External forces u_e", "N", rn, labels=lab),
-            Var("q_r", "output", "Robot positions q_r", "m", rn, labels=lab, init_params=("q_r_0",)),
-            Var("dq_r", "output", "Robot velocities dq_r", "m/s", rn, labels=lab, init_params=("dq_r_0",)),
-            Var("Theta_r", "calculatedParameter", "True dynamic parameters Theta_r = [m..., c...] of Y_r",
-                size=2 * rn, init_params=("m", "c")),
-            Var("m", "parameter", "Mass of each robot", "kg", n, start=2.0, labels=robots),
-            Var("c", "parameter", "Damping of each robot", "kg/s", n, start=1.0, min=0.0, labels=robots),
-            Var("q_r_0", "parameter", "Initial positions q_r(0)", "m", rn, start=swarm.default_grid(n, r), labels=lab),
-            Var("dq_r_0", "parameter", "Initial velocities dq_r(0)", "m/s", rn, start=0.0, labels=lab),
-        ]
+        return [*plant_ports(structure),
+                Var("Theta_r", "calculatedParameter", "True dynamic parameters Theta_r = [m..., c...] of Y_r",
+                    size=2 * structure["robots"] * structure["dims"], init_params=("m", "c")),
+                *robot_parameters(structure)]
 
     def configure(self) -> None:
         positive("m", self.m)

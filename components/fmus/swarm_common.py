@@ -24,6 +24,33 @@ def structure_vars(structure: dict[str, int]) -> list[Var]:
     ]
 
 
+def plant_ports(structure: dict[str, int]) -> list[Var]:
+    """The swarm plant's structure, its inputs u_r, u_e and outputs q_r, dq_r (SwarmPlant, RosSwarm)."""
+    n, r = structure["robots"], structure["dims"]
+    rn, lab = n * r, robot_labels(n, r)
+    return [
+        Var("robots", "local", "Number of robots n (structural)", type="Integer", start=n),
+        Var("dims", "local", "Coordinates per robot r (structural)", type="Integer", start=r),
+        Var("u_r", "input", "Control forces u_r", "N", rn, labels=lab),
+        Var("u_e", "input", "External forces u_e", "N", rn, labels=lab),
+        Var("q_r", "output", "Robot positions q_r", "m", rn, labels=lab, init_params=("q_r_0",)),
+        Var("dq_r", "output", "Robot velocities dq_r", "m/s", rn, labels=lab, init_params=("dq_r_0",)),
+    ]
+
+
+def robot_parameters(structure: dict[str, int]) -> list[Var]:
+    """Each robot's m_i, c_i of (3) and the swarm's initial state."""
+    n, r = structure["robots"], structure["dims"]
+    rn, lab = n * r, robot_labels(n, r)
+    robots = tuple(f"robot {i + 1}" for i in range(n))
+    return [
+        Var("m", "parameter", "Mass of each robot", "kg", n, start=2.0, labels=robots),
+        Var("c", "parameter", "Damping of each robot", "kg/s", n, start=1.0, min=0.0, labels=robots),
+        Var("q_r_0", "parameter", "Initial positions q_r(0)", "m", rn, start=default_grid(n, r), labels=lab),
+        Var("dq_r_0", "parameter", "Initial velocities dq_r(0)", "m/s", rn, start=0.0, labels=lab),
+    ]
+
+
 def received_X_l() -> Var:
     return Var("X_l_delayed", "input", "Master end-effector received, X_l(t - T_l)", "m", M_TASKS)
 

@@ -18,6 +18,7 @@ from typing import TextIO
 
 import numpy as np
 
+from components.fmus.hsi_ros_swarm import COUNTS as ROS_COUNTS
 from hsi_cosim.engine.master import RunView
 from hsi_cosim.engine.signals import Signal
 from hsi_cosim.errors import SimulationError
@@ -38,8 +39,7 @@ DEVICE = LinkKind("DeviceBridge", "device link", "zero torque", "datagrams",
                   ("received", "late", "out_of_order", "future", "invalid", "bad", "forged", "foreign", "other_session",
                    "saturated", "outages", "outage_time"),
                   ("out_of_order", "future", "invalid", "bad", "forged", "foreign", "other_session"))
-ROS = LinkKind("RosSwarm", "ROS 2 link", "zero commands", "samples",
-               ("received", "late", "stale", "invalid", "malformed", "saturated", "outages"),
+ROS = LinkKind("RosSwarm", "ROS 2 link", "zero commands", "samples", tuple(ROS_COUNTS),
                ("stale", "invalid", "malformed"))
 KINDS = (DEVICE, ROS)
 HEALTH_EVERY_S = 5.0
