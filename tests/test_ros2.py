@@ -21,7 +21,7 @@ pytest.importorskip("cyclonedds", reason="the ROS 2 bridge needs cyclonedds (pip
 rosbags = pytest.importorskip("rosbags.typesys", reason="rosbags checks the CDR bytes")
 
 from components.ros2 import link, robots  # noqa: E402
-from components.ros2.messages import CODECS, DEFINITIONS, Template, leaves  # noqa: E402
+from components.ros2.messages import CODECS, DEFINITIONS, Template, leaves, type_hash  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 ROS_SWARM = ROOT / "scenarios" / "ros_swarm.json"
@@ -326,3 +326,24 @@ def test_the_loop_closes_through_a_fast_dds_peer_that_decodes_our_commands(fmu_d
             if k + 1 < steps:  # the step from t_k: the forces of t_k, decoded by Fast CDR
                 assert commands[round(times[k + 1] * 1e9), i + 1] == u_r[k, 2 * i:2 * i + 2].tolist(), (k, i)
     assert np.ptp(u_r) > 1.0  # the controller moved the robots
+
+
+def test_the_type_hashes_are_rosbags_and_every_endpoint_announces_its_own():
+    """RIHS01 (REP 2011) from our definitions equals rosbags' from its .msg files; a peer sees it in the
+    endpoint's USER_DATA as ROS 2 from Iron writes it."""
+    for ros_type in DEFINITIONS:
+        assert type_hash(ros_type) == STORE.hash_rihs01(ros_type), ros_type
+    a, b = link.Link(222, "", print), link.Link(222, "", print)
+    try:
+        writer = a.writer("robot_1/odom", "nav_msgs/msg/Odometry")
+        reader = b.reader("robot_1/odom", "nav_msgs/msg/Odometry")
+        assert b.matched(10.0) and a.matched(10.0)
+        (handle,) = reader.entity.get_matched_publications()
+        endpoint = reader.entity.get_matched_publication_data(handle)
+        from cyclonedds.core import Policy
+
+        assert endpoint.qos[Policy.Userdata].data == f"typehash={type_hash('nav_msgs/msg/Odometry')};".encode()
+        assert endpoint.type_name == "nav_msgs::msg::dds_::Odometry_" and writer.entity.get_matched_subscriptions()
+    finally:
+        a.close()
+        b.close()

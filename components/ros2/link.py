@@ -22,7 +22,7 @@ from dataclasses import dataclass
 from types import new_class
 from typing import Any
 
-from components.ros2.messages import CODECS, DEFINITIONS, PRIMITIVES, Codec, dds_name
+from components.ros2.messages import CODECS, DEFINITIONS, PRIMITIVES, Codec, dds_name, type_hash
 
 DOMAIN_MAX = 232  # the highest DDS domain id a participant's ports allow (RTPS port mapping, PB 7400, DG 250)
 ANY = 0xFFFFFFFF  # sample, view and instance state: any
@@ -94,7 +94,7 @@ class Link:
 
     def __init__(self, domain_id: int, interface: str = "", warn: Callable[[str], None] = print) -> None:
         import cyclonedds
-        from cyclonedds.core import Policy, Qos
+        from cyclonedds.core import Policy
         from cyclonedds.domain import Domain, DomainParticipant
         from cyclonedds.util import duration
 
@@ -115,8 +115,9 @@ class Link:
                 peers = ("127.0.0.1",) if self.config == "lo" else ()
                 domains[domain_id] = Domain(domain_id, config_xml(self.config, peers))
         self.participant = DomainParticipant(domain_id)
-        self.qos = Qos(Policy.Reliability.Reliable(duration(seconds=1)), Policy.History.KeepLast(10),
-                       Policy.Durability.Volatile)
+        # ROS 2's default profile; each endpoint adds its type's hash (USER_DATA), as ROS 2 from Iron does
+        self._policies = (Policy.Reliability.Reliable(duration(seconds=1)), Policy.History.KeepLast(10),
+                          Policy.Durability.Volatile)
         if "_hsi_cosim_types" not in cyclonedds.__dict__:
             cyclonedds.__dict__["_hsi_cosim_types"] = _idl_types()
         self._types = cyclonedds.__dict__["_hsi_cosim_types"]
@@ -124,6 +125,12 @@ class Link:
         self.writers: list[Writer] = []
         self.readers: list[Reader] = []
         self._waitsets: list[Any] = []  # read conditions and waitsets
+
+    def qos(self, ros_type: str) -> Any:
+        """An endpoint's QoS: the default profile and USER_DATA "typehash=RIHS01_...;" of its type."""
+        from cyclonedds.core import Policy, Qos
+
+        return Qos(*self._policies, Policy.Userdata(f"typehash={type_hash(ros_type)};".encode()))
 
     def _topic(self, name: str, ros_type: str) -> Any:
         from cyclonedds.topic import Topic
@@ -135,7 +142,7 @@ class Link:
     def writer(self, topic: str, ros_type: str) -> Writer:
         from cyclonedds.pub import DataWriter
 
-        w = Writer(DataWriter(self.participant, self._topic(topic, ros_type), qos=self.qos), CODECS[ros_type],
+        w = Writer(DataWriter(self.participant, self._topic(topic, ros_type), qos=self.qos(ros_type)), CODECS[ros_type],
                    self._lib.ddspy_write)
         self.writers.append(w)
         return w
@@ -143,7 +150,7 @@ class Link:
     def reader(self, topic: str, ros_type: str) -> Reader:
         from cyclonedds.sub import DataReader
 
-        r = Reader(DataReader(self.participant, self._topic(topic, ros_type), qos=self.qos), CODECS[ros_type],
+        r = Reader(DataReader(self.participant, self._topic(topic, ros_type), qos=self.qos(ros_type)), CODECS[ros_type],
                    self._lib.ddspy_take)
         self.readers.append(r)
         return r

@@ -12,6 +12,8 @@ checks every byte against rosbags, an independent implementation).
 """
 from __future__ import annotations
 
+import hashlib
+import json
 import struct
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -41,6 +43,43 @@ DEFINITIONS: dict[str, tuple[tuple[str, object], ...]] = {
 PRIMITIVES = {"int32": "i", "uint32": "I", "float64": "d", "float32": "f", "int64": "q", "uint64": "Q",
               "uint8": "B", "int8": "b", "bool": "?", "int16": "h", "uint16": "H"}
 HEADER = b"\x00\x01\x00\x00"  # CDR_LE encapsulation, no options
+
+
+# type_description_interfaces/msg/FieldType: the ids of REP 2011's type descriptions (a fixed array adds 48)
+FIELD_TYPE_IDS = {"int8": 2, "uint8": 3, "int16": 4, "uint16": 5, "int32": 6, "uint32": 7, "int64": 8, "uint64": 9,
+                  "float32": 10, "float64": 11, "bool": 15, "string": 17}
+NESTED, ARRAY = 1, 48
+
+
+def _description(ros_type: str) -> dict:
+    fields = []
+    for name, kind in DEFINITIONS[ros_type]:
+        capacity, nested = 0, ""
+        if isinstance(kind, tuple):
+            tid, capacity = FIELD_TYPE_IDS[kind[0]] + ARRAY, kind[1]
+        elif kind in DEFINITIONS:
+            tid, nested = NESTED, str(kind)
+        else:
+            tid = FIELD_TYPE_IDS[str(kind)]
+        fields.append({"name": name, "type": {"type_id": tid, "capacity": capacity, "string_capacity": 0,
+                                              "nested_type_name": nested}})
+    return {"type_name": ros_type, "fields": fields}
+
+
+def _referenced(ros_type: str) -> set[str]:
+    out: set[str] = set()
+    for _, kind in DEFINITIONS[ros_type]:
+        if isinstance(kind, str) and kind in DEFINITIONS:
+            out |= {kind} | _referenced(kind)
+    return out
+
+
+def type_hash(ros_type: str) -> str:
+    """The RIHS01 type hash of a message (REP 2011: SHA-256 of its type description and those it refers to, as
+    JSON), which ROS 2 from Iron announces in each endpoint's USER_DATA ("typehash=RIHS01_...;")."""
+    doc = {"type_description": _description(ros_type),
+           "referenced_type_descriptions": [_description(n) for n in sorted(_referenced(ros_type))]}
+    return "RIHS01_" + hashlib.sha256(json.dumps(doc, separators=(", ", ": ")).encode()).hexdigest()
 
 
 def dds_name(ros_type: str) -> str:
