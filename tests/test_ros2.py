@@ -347,3 +347,21 @@ def test_the_type_hashes_are_rosbags_and_every_endpoint_announces_its_own():
     finally:
         a.close()
         b.close()
+
+
+def test_an_interrupted_run_leaves_every_robot_a_zero_command(fmu_dir, tmp_path):
+    path = write_scenario(tmp_path, 30.0, 208, lockstep=0)
+    recorder = CommandRecorder(208)
+    try:
+        with Simulator(path, fmu_dir, "--rate", "500"):
+            live = subprocess.Popen([sys.executable, "-m", "hsi_cosim.cli", "--fmu-dir", str(fmu_dir), "live",
+                                     str(path), "--out", str(tmp_path / "out"), "--quiet", "--no-plots"],
+                                    stderr=subprocess.PIPE, text=True)
+            recorder.wait_for(500)
+            live.send_signal(signal.SIGINT)
+            _, err = live.communicate(timeout=60)
+            time.sleep(0.2)  # the last command's way to the subscriber
+    finally:
+        recorder.close()
+    assert live.returncode == 130, err
+    assert any(any(v) for _, v in recorder.got) and not any(recorder.got[-1][1]), recorder.got[-3:]
