@@ -33,13 +33,15 @@ def interfaces() -> list[str]:
     return [name for _, name in socket.if_nameindex()]
 
 
-def config_xml(interface: str = "lo", peers: tuple[str, ...] = ("127.0.0.1",)) -> str:
-    """Cyclone DDS configuration: one interface, multicast off, discovery by the listed peers only."""
-    listed = "".join(f'<Peer address="{p}"/>' for p in peers)
+def config_xml(interface: str = "lo") -> str:
+    """Cyclone DDS configuration of one interface: on loopback, multicast off and 127.0.0.1 the only peer (no
+    other machine can join); on another, multicast discovery there, as ROS 2 nodes do by default."""
+    loopback = interface == "lo"
+    peers = '<Peers><Peer address="127.0.0.1"/></Peers>' if loopback else ""
     return ('<CycloneDDS><Domain id="any"><General><Interfaces>'
-            f'<NetworkInterface name="{interface}"/></Interfaces><AllowMulticast>false</AllowMulticast>'
-            '</General><Discovery><ParticipantIndex>auto</ParticipantIndex><MaxAutoParticipantIndex>64'
-            f'</MaxAutoParticipantIndex><Peers>{listed}</Peers></Discovery></Domain></CycloneDDS>')
+            f'<NetworkInterface name="{interface}"/></Interfaces><AllowMulticast>{"false" if loopback else "true"}'
+            '</AllowMulticast></General><Discovery><ParticipantIndex>auto</ParticipantIndex>'
+            f'<MaxAutoParticipantIndex>64</MaxAutoParticipantIndex>{peers}</Discovery></Domain></CycloneDDS>')
 
 
 def check_domain(domain_id: float) -> str | None:
@@ -112,8 +114,10 @@ class Link:
                 warn(f"DDS on interface {interface}: the link is unauthenticated (no DDS Security); anyone on that "
                      "network can read and send commands and states")
             if domain_id not in domains:
-                peers = ("127.0.0.1",) if self.config == "lo" else ()
-                domains[domain_id] = Domain(domain_id, config_xml(self.config, peers))
+                domains[domain_id] = (Domain(domain_id, config_xml(self.config)), self.config)
+            elif domains[domain_id][1] != self.config:
+                warn(f"DDS domain {domain_id} of this process is on interface {domains[domain_id][1]} already; "
+                     f"{self.config} is not joined")
         self.participant = DomainParticipant(domain_id)
         # ROS 2's default profile; each endpoint adds its type's hash (USER_DATA), as ROS 2 from Iron does
         self._policies = (Policy.Reliability.Reliable(duration(seconds=1)), Policy.History.KeepLast(10),

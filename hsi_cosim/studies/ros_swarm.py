@@ -53,7 +53,7 @@ class SwarmSimulator:
     """The robots of ``sc``'s RosSwarm instance on DDS; ``serve`` runs until ``stopped`` is set."""
 
     def __init__(self, sc: Scenario, instance: str | None = None, rate: float = 1000.0,
-                 link_timeout: float = 0.25, warn=print) -> None:
+                 link_timeout: float = 0.25, warn: Callable[[str], None] = print) -> None:
         self.instance = inst = ros_instance(sc, instance)
         p = lambda name: sc.parameter(inst, name)  # noqa: E731
         self.n, self.r = sc.structural(inst, "robots"), sc.structural(inst, "dims")
