@@ -139,6 +139,8 @@ CASES = [  # label, input, command (in-process argv), expected text of the one l
      "timeout: refused by the FMU: must be > 0 in lockstep (a wait of 0 never sees a state)"),
     ("ROS command kind", write("s.json", ros_swarm(command="pose")), ["validate", "{file}"],
      "command: refused by the FMU: must be one of wrench, wrench_stamped, twist, twist_stamped, got 'pose'"),
+    ("ROS state kind", write("s.json", ros_swarm(state="gps")), ["validate", "{file}"],
+     "state: refused by the FMU: must be one of odometry, pose, got 'gps'"),
     ("ros-swarm --rate 0", write("s.json", ros_swarm()), ["ros-swarm", "{file}", "--rate", "0"],
      "--rate: 0.0: a rate in Hz > 0"),
     ("ros-swarm of the paper", write("s.json", paper()), ["ros-swarm", "{file}"],

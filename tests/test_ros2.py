@@ -163,6 +163,38 @@ def test_velocity_commands_are_met_exactly_so_the_run_is_the_force_commanded_one
     assert b.values[-1, b.columns.index("swarm.saturated")] == 0.0
 
 
+def test_pose_and_twist_states_are_paired_by_stamp_and_give_the_paper_run(fmu_dir, tmp_path):
+    path = write_scenario(tmp_path, 1.0, 209, state="pose")
+    with Simulator(path, fmu_dir):
+        run = simulate(scenario.load(path, None, fmu_dir))
+    paper = simulate(scenario.load(PAPER, {"experiment.stop_time": 1.0}, fmu_dir))
+    pick = [run.columns.index(c) for c in paper.columns]
+    assert not run.info.error and np.array_equal(run.values[:, pick], paper.values)
+
+
+def test_a_state_waits_for_both_halves_of_its_stamp():
+    """PoseStamped and TwistStamped of one stamp make a state, in whichever order they come; a half older
+    than a complete state is dropped."""
+    a, b = link.Link(223, "", print), link.Link(223, "", print)
+    try:
+        publisher = robots.StatePublisher(a, "robot_{i}", 1, "pose", 2)
+        receiver = robots.StateReceiver(b, "robot_{i}", 1, "pose", 2)
+        assert a.matched(10.0) and b.matched(10.0)
+        pose, twist = publisher.writers
+        pose_message, twist_message = publisher.messages
+        twist.send(twist_message.encode([0.5, 0.25], 2_000))  # the twist first
+        pose.send(pose_message.encode([9.0, 9.0], 1_000))  # a pose whose twist never comes
+        time.sleep(0.2)
+        assert receiver.take() == []
+        pose.send(pose_message.encode([1.0, 2.0], 2_000))
+        time.sleep(0.2)
+        assert receiver.take() == [(2_000, [1.0, 2.0], [0.5, 0.25])]
+        assert all(not half for half in receiver._halves)  # the lone pose of 1 us went with it
+    finally:
+        a.close()
+        b.close()
+
+
 def test_a_users_cyclonedds_uri_is_honoured_and_said(monkeypatch):
     said: list[str] = []
     monkeypatch.setenv("CYCLONEDDS_URI", link.config_xml())

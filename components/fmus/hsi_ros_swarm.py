@@ -31,7 +31,9 @@ class RosSwarm(Fmi2Slave):
     f_max; with twist (or twist_stamped) on <ns>/cmd_vel the velocity that the
     paper's robot m ddq + c dq = u (3)-(4) reaches at t + h from the state held under
     u held over the step, clamped at v_max. States come as nav_msgs/Odometry on
-    <ns>/odom (x, y and, with dims 3, z; twist.linear the velocity). A state is taken
+    <ns>/odom (x, y and, with dims 3, z; twist.linear the velocity), or with ``state``
+    pose as geometry_msgs/PoseStamped on <ns>/pose and TwistStamped of the same stamp
+    on <ns>/twist. A state is taken
     only if finite, within |q| <= q_max and |dq| <= dq_max (else ``invalid``) and
     stamped later than the robot's state held (else ``stale``).
 
@@ -59,7 +61,7 @@ class RosSwarm(Fmi2Slave):
     STATE = ("q", "dq", "stamps", "_taken")
     # the link and its wall-clock times, and what configure derives
     NOT_STATE = ("link", "commands", "states", "wait", "zoh", "_last_valid", "_outage_start", "_outgoing",
-                 "_incoming", "_force", "_clock", "_topics")
+                 "_force", "_clock", "_topics")
 
     @classmethod
     def interface(cls, structure: dict[str, int]) -> list[Var]:
@@ -73,6 +75,8 @@ class RosSwarm(Fmi2Slave):
             Var("pattern", "parameter", "Namespace of robot i, with {i} = 1..n", type="String", start="robot_{i}"),
             Var("command", "parameter", "Command kind: wrench, wrench_stamped (<ns>/force), twist or "
                 "twist_stamped (<ns>/cmd_vel)", type="String", start="wrench"),
+            Var("state", "parameter", "State kind: odometry (<ns>/odom) or pose (PoseStamped on <ns>/pose with "
+                "TwistStamped on <ns>/twist)", type="String", start="odometry"),
             Var("domain_id", "parameter", "DDS domain id (ROS_DOMAIN_ID)", start=0.0, min=0.0),
             Var("interface", "parameter", "Network interface ('': loopback only)", type="String", start=""),
             Var("lockstep", "parameter", "1: step a simulator by /clock and wait for its states; 0: free running",
@@ -97,6 +101,8 @@ class RosSwarm(Fmi2Slave):
         for name, why in (("pattern", robots.check_pattern(self.pattern)), ("domain_id", link.check_domain(
                 self.domain_id)), ("interface", link.check_interface(self.interface))):
             require(why is None, name, str(why))
+        require(self.state in robots.STATES, "state", f"must be one of {', '.join(robots.STATES)}, got "
+                f"{self.state!r}")
         require(self.command in robots.COMMANDS, "command", f"must be one of {', '.join(robots.COMMANDS)}, got "
                 f"{self.command!r}")
         require(self.lockstep in (0.0, 1.0), "lockstep", f"must be 1 or 0, got {self.lockstep:g}")
@@ -117,12 +123,11 @@ class RosSwarm(Fmi2Slave):
         kind = robots.COMMANDS[self.command]
         self._force = kind.suffix == "force"
         self._outgoing = [robots.Outgoing(kind, r) for _ in range(n)]
-        self._incoming = robots.Incoming(robots.ODOMETRY, r)
-        self._topics = [robots.topic(self.pattern, i + 1, robots.ODOMETRY) for i in range(n)]
         self.commands = [self.link.writer(robots.topic(self.pattern, i + 1, kind), kind.ros_type) for i in range(n)]
-        self.states = [self.link.reader(name, robots.ODOMETRY.ros_type) for name in self._topics]
+        self.states = [robots.StateReceiver(self.link, self.pattern, i + 1, self.state, r) for i in range(n)]
+        self._topics = [source.topic for source in self.states]
         self._clock = self.link.writer(robots.CLOCK_TOPIC, robots.CLOCK_TYPE) if self.lockstep else None
-        self.wait = self.link.waitset(self.states)
+        self.wait = self.link.waitset([reader for source in self.states for reader in source.readers])
         self._last_valid = np.full(n, time.monotonic())
         self._taken = np.full(n, self.time)  # the simulation time at which each robot's state held was taken
         self._outage_start = 0.0
@@ -157,20 +162,21 @@ class RosSwarm(Fmi2Slave):
         from components.ros2 import robots
 
         n = len(self.states)
-        served = [bool(reader.entity.get_matched_publications()) for reader in self.states]
+        served = [source.served() for source in self.states]
         if not matched and any(served):
             first, count = served.index(False), sum(served)
             raise ParameterError("robots", f"the peers serve {count} robots, not {n} ({self._topics[first]} has no "
                                  "publisher)")
         if matched:
-            probe = self.link.reader(robots.topic(self.pattern, n + 1, robots.ODOMETRY), robots.ODOMETRY.ros_type)
+            kind = robots.STATES[self.state][0]
+            probe = self.link.reader(robots.topic(self.pattern, n + 1, kind), kind.ros_type)
             deadline = time.monotonic() + PROBE_S
             while time.monotonic() < deadline and not probe.entity.get_matched_publications():
                 time.sleep(0.005)
             extra = bool(probe.entity.get_matched_publications())
             self.link.drop(probe)
             require(not extra, "robots", f"the peers serve more robots than {n} "
-                    f"({robots.topic(self.pattern, n + 1, robots.ODOMETRY)} has a publisher)")
+                    f"({robots.topic(self.pattern, n + 1, kind)} has a publisher)")
 
     def compute_outputs(self) -> None:
         self.q_r[:] = self.q
@@ -183,7 +189,7 @@ class RosSwarm(Fmi2Slave):
         waiting = list(range(len(self.states)))
         while True:
             waiting = [i for i in waiting if not self._take(i, t_ns)]
-            self.malformed = float(sum(reader.malformed for reader in self.states))
+            self.malformed = float(sum(source.malformed for source in self.states))
             left = deadline - time.monotonic()
             if not waiting or left <= 0.0:
                 return waiting
@@ -191,11 +197,9 @@ class RosSwarm(Fmi2Slave):
 
     def _take(self, i: int, t_ns: int | None) -> bool:
         """Take robot i's states waiting (refusals counted); whether one stamped t_ns (any, when None) came."""
-        codec, r, q_max, dq_max = self._incoming, self.structure["dims"], self.q_max, self.dq_max
+        r, q_max, dq_max = self.structure["dims"], self.q_max, self.dq_max
         found = False
-        for values in self.states[i].take():
-            ns = codec.stamp_ns(values)
-            q, dq = codec.vector(values), codec.rates(values)
+        for ns, q, dq in self.states[i].take():
             if ns <= self.stamps[i]:
                 self.stale += 1.0
             elif not (all(abs(x) <= q_max for x in q) and all(abs(x) <= dq_max for x in dq)):  # NaN fails too

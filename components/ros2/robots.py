@@ -3,14 +3,19 @@ FMU and ``hsi-cosim ros-swarm`` (docs/ros2.md).
 
 Robot i (1..n) has a namespace from a pattern (``robot_{i}``): its command on ``<ns>/force``
 (geometry_msgs/Wrench or WrenchStamped) or ``<ns>/cmd_vel`` (Twist or TwistStamped), its state on
-``<ns>/odom`` (nav_msgs/Odometry). A planar robot's two coordinates are x and y; a third is z.
-The lockstep clock is ``/clock`` (rosgraph_msgs/Clock).
+``<ns>/odom`` (nav_msgs/Odometry), or geometry_msgs/PoseStamped on ``<ns>/pose`` with TwistStamped on
+``<ns>/twist``. A planar robot's two coordinates are x and y; a third is z. The lockstep clock is
+``/clock`` (rosgraph_msgs/Clock).
 """
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 from components.ros2.messages import CODECS, Template, nanoseconds
+
+if TYPE_CHECKING:
+    from components.ros2.link import Link
 
 AXES = ("x", "y", "z")
 CLOCK_TOPIC, CLOCK_TYPE = "clock", "rosgraph_msgs/msg/Clock"
@@ -33,7 +38,10 @@ COMMANDS = {
     "twist_stamped": Kind("geometry_msgs/msg/TwistStamped", "cmd_vel", "twist.linear", True),
 }
 ODOMETRY = Kind("nav_msgs/msg/Odometry", "odom", "pose.pose.position", True)
-STATES = {"odometry": ODOMETRY}
+POSE = Kind("geometry_msgs/msg/PoseStamped", "pose", "pose.position", True)
+TWIST = Kind("geometry_msgs/msg/TwistStamped", "twist", "twist.linear", True)
+STATES = {"odometry": (ODOMETRY,), "pose": (POSE, TWIST)}  # a state's messages: one, or a pose and its twist
+ORIENTATION = {ODOMETRY: "pose.pose.orientation.w", POSE: "pose.orientation.w"}  # set to 1: the identity
 
 
 def check_pattern(pattern: str) -> str | None:
@@ -61,8 +69,10 @@ class Outgoing:
     def __init__(self, kind: Kind, r: int, frame: str = FRAME, child: str = "") -> None:
         codec = CODECS[kind.ros_type]
         fields: dict[str, object] = {"header.frame_id": frame} if kind.stamped else {}
+        if kind in ORIENTATION:
+            fields[ORIENTATION[kind]] = 1.0
         if kind is ODOMETRY:
-            fields.update({"child_frame_id": child, "pose.pose.orientation.w": 1.0})
+            fields["child_frame_id"] = child
         self.template = Template(codec, codec.values(**fields))
         self._vector = self.template.field(f"{kind.vector}.x", r)
         self._rates = self.template.field("twist.twist.linear.x", r) if kind is ODOMETRY else None
@@ -99,3 +109,57 @@ class Incoming:
     def stamp_ns(self, values: list) -> int:
         assert self.stamp is not None
         return nanoseconds(values[self.stamp[0]], values[self.stamp[1]])
+
+
+class StateReceiver:
+    """Robot i's states from its topics: (stamp ns, q, dq) of each Odometry, or of each PoseStamped whose
+    TwistStamped of the same stamp has come too (halves older than a complete state are dropped)."""
+
+    def __init__(self, link: Link, pattern: str, i: int, state: str, r: int) -> None:
+        self.kinds = STATES[state]
+        self.topic = topic(pattern, i, self.kinds[0])
+        self.readers = [link.reader(topic(pattern, i, k), k.ros_type) for k in self.kinds]
+        self.incoming = [Incoming(k, r) for k in self.kinds]
+        self._halves: tuple[dict[int, list[float]], dict[int, list[float]]] = ({}, {})
+
+    def take(self) -> list[tuple[int, list[float], list[float]]]:
+        if len(self.readers) == 1:
+            at = self.incoming[0]
+            return [(at.stamp_ns(v), at.vector(v), at.rates(v)) for v in self.readers[0].take()]
+        for reader, at, half in zip(self.readers, self.incoming, self._halves):
+            for values in reader.take():
+                half[at.stamp_ns(values)] = at.vector(values)
+        poses, twists = self._halves
+        done = sorted(poses.keys() & twists.keys())
+        out = [(ns, poses.pop(ns), twists.pop(ns)) for ns in done]
+        if done:
+            for half in self._halves:
+                for ns in [ns for ns in half if ns < done[-1]]:
+                    del half[ns]
+        return out
+
+    @property
+    def malformed(self) -> int:
+        return sum(reader.malformed for reader in self.readers)
+
+    def served(self) -> bool:
+        """Whether every topic of the state has a publisher."""
+        return all(reader.entity.get_matched_publications() for reader in self.readers)
+
+
+class StatePublisher:
+    """Robot i's state on its topics, as StateReceiver takes it."""
+
+    def __init__(self, link: Link, pattern: str, i: int, state: str, r: int) -> None:
+        child = pattern.format(i=i).strip("/")
+        kinds = STATES[state]
+        self.writers = [link.writer(topic(pattern, i, k), k.ros_type) for k in kinds]
+        self.messages = [Outgoing(k, r, child=child) for k in kinds]
+
+    def publish(self, q: list[float], dq: list[float], t_ns: int) -> None:
+        if len(self.writers) == 1:
+            self.writers[0].send(self.messages[0].encode(q, t_ns, dq))
+            return
+        (pose, twist), (pose_message, twist_message) = self.writers, self.messages
+        pose.send(pose_message.encode(q, t_ns))
+        twist.send(twist_message.encode(dq, t_ns))

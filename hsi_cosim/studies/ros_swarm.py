@@ -2,7 +2,8 @@
 
 The swarm's counterpart of ``device-emulator``: it serves the robots that a scenario's RosSwarm instance
 names (its pattern, command kind, domain and interface), with that instance's m, c, q_r_0 and dq_r_0. It
-subscribes to each robot's command and publishes its nav_msgs/Odometry, integrated exactly as the
+subscribes to each robot's command and publishes its state (nav_msgs/Odometry, or PoseStamped and
+TwistStamped), integrated exactly as the
 SwarmPlant FMU does (swarm.ZohSwarm: the zero-order-hold discretization; components/kernels.py's step
 where numba is there), so a run with RosSwarm in lockstep reproduces the run with SwarmPlant.
 
@@ -62,8 +63,9 @@ class SwarmSimulator:
                 p("domain_id"))), ("interface", link.check_interface(p("interface")))):
             if why is not None:
                 raise InputError(sc.source, f"instances.{inst}.parameters.{field}", why)
-        if command not in robots.COMMANDS:
-            raise InputError(sc.source, f"instances.{inst}.parameters.command", f"one of {', '.join(robots.COMMANDS)}")
+        for field, kinds in (("command", robots.COMMANDS), ("state", robots.STATES)):
+            if p(field) not in kinds:
+                raise InputError(sc.source, f"instances.{inst}.parameters.{field}", f"one of {', '.join(kinds)}")
         if not rate > 0.0:
             raise InputError("--rate", str(rate), "a rate in Hz > 0")
         if not link_timeout > 0.0:
@@ -80,10 +82,7 @@ class SwarmSimulator:
         self._command = robots.Incoming(kind, self.r)
         self.link = link.Link(self.domain_id, self.interface, warn)
         self.commands = [self.link.reader(robots.topic(pattern, i + 1, kind), kind.ros_type) for i in range(self.n)]
-        self.states = [self.link.writer(robots.topic(pattern, i + 1, robots.ODOMETRY), robots.ODOMETRY.ros_type)
-                       for i in range(self.n)]
-        self._outgoing = [robots.Outgoing(robots.ODOMETRY, self.r, child=pattern.format(i=i + 1).strip("/"))
-                          for i in range(self.n)]
+        self.states = [robots.StatePublisher(self.link, pattern, i + 1, p("state"), self.r) for i in range(self.n)]
         self.clock = self.link.reader(robots.CLOCK_TOPIC, robots.CLOCK_TYPE) if self.lockstep else None
         self.wait_clock = self.link.waitset([self.clock]) if self.clock is not None else None
         self.wait_command = self.link.waitset(self.commands)
@@ -137,8 +136,8 @@ class SwarmSimulator:
 
     def publish(self) -> None:
         r, q, dq = self.r, self.q.tolist(), self.dq.tolist()
-        for i, (writer, message) in enumerate(zip(self.states, self._outgoing)):
-            writer.send(message.encode(q[i * r:(i + 1) * r], self.t_ns, dq[i * r:(i + 1) * r]))
+        for i, robot in enumerate(self.states):
+            robot.publish(q[i * r:(i + 1) * r], dq[i * r:(i + 1) * r], self.t_ns)
 
     def _on_clock(self, t_ns: int) -> None:
         if t_ns <= self.t_ns or self.steps == 0 and self.runs == 0:
