@@ -1,7 +1,7 @@
 """The ROS 2 bridge's costs: a lockstep step against the swarm's size, the round trip, the paper run over DDS.
 
-    python benchmarks/bench_ros.py [--robots 8,32,128,200] [--steps N] [--stop-time S] [--part step,system]
-                                   [--fmu-dir DIR]
+    python benchmarks/bench_ros.py [--robots 8,32,128,200] [--steps N] [--stop-time S] [--trials N]
+                                   [--part step,system,loss] [--fmu-dir DIR]
 
 1. ``step``: a RosSwarm FMU (FMI 2.0, through FMPy) in lockstep with `hsi-cosim ros-swarm` in another process,
    for each robot count n (and n = 1: the round trip of one command and one state): wall time and this
@@ -9,6 +9,9 @@
 2. ``system``: scenarios/ros_swarm.json (the paper's system with RosSwarm) for --stop-time s at the 1 ms and
    5 ms steps with its simulator, and scenarios/paper.json alike: wall time, real-time factor, and the
    largest difference of every recorded signal over its range.
+3. ``loss``: the safe state. A free-running RosSwarm run (`hsi-cosim live`, link_timeout 0.1 s) against the
+   simulator at 500 Hz; the simulator is killed mid-run, and a subscriber of robot 1's commands (what a robot
+   sees) gives the wall time from the kill to the first zero command, over --trials kills (median, worst).
 Each part prints the load average first; the simulator shares this machine's cores.
 """
 from __future__ import annotations
@@ -138,12 +141,42 @@ def system(folder: Path, fmu_dir: str, stop: float) -> None:
         print(f"{step * 1e3:4.0f}ms {w_ros:10.2f} {stop / w_ros:8.2f} {stop / w_paper:9.2f} {rel:21.3g}", flush=True)
 
 
+def loss(folder: Path, fmu_dir: str, trials: int) -> None:
+    sys.path.insert(0, str(ROOT / "tests"))
+    from test_ros2 import CommandRecorder, write_scenario
+
+    delays = []
+    for k in range(trials):
+        path = write_scenario(folder, 4.0, DOMAIN + 1 + k, lockstep=0, link_timeout=0.1)
+        recorder = CommandRecorder(DOMAIN + 1 + k)
+        sim = subprocess.Popen([sys.executable, "-m", "hsi_cosim.cli", "--fmu-dir", fmu_dir, "ros-swarm", str(path),
+                                "--rate", "500"], stdout=subprocess.PIPE, text=True)
+        assert "hsi-cosim ros-swarm:" in sim.stdout.readline()
+        live = subprocess.Popen([sys.executable, "-m", "hsi_cosim.cli", "--fmu-dir", fmu_dir, "live", str(path),
+                                 "--out", str(folder / f"loss_{k}"), "--quiet", "--no-plots"],
+                                stderr=subprocess.DEVNULL)
+        try:
+            recorder.wait_for(1000)
+            sim.kill()
+            killed = time.monotonic()
+            live.wait(timeout=60)
+        finally:
+            sim.wait()
+            recorder.close()
+        zero = next(t for t, v in recorder.got if t > killed and not any(v))
+        delays.append(zero - killed)
+    delays.sort()
+    print(f"zero commands after the robots fell silent (link_timeout 0.1 s, step 1 ms), {trials} kills: median "
+          f"{delays[len(delays) // 2] * 1e3:.1f} ms, worst {delays[-1] * 1e3:.1f} ms")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--robots", default="8,32,128,200")
     ap.add_argument("--steps", type=int, default=2000)
     ap.add_argument("--stop-time", type=float, default=140.0)
-    ap.add_argument("--part", default="step,system")
+    ap.add_argument("--part", default="step,system,loss")
+    ap.add_argument("--trials", type=int, default=5)
     ap.add_argument("--fmu-dir", default=os.environ.get("HSI_COSIM_FMU_DIR") or tempfile.mkdtemp(prefix="bench_ros_"))
     args = ap.parse_args()
     parts = set(args.part.split(","))
@@ -159,6 +192,9 @@ def main() -> None:
             print(f"load average {os.getloadavg()[0]:.2f}; {args.stop_time:g} s of the paper run, RosSwarm in lockstep "
                   "against SwarmPlant")
             system(folder, args.fmu_dir, args.stop_time)
+        if "loss" in parts:
+            print(f"load average {os.getloadavg()[0]:.2f}; the safe state when the simulator dies")
+            loss(folder, args.fmu_dir, args.trials)
 
 
 if __name__ == "__main__":

@@ -3,6 +3,7 @@ message definitions and CDR; RosSwarm against `hsi-cosim ros-swarm` in lockstep 
 running (the link lost when the simulator dies); the bad inputs it refuses."""
 import csv
 import json
+import re
 import shutil
 import signal
 import subprocess
@@ -251,9 +252,11 @@ def test_a_simulator_that_dies_in_lockstep_ends_the_run_naming_the_robot(fmu_dir
             _, err = run.communicate(timeout=60)
     finally:
         recorder.close()
-    assert run.returncode == 1 and time.monotonic() - killed < 10.0
-    assert "instance 'swarm' failed at t = " in err and "from robot 1 (robot_1/odom) within timeout = 0.3 s" in err
-    assert "Zero commands sent to every robot" in err
+    assert run.returncode == 1 and time.monotonic() - killed < 10.0, err
+    # the first robot still silent: the kill may come between two robots' states of a step
+    assert "instance 'swarm' failed at t = " in err, err
+    assert re.search(r"from robot (\d) \(robot_\1/odom\) within timeout = 0\.3 s", err), err
+    assert "Zero commands sent to every robot" in err, err
     assert (out / "results.csv").read_text().count("\n") > 2  # the results up to the failure are kept
 
 

@@ -10,6 +10,7 @@ from components.fmus.slave_base import HsiSlave as Fmi2Slave  # the pythonfmu lo
 from components.fmus.slave_base import ParameterError, Status, Var, positive, require
 from components.fmus.swarm_common import plant_ports, robot_parameters
 
+PEER_WAIT_S = 0.5  # how long exitInitializationMode looks for a peer when none has matched at all
 PROBE_S = 0.1  # how long the check for a robot n + 1 on the peers' side waits (discovery between known peers)
 COUNTS = {  # the link's counters, outputs
     "received": "Valid states accepted",
@@ -47,7 +48,9 @@ class RosSwarm(Fmi2Slave):
     robot has sent no valid state for ``link_timeout``, every robot gets zero commands
     at once and until states come back (``link_lost`` 1, ``outages`` counted).
     exitInitializationMode waits up to ``connect_timeout`` for the peers' topics to
-    match and for every robot's first state. At terminate (the run's end, an error,
+    match and for every robot's first state, but only PEER_WAIT_S where no peer is
+    there at all (a parameter check needs none); lockstep then connects at the first
+    doStep, which fails naming the link after ``connect_timeout``. At terminate (the run's end, an error,
     Ctrl-C) every robot is sent one last zero command.
 
     The link (components/ros2/link.py) is on loopback only unless ``interface``
@@ -58,7 +61,7 @@ class RosSwarm(Fmi2Slave):
 
     STRUCTURE = {"robots": 8, "dims": 2}
     model_description = "Swarm of ROS 2 robots over DDS in place of the SwarmPlant"
-    STATE = ("q", "dq", "stamps", "_taken")
+    STATE = ("q", "dq", "stamps", "_taken", "_pending_start")
     # the link and its wall-clock times, and what configure derives
     NOT_STATE = ("link", "commands", "states", "wait", "zoh", "_last_valid", "_outage_start", "_outgoing",
                  "_force", "_clock", "_topics")
@@ -131,23 +134,19 @@ class RosSwarm(Fmi2Slave):
         self._last_valid = np.full(n, time.monotonic())
         self._taken = np.full(n, self.time)  # the simulation time at which each robot's state held was taken
         self._outage_start = 0.0
+        self._pending_start = False  # lockstep: the first doStep connects (no peer at exitInitializationMode)
 
     def start(self) -> None:
-        from components.ros2.messages import stamp
-
-        matched = self.link.matched(self.connect_timeout)
+        # a peer already there is waited for (connect_timeout) and checked now; none at all, for PEER_WAIT_S
+        # only: a check of the parameters (hsi-cosim validate) needs no robots, and a lockstep run without
+        # its simulator fails at its first doStep, naming the link
+        matched = self.link.matched(self.connect_timeout, alone=PEER_WAIT_S)
         self._check_count(matched)
-        if not matched and self.lockstep:
-            raise RuntimeError(f"{self.instance_name}: no ROS 2 peer on {', '.join(self.link.unmatched()[:3])} "
-                               f"within connect_timeout = {self.connect_timeout:g} s: start the robots' simulator "
-                               "(`hsi-cosim ros-swarm SCENARIO`)")
         self._taken[:] = self.time
-        if self._clock is not None:  # the start: the simulator resets and sends its initial states
-            self._clock.write(list(stamp(self.time)))
-            missing = self._gather(round(self.time * 1e9), time.monotonic() + self.connect_timeout)
-            if missing:
-                raise RuntimeError(f"{self.instance_name}: no initial state from {self._topics[missing[0]]} within "
-                                   f"connect_timeout = {self.connect_timeout:g} s")
+        if self._clock is not None:
+            self._pending_start = not matched
+            if matched:
+                self._reset()
             return
         missing = self._gather(None, time.monotonic() + (self.connect_timeout if matched else 0.0))
         if missing:  # free running: the safe state until every robot has spoken
@@ -156,6 +155,30 @@ class RosSwarm(Fmi2Slave):
             self.log(f"{self.instance_name}: no state from robot {missing[0] + 1} ({self._topics[missing[0]]}) "
                      f"within connect_timeout = {self.connect_timeout:g} s; holding q_r_0, zero commands until "
                      f"every robot has sent one", Status.warning)
+
+    def _reset(self) -> None:
+        """Lockstep's start: the clock at the start time resets the simulator, which sends its initial states."""
+        from components.ros2.messages import stamp
+
+        self._clock.write(list(stamp(self.time)))
+        missing = self._gather(round(self.time * 1e9), time.monotonic() + self.connect_timeout)
+        if missing:
+            raise RuntimeError(f"{self.instance_name}: no initial state from {self._topics[missing[0]]} within "
+                               f"connect_timeout = {self.connect_timeout:g} s")
+
+    def _connect(self) -> None:
+        """Lockstep with no peer at exitInitializationMode: the first doStep waits for it, and its initial state
+        must be the one the outputs gave (q_r_0, dq_r_0)."""
+        if not self.link.matched(self.connect_timeout):
+            raise RuntimeError(f"no ROS 2 peer on {', '.join(self.link.unmatched()[:3])} within connect_timeout = "
+                               f"{self.connect_timeout:g} s: start the robots' simulator (`hsi-cosim ros-swarm "
+                               "SCENARIO`)")
+        self._check_count(True)
+        self._reset()
+        self._pending_start = False
+        if not (np.array_equal(self.q, self.q_r_0) and np.array_equal(self.dq, self.dq_r_0)):
+            raise RuntimeError("the simulator's initial state is not q_r_0, dq_r_0, which the outputs gave before "
+                               "it answered: give the scenario its robots' start (or start the simulator first)")
 
     def _check_count(self, matched: bool) -> None:
         """The peers serve as many robots as the scenario has (ParameterError naming the first odd one)."""
@@ -233,6 +256,8 @@ class RosSwarm(Fmi2Slave):
     def advance(self, t: float, h: float) -> None:
         from components.ros2.messages import stamp
 
+        if self._pending_start:
+            self._connect()
         # while the link is lost, every step's command is zero: the safe state, whatever the controller asks
         self._send(np.zeros_like(self.q) if self.link_lost else self._command(self.u_r + self.u_e, h), t)
         if self._clock is not None:

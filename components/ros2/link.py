@@ -176,14 +176,17 @@ class Link:
         self._waitsets.append(ws)
         return lambda seconds: ws.wait(max(0, int(seconds * 1e9)))
 
-    def matched(self, timeout: float) -> bool:
-        """Wait up to ``timeout`` (s) until every writer has a matched reader and every reader a writer."""
-        deadline = time.monotonic() + timeout
+    def matched(self, timeout: float, alone: float | None = None) -> bool:
+        """Wait up to ``timeout`` (s) until every writer has a matched reader and every reader a writer; with
+        ``alone``, give up after that long if no endpoint has matched at all (no peer there to wait for)."""
+        start = time.monotonic()
         while True:
-            if all(w.entity.get_matched_subscriptions() for w in self.writers) and \
-                    all(r.entity.get_matched_publications() for r in self.readers):
+            writers = [bool(w.entity.get_matched_subscriptions()) for w in self.writers]
+            readers = [bool(r.entity.get_matched_publications()) for r in self.readers]
+            if all(writers) and all(readers):
                 return True
-            if time.monotonic() >= deadline:
+            waited = time.monotonic() - start
+            if waited >= timeout or (alone is not None and waited >= alone and not any(writers + readers)):
                 return False
             time.sleep(0.005)
 
