@@ -9,8 +9,9 @@ pinned) so that the codecs, not the binding's generic serializer, encode them.
 
 Security: DDS has no authentication unless DDS Security is configured. The configuration made here keeps
 the link on the loopback interface, multicast off, peers listed (127.0.0.1 only), so no other machine can
-join; another interface is used only when named, with a warning that the link is then unauthenticated. A
-user's own ``CYCLONEDDS_URI`` (DDS Security, say) is honoured instead, and said.
+join; another interface is used only when named (discovery there by multicast), with a warning that the
+link is then unauthenticated. A user's own ``CYCLONEDDS_URI`` (DDS Security, say) is honoured instead, and
+said.
 """
 from __future__ import annotations
 
