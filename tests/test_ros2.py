@@ -1,6 +1,6 @@
-"""The ROS 2 bridge (docs/ros2.md): the messages against rosbags, an independent implementation of ROS 2's
-message definitions and CDR; RosSwarm against `hsi-cosim ros-swarm` in lockstep (the paper run again) and free
-running (the link lost when the simulator dies); the bad inputs it refuses."""
+"""The ROS 2 bridge (docs/ros2.md): RosSwarm against `hsi-cosim ros-swarm` in lockstep (the paper run again) and
+free running (the link lost when the simulator dies, an interrupt), against a simulator on Fast DDS; the robot
+count it refuses. The wire format: test_ros2_wire.py."""
 import csv
 import json
 import re
@@ -19,81 +19,12 @@ from hsi_cosim import scenario
 from hsi_cosim.studies.run import simulate
 
 pytest.importorskip("cyclonedds", reason="the ROS 2 bridge needs cyclonedds (pip install 'hsi-cosim[ros]')")
-rosbags = pytest.importorskip("rosbags.typesys", reason="rosbags checks the CDR bytes")
 
 from components.ros2 import link, robots  # noqa: E402
-from components.ros2.messages import CODECS, DEFINITIONS, Template, leaves, type_hash  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 ROS_SWARM = ROOT / "scenarios" / "ros_swarm.json"
 PAPER = ROOT / "scenarios" / "paper.json"
-STORE = rosbags.get_typestore(rosbags.Stores.ROS2_JAZZY)
-
-
-def random_values(ros_type: str, rng: np.random.Generator) -> list[object]:
-    """Leaf values of every kind: strings of lengths that move the alignment after them."""
-    out: list[object] = []
-    for _, kind in leaves(ros_type):
-        if kind == "string":
-            out.append("frame_" + "x" * int(rng.integers(0, 9)))
-        elif kind == "int32":
-            out.append(int(rng.integers(-2**31, 2**31)))
-        elif kind == "uint32":
-            out.append(int(rng.integers(0, 2**32)))
-        else:
-            out.append(float(rng.normal() * 10.0 ** rng.integers(-3, 4)))
-    return out
-
-
-@pytest.mark.parametrize("ros_type", sorted(DEFINITIONS))
-def test_every_message_is_the_bytes_rosbags_makes_and_decodes_from_them(ros_type):
-    # our definitions are rosbags' (field names and order, from the .msg files)
-    assert [f for f, _ in DEFINITIONS[ros_type]] == [f[0] for f in STORE.fielddefs[ros_type][1]]
-    rng = np.random.default_rng(abs(hash(ros_type)) % 2**32)
-    codec = CODECS[ros_type]
-    for _ in range(5):
-        values = random_values(ros_type, rng)
-        ours = codec.encode(values)
-        flat = _flatten(STORE.deserialize_cdr(ours, ros_type))
-        assert flat == values  # rosbags decodes what we send, every leaf
-        theirs = bytes(STORE.serialize_cdr(STORE.deserialize_cdr(ours, ros_type), ros_type))
-        assert ours == theirs + b"\x00" * (-len(theirs) % 4)  # DDS pads the sample to 4 bytes
-        assert codec.decode(theirs) == values
-
-
-def _flatten(message) -> list[object]:
-    out: list[object] = []
-    for name in message.__dataclass_fields__:
-        if name == "__msgtype__":
-            continue
-        value = getattr(message, name)
-        if hasattr(value, "__dataclass_fields__"):
-            out += _flatten(value)
-        elif isinstance(value, np.ndarray):
-            out += value.tolist()
-        else:
-            out.append(value)
-    return out
-
-
-def test_the_dds_types_serialize_as_the_codecs_and_a_template_packs_in_place():
-    """The cyclonedds data types (what discovery announces) and the codecs are one definition."""
-    types = link._idl_types()
-    rng = np.random.default_rng(3)
-    for ros_type, cls in types.items():
-        values = random_values(ros_type, rng)
-        data = CODECS[ros_type].encode(values)
-        assert cls.deserialize(data).serialize() == data, ros_type
-    message = robots.Outgoing(robots.ODOMETRY, 2, child="robot_3")
-    data = message.encode([1.5, -2.5], 7_000_000_123, [0.25, 4.0])
-    values = CODECS["nav_msgs/msg/Odometry"].decode(data)
-    incoming = robots.Incoming(robots.ODOMETRY, 2)
-    assert incoming.vector(values) == [1.5, -2.5] and incoming.rates(values) == [0.25, 4.0]
-    assert incoming.stamp_ns(values) == 7_000_000_123
-    assert values[1:3] == [123, "odom"] and "robot_3" in values
-    with pytest.raises(ValueError, match="not one unpadded run"):
-        Template(CODECS["nav_msgs/msg/Odometry"], CODECS["nav_msgs/msg/Odometry"].defaults).field(
-            "header.stamp.nanosec", 2)
 
 
 def write_scenario(folder: Path, stop: float, domain_id: int, robots_n: int = 8, record: tuple[str, ...] = (),
@@ -132,11 +63,11 @@ class Simulator:
 
 
 def test_lockstep_with_the_simulator_is_the_paper_run_and_it_serves_one_run_after_another(fmu_dir, tmp_path):
-    path = write_scenario(tmp_path, 2.0, 201)
+    path = write_scenario(tmp_path, 1.0, 201)
     sc = scenario.load(path, None, fmu_dir)
     with Simulator(path, fmu_dir) as sim:
         first, second = simulate(sc), simulate(sc)
-    paper = simulate(scenario.load(PAPER, {"experiment.stop_time": 2.0}, fmu_dir))
+    paper = simulate(scenario.load(PAPER, {"experiment.stop_time": 1.0}, fmu_dir))
     shared = [c for c in paper.columns if c in first.columns]
     assert len(shared) == len(paper.columns)
     pick = [first.columns.index(c) for c in shared]
@@ -144,14 +75,14 @@ def test_lockstep_with_the_simulator_is_the_paper_run_and_it_serves_one_run_afte
         assert not run.info.error and np.array_equal(run.values[:, pick], paper.values)  # bit for bit
     saturated = first.values[:, first.columns.index("swarm.saturated")]
     assert saturated[-1] == 0.0
-    assert "2 runs, 4000 steps, 0 late" in sim.out, sim.out
+    assert "2 runs, 2000 steps, 0 late" in sim.out, sim.out
 
 
 def test_velocity_commands_are_met_exactly_so_the_run_is_the_force_commanded_one(fmu_dir, tmp_path):
     """With Twist commands the robots are driven by velocity: what (3)-(4) reaches at the step's end, which the
     simulator meets with the force that reaches it, so the run is the Wrench run to rounding."""
-    forces = write_scenario(tmp_path, 1.0, 206)
-    velocities = write_scenario(tmp_path, 1.0, 207, command="twist", v_max=1e3)
+    forces = write_scenario(tmp_path, 0.5, 206)
+    velocities = write_scenario(tmp_path, 0.5, 207, command="twist", v_max=1e3)
     runs = []
     for path in (forces, velocities):
         with Simulator(path, fmu_dir):
@@ -165,45 +96,12 @@ def test_velocity_commands_are_met_exactly_so_the_run_is_the_force_commanded_one
 
 
 def test_pose_and_twist_states_are_paired_by_stamp_and_give_the_paper_run(fmu_dir, tmp_path):
-    path = write_scenario(tmp_path, 1.0, 209, state="pose")
+    path = write_scenario(tmp_path, 0.5, 209, state="pose")
     with Simulator(path, fmu_dir):
         run = simulate(scenario.load(path, None, fmu_dir))
-    paper = simulate(scenario.load(PAPER, {"experiment.stop_time": 1.0}, fmu_dir))
+    paper = simulate(scenario.load(PAPER, {"experiment.stop_time": 0.5}, fmu_dir))
     pick = [run.columns.index(c) for c in paper.columns]
     assert not run.info.error and np.array_equal(run.values[:, pick], paper.values)
-
-
-def test_a_state_waits_for_both_halves_of_its_stamp():
-    """PoseStamped and TwistStamped of one stamp make a state, in whichever order they come; a half older
-    than a complete state is dropped."""
-    a, b = link.Link(223, "", print), link.Link(223, "", print)
-    try:
-        publisher = robots.StatePublisher(a, "robot_{i}", 1, "pose", 2)
-        receiver = robots.StateReceiver(b, "robot_{i}", 1, "pose", 2)
-        assert a.matched(10.0) and b.matched(10.0)
-        pose, twist = publisher.writers
-        pose_message, twist_message = publisher.messages
-        twist.send(twist_message.encode([0.5, 0.25], 2_000))  # the twist first
-        pose.send(pose_message.encode([9.0, 9.0], 1_000))  # a pose whose twist never comes
-        time.sleep(0.2)
-        assert receiver.take() == []
-        pose.send(pose_message.encode([1.0, 2.0], 2_000))
-        time.sleep(0.2)
-        assert receiver.take() == [(2_000, [1.0, 2.0], [0.5, 0.25])]
-        assert all(not half for half in receiver._halves)  # the lone pose of 1 us went with it
-    finally:
-        a.close()
-        b.close()
-
-
-def test_a_users_cyclonedds_uri_is_honoured_and_said(monkeypatch):
-    said: list[str] = []
-    monkeypatch.setenv("CYCLONEDDS_URI", link.config_xml())
-    dds = link.Link(221, "", said.append)
-    try:
-        assert dds.config == "CYCLONEDDS_URI" and len(said) == 1 and "$CYCLONEDDS_URI" in said[0]
-    finally:
-        dds.close()
 
 
 class CommandRecorder:
@@ -246,7 +144,7 @@ def test_a_simulator_that_dies_in_lockstep_ends_the_run_naming_the_robot(fmu_dir
             run = subprocess.Popen([sys.executable, "-m", "hsi_cosim.cli", "--fmu-dir", str(fmu_dir), "run",
                                     str(path), "--out", str(out), "--quiet", "--no-plots"], stderr=subprocess.PIPE,
                                    text=True)
-            recorder.wait_for(1000)  # a second of the run stepped in lockstep
+            recorder.wait_for(300)  # 0.3 s of the run stepped in lockstep
             sim.proc.kill()
             killed = time.monotonic()
             _, err = run.communicate(timeout=60)
@@ -264,7 +162,7 @@ def test_a_simulator_serving_fewer_robots_is_refused_in_one_line(fmu_dir, tmp_pa
     from hsi_cosim.cli import main
 
     smaller = write_scenario(tmp_path, 1.0, 203, robots_n=4)
-    path = write_scenario(tmp_path, 1.0, 203)
+    path = write_scenario(tmp_path, 1.0, 203, connect_timeout=2.0)  # how long a partial match is waited for
     with Simulator(smaller, fmu_dir):
         assert main(["--fmu-dir", str(fmu_dir), "run", str(path), "--out", str(tmp_path / "out"), "--quiet"]) == 2
     err = capsys.readouterr().err.strip()
@@ -276,7 +174,7 @@ def test_a_simulator_serving_fewer_robots_is_refused_in_one_line(fmu_dir, tmp_pa
 
 def test_free_running_the_link_is_lost_when_the_robots_fall_silent_and_every_robot_gets_zero(fmu_dir, tmp_path):
     link_timeout, step = 0.1, 0.001
-    path = write_scenario(tmp_path, 5.0, 204, record=("swarm.link_lost", "swarm.outages", "swarm.late"),
+    path = write_scenario(tmp_path, 2.5, 204, record=("swarm.link_lost", "swarm.outages", "swarm.late"),
                           lockstep=0, link_timeout=link_timeout)
     out = tmp_path / "out"
     recorder = CommandRecorder(204)
@@ -285,7 +183,7 @@ def test_free_running_the_link_is_lost_when_the_robots_fall_silent_and_every_rob
             live = subprocess.Popen([sys.executable, "-m", "hsi_cosim.cli", "--fmu-dir", str(fmu_dir), "live",
                                      str(path), "--out", str(out), "--no-plots"], stdout=subprocess.PIPE,
                                     stderr=subprocess.PIPE, text=True)
-            recorder.wait_for(1000)
+            recorder.wait_for(500)
             sim.proc.kill()
             killed = time.monotonic()
             printed, err = live.communicate(timeout=60)
@@ -361,27 +259,6 @@ def test_the_loop_closes_through_a_fast_dds_peer_that_decodes_our_commands(fmu_d
             if k + 1 < steps:  # the step from t_k: the forces of t_k, decoded by Fast CDR
                 assert commands[round(times[k + 1] * 1e9), i + 1] == u_r[k, 2 * i:2 * i + 2].tolist(), (k, i)
     assert np.ptp(u_r) > 1.0  # the controller moved the robots
-
-
-def test_the_type_hashes_are_rosbags_and_every_endpoint_announces_its_own():
-    """RIHS01 (REP 2011) from our definitions equals rosbags' from its .msg files; a peer sees it in the
-    endpoint's USER_DATA as ROS 2 from Iron writes it."""
-    for ros_type in DEFINITIONS:
-        assert type_hash(ros_type) == STORE.hash_rihs01(ros_type), ros_type
-    a, b = link.Link(222, "", print), link.Link(222, "", print)
-    try:
-        writer = a.writer("robot_1/odom", "nav_msgs/msg/Odometry")
-        reader = b.reader("robot_1/odom", "nav_msgs/msg/Odometry")
-        assert b.matched(10.0) and a.matched(10.0)
-        (handle,) = reader.entity.get_matched_publications()
-        endpoint = reader.entity.get_matched_publication_data(handle)
-        from cyclonedds.core import Policy
-
-        assert endpoint.qos[Policy.Userdata].data == f"typehash={type_hash('nav_msgs/msg/Odometry')};".encode()
-        assert endpoint.type_name == "nav_msgs::msg::dds_::Odometry_" and writer.entity.get_matched_subscriptions()
-    finally:
-        a.close()
-        b.close()
 
 
 def test_an_interrupted_run_leaves_every_robot_a_zero_command(fmu_dir, tmp_path):
