@@ -9,6 +9,8 @@ from components import swarm
 from components.fmus.slave_base import HsiSlave as Fmi2Slave  # the pythonfmu loader finds "class X(Fmi2Slave):"
 from components.fmus.slave_base import ParameterError, Status, Var, positive, require
 from components.fmus.swarm_common import plant_ports, robot_parameters
+from components.ros2 import link, robots  # cyclonedds itself is imported only when a Link is made
+from components.ros2.messages import stamp
 
 PEER_WAIT_S = 0.5  # how long exitInitializationMode looks for a peer when none has matched at all
 PROBE_S = 0.1  # how long the check for a robot n + 1 on the peers' side waits (discovery between known peers)
@@ -96,8 +98,6 @@ class RosSwarm(Fmi2Slave):
         ]
 
     def configure(self) -> None:
-        from components.ros2 import link, robots
-
         n, r = self.structure["robots"], self.structure["dims"]
         positive("m", self.m)
         require(r <= 3, "dims", f"a robot's state has at most 3 coordinates (x, y, z), got {r}")
@@ -158,8 +158,6 @@ class RosSwarm(Fmi2Slave):
 
     def _reset(self) -> None:
         """Lockstep's start: the clock at the start time resets the simulator, which sends its initial states."""
-        from components.ros2.messages import stamp
-
         self._clock.write(list(stamp(self.time)))
         missing = self._gather(round(self.time * 1e9), time.monotonic() + self.connect_timeout)
         if missing:
@@ -182,8 +180,6 @@ class RosSwarm(Fmi2Slave):
 
     def _check_count(self, matched: bool) -> None:
         """The peers serve as many robots as the scenario has (ParameterError naming the first odd one)."""
-        from components.ros2 import robots
-
         n = len(self.states)
         served = [source.served() for source in self.states]
         if not matched and any(served):
@@ -212,9 +208,9 @@ class RosSwarm(Fmi2Slave):
         waiting = list(range(len(self.states)))
         while True:
             waiting = [i for i in waiting if not self._take(i, t_ns)]
-            self.malformed = float(sum(source.malformed for source in self.states))
             left = deadline - time.monotonic()
             if not waiting or left <= 0.0:
+                self.malformed = float(sum(source.malformed for source in self.states))
                 return waiting
             self.wait(left)
 
@@ -254,12 +250,12 @@ class RosSwarm(Fmi2Slave):
             writer.send(message.encode(values[i * r:(i + 1) * r], t_ns))
 
     def advance(self, t: float, h: float) -> None:
-        from components.ros2.messages import stamp
-
         if self._pending_start:
             self._connect()
-        # while the link is lost, every step's command is zero: the safe state, whatever the controller asks
-        self._send(np.zeros_like(self.q) if self.link_lost else self._command(self.u_r + self.u_e, h), t)
+        if self.link_lost:  # every step's command is zero: the safe state, whatever the controller asks
+            self.zero()
+        else:
+            self._send(self._command(self.u_r + self.u_e, h), t)
         if self._clock is not None:
             self._clock.write(list(stamp(t + h)))
             missing = self._gather(round((t + h) * 1e9), time.monotonic() + self.timeout)
@@ -297,13 +293,13 @@ class RosSwarm(Fmi2Slave):
         self._send(np.zeros_like(self.q), self.time)
 
     def terminate(self) -> None:
-        link = getattr(self, "link", None)
-        if link is not None:
+        dds = getattr(self, "link", None)
+        if dds is not None:
             try:
                 self.zero()  # the run's end, an error or an interrupt: every robot stops being driven
             except OSError:
                 pass
-            link.close()
+            dds.close()
             self.link = None
         super().terminate()
 

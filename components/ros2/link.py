@@ -97,11 +97,12 @@ class Link:
 
     def __init__(self, domain_id: int, interface: str = "", warn: Callable[[str], None] = print) -> None:
         import cyclonedds
+        from cyclonedds import _clayer
         from cyclonedds.core import Policy
         from cyclonedds.domain import Domain, DomainParticipant
         from cyclonedds.util import duration
 
-        self._lib = __import__("cyclonedds._clayer", fromlist=["ddspy_write"])
+        self._lib = _clayer
         # A DDS domain is the process's: one Domain object per id for the process's lifetime, kept on the
         # binding (every FMU build carries its own copy of this module), so no FMU's end deletes another's
         domains = cyclonedds.__dict__.setdefault("_hsi_cosim_domains", {})

@@ -104,25 +104,28 @@ def leaves(ros_type: str, prefix: str = "") -> list[tuple[str, str]]:
 
 @dataclass(frozen=True)
 class _Run:
-    """Consecutive fixed-size leaves: their struct for each start residue (offset mod 8) and first alignment."""
+    """Consecutive fixed-size leaves: for each start residue (offset mod 8), their struct and each leaf's offset
+    from the run's start; and the first leaf's index and alignment."""
     first: int  # index of its first leaf
     count: int
     align: int
     packers: dict[int, struct.Struct]
+    offsets: dict[int, tuple[int, ...]]
 
 
 def _run(kinds: Sequence[str], first: int) -> _Run:
     align = struct.calcsize(PRIMITIVES[kinds[0]])
-    packers = {}
+    packers, offsets = {}, {}
     for residue in range(0, 8, align):
-        fmt, pos = "<", residue
+        fmt, pos, at = "<", residue, []
         for kind in kinds:
             size = struct.calcsize(PRIMITIVES[kind])
             pad = -pos % min(size, 8)
             fmt += "x" * pad + PRIMITIVES[kind]
+            at.append(pos + pad - residue)
             pos += pad + size
-        packers[residue] = struct.Struct(fmt)
-    return _Run(first, len(kinds), align, packers)
+        packers[residue], offsets[residue] = struct.Struct(fmt), tuple(at)
+    return _Run(first, len(kinds), align, packers, offsets)
 
 
 class Codec:
@@ -164,12 +167,7 @@ class Codec:
                 pad = -pos % part.align
                 pos += pad
                 packer = part.packers[pos % 8]
-                start = pos
-                for k in range(part.first, part.first + part.count):  # each leaf's place: sizes and pads
-                    size = struct.calcsize(PRIMITIVES[self.kinds[k]])
-                    start += -start % min(size, 8)
-                    offsets[k] = 4 + start
-                    start += size
+                offsets[part.first:part.first + part.count] = [4 + pos + at for at in part.offsets[pos % 8]]
                 out += b"\x00" * pad + packer.pack(*values[part.first:part.first + part.count])
                 pos += packer.size
         out += b"\x00" * (-len(out) % 4)
