@@ -188,6 +188,9 @@ class Slave:
         (self.fmu.freeFMUState if self.fmi3 else self.fmu.freeFMUstate)(state)
 
     def close(self, terminate: bool = True) -> None:
+        if getattr(self, "_closed", False):  # a test closed it already (to see what the end sends)
+            return
+        self._closed = True
         if terminate:
             self.fmu.terminate()
         # keep the library loaded, as hsi_cosim.engine.fmu does

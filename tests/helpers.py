@@ -1,5 +1,7 @@
-"""Constants the tests share: the repository's root and its scenarios (fixtures stay in conftest.py)."""
+"""Constants the tests share: the repository's root and its scenarios (fixtures stay in conftest.py), and the
+Fast DDS peers' build."""
 import shutil
+import subprocess
 import tempfile
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -25,3 +27,16 @@ def third_party_leftovers(*patterns: str) -> Iterator[None]:
     finally:
         for path in present() - before:
             shutil.rmtree(path, ignore_errors=True)
+
+
+def build_fastdds(source: str, out: Path) -> Path:
+    """A Fast DDS peer of tests/native compiled to ``out`` (Debian's libfastrtps-dev 2.9, which .ci/run installs);
+    the test is skipped, saying why, where that is not installed."""
+    import pytest
+
+    if not Path("/usr/include/fastdds/dds/domain/DomainParticipant.hpp").is_file() or not shutil.which("g++"):
+        pytest.skip("g++ and Debian's libfastrtps-dev (Fast DDS 2.9) are not installed: .ci/run installs them")
+    done = subprocess.run(["g++", "-std=c++17", "-O1", "-o", str(out), str(ROOT / "tests" / "native" / source),
+                           "-lfastrtps", "-lfastcdr"], capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr[-3000:]
+    return out

@@ -156,6 +156,13 @@ def ros_swarm(**parameters) -> str:
     return json.dumps(raw)
 
 
+def ros_device(**parameters) -> str:
+    """scenarios/ros_device.json with the RosDevice instance's parameters changed."""
+    raw = json.loads((SCENARIOS / "ros_device.json").read_text())
+    raw["instances"]["master_arm"]["parameters"].update(parameters)
+    return json.dumps(raw)
+
+
 def bridge_port(port: int) -> dict:
     raw = json.loads((SCENARIOS / "device_emulator.json").read_text())
     raw["instances"]["master_arm"]["parameters"]["device_port"] = port

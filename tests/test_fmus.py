@@ -170,6 +170,7 @@ INPUTS = {
     "SwarmController": {"q_r": Q_R, "dq_r": 0.1, "X_l_delayed": [5, 2, 4]},
     "SwarmPlant": {"u_r": 0.3},
     "DeviceBridge": {"u_l": [0.1, -0.2, 0.3]},  # no device answers: every step holds the start state
+    "RosDevice": {"u_l": [0.1, -0.2, 0.3]},  # no driver answers: every step holds the start state, zero force
     "RosSwarm": {"u_r": 0.3},  # no robot answers (free running): every step holds q_r_0, zero commands
     "PdMasterController": {"q_l": [-0.2, 0.1, 0.2], "dq_l": [0.1, 0, -0.1], "X_r_delayed": [52, 19, 52.5]},
     "PdSwarmController": {"q_r": Q_R, "dq_r": 0.1, "X_l_delayed": [5, 2, 4], "F_c": [0.5, 0, -1]},
@@ -183,6 +184,7 @@ STATE_PARAMETERS = {  # a delay that buffers; for the channel, the random genera
     "DelayLine": {"T": 0.02},
     "DeviceBridge": {"timeout": 0.001},
     "RosSwarm": {"connect_timeout": 0.01, "domain_id": 230},
+    "RosDevice": {"connect_timeout": 0.01, "domain_id": 231},
     "NetworkChannel": {"T": 0.02, "jitter": "uniform", "jitter_scale": 0.03, "order": "reorder",
                        "loss": "bernoulli", "p_loss": 0.3, "seed": 5},
 }

@@ -4,7 +4,6 @@ count it refuses. The wire format: test_ros2_wire.py."""
 import csv
 import json
 import re
-import shutil
 import signal
 import subprocess
 import sys
@@ -15,6 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from helpers import build_fastdds
 from hsi_cosim import scenario
 from hsi_cosim.studies.run import simulate
 
@@ -102,6 +102,21 @@ def test_pose_and_twist_states_are_paired_by_stamp_and_give_the_paper_run(fmu_di
     paper = simulate(scenario.load(PAPER, {"experiment.stop_time": 0.5}, fmu_dir))
     pick = [run.columns.index(c) for c in paper.columns]
     assert not run.info.error and np.array_equal(run.values[:, pick], paper.values)
+
+
+def test_poses_alone_give_velocities_that_lag_by_the_filters_time_constant(fmu_dir, tmp_path):
+    """pose_only: dq_r from the poses' differences through a first-order low-pass of 20 Hz. Its lag on a
+    velocity of bounded rate is at most tau max|ddq| (tau = 1 / (2 pi 20 Hz) = 8 ms), which bounds the error
+    against the paper run, where the plant's own velocities are read."""
+    path = write_scenario(tmp_path, 0.5, 225, state="pose_only", dq_cutoff=20.0)
+    with Simulator(path, fmu_dir):
+        run = simulate(scenario.load(path, None, fmu_dir))
+    paper = simulate(scenario.load(PAPER, {"experiment.stop_time": 0.5}, fmu_dir))
+    cols = [c for c in paper.columns if c.startswith("swarm.dq_r[")]
+    ours, theirs = (r.values[:, [r.columns.index(c) for c in cols]] for r in (run, paper))
+    ddq = np.diff(theirs, axis=0) / np.diff(paper.times)[:, None]
+    error = np.max(np.abs(ours - theirs))
+    assert not run.info.error and 0.0 < error <= np.max(np.abs(ddq)) / (2 * np.pi * 20.0), error
 
 
 class CommandRecorder:
@@ -203,19 +218,10 @@ def test_free_running_the_link_is_lost_when_the_robots_fall_silent_and_every_rob
     assert json.loads((out / "summary.json").read_text())["ros"]["swarm"]["outages"] == 1.0
 
 
-PEER_SOURCE = ROOT / "tests" / "native" / "fastdds_peer.cpp"
-
-
 @pytest.fixture(scope="module")
 def fastdds_peer(tmp_path_factory) -> Path:
-    """The Fast DDS peer, compiled here (Debian's libfastrtps-dev 2.9, which .ci/run installs)."""
-    if not Path("/usr/include/fastdds/dds/domain/DomainParticipant.hpp").is_file() or not shutil.which("g++"):
-        pytest.skip("g++ and Debian's libfastrtps-dev (Fast DDS 2.9) are not installed: .ci/run installs them")
-    out = tmp_path_factory.mktemp("fastdds") / "fastdds_peer"
-    done = subprocess.run(["g++", "-std=c++17", "-O1", "-o", str(out), str(PEER_SOURCE), "-lfastrtps", "-lfastcdr"],
-                          capture_output=True, text=True, timeout=300)
-    assert done.returncode == 0, done.stderr[-3000:]
-    return out
+    """The Fast DDS robot simulator, compiled here."""
+    return build_fastdds("fastdds_peer.cpp", tmp_path_factory.mktemp("fastdds") / "fastdds_peer")
 
 
 def test_the_loop_closes_through_a_fast_dds_peer_that_decodes_our_commands(fmu_dir, tmp_path, fastdds_peer):

@@ -12,6 +12,10 @@ from components.ros2 import link, robots  # noqa: E402
 from components.ros2.messages import CODECS, DEFINITIONS, Template, leaves, type_hash  # noqa: E402
 
 STORE = rosbags.get_typestore(rosbags.Stores.ROS2_JAZZY)
+# the haptic drivers' message, from omni_msgs/msg/OmniFeedback.msg
+STORE.register(rosbags.get_types_from_msg("geometry_msgs/Vector3  force\ngeometry_msgs/Vector3  position",
+                                          "omni_msgs/msg/OmniFeedback"))
+
 
 def random_values(ros_type: str, rng: np.random.Generator) -> list[object]:
     """Leaf values of every kind: strings of lengths that move the alignment after them."""
@@ -19,6 +23,10 @@ def random_values(ros_type: str, rng: np.random.Generator) -> list[object]:
     for _, kind in leaves(ros_type):
         if kind == "string":
             out.append("frame_" + "x" * int(rng.integers(0, 9)))
+        elif kind == "string[]":
+            out.append(["j" * int(rng.integers(1, 7)) for _ in range(rng.integers(0, 4))])
+        elif kind.endswith("[]"):  # lengths 0..3: an empty one must not align what follows
+            out.append(rng.normal(size=rng.integers(0, 4)).tolist())
         elif kind == "int32":
             out.append(int(rng.integers(-2**31, 2**31)))
         elif kind == "uint32":
@@ -46,12 +54,15 @@ def test_every_message_is_the_bytes_rosbags_makes_and_decodes_from_them(ros_type
 
 def _flatten(message) -> list[object]:
     out: list[object] = []
+    kinds = dict(DEFINITIONS[message.__msgtype__])
     for name in message.__dataclass_fields__:
         if name == "__msgtype__":
             continue
         value = getattr(message, name)
         if hasattr(value, "__dataclass_fields__"):
             out += _flatten(value)
+        elif isinstance(kinds[name], tuple) and kinds[name][1] is None:  # a sequence: one leaf
+            out.append(list(np.asarray(value).tolist()))
         elif isinstance(value, np.ndarray):
             out += value.tolist()
         else:
@@ -100,6 +111,16 @@ def test_a_state_waits_for_both_halves_of_its_stamp():
     finally:
         a.close()
         b.close()
+
+
+def test_every_domain_id_gets_participant_ports_that_exist():
+    """RTPS unicast ports are 7400 + 250 domain + 10 + 2 index (+ 1): on the highest domains fewer indices."""
+    for domain in (0, 101, 231, 232):
+        index = link.max_participant_index(domain)
+        assert 7400 + 250 * domain + 11 + 2 * index <= 65535 < 7400 + 250 * domain + 11 + 2 * (index + 1) or \
+            index == 64
+        assert f"<MaxAutoParticipantIndex>{index}<" in link.config_xml("lo", domain)
+    assert link.max_participant_index(232) == 62
 
 
 def test_a_users_cyclonedds_uri_is_honoured_and_said(monkeypatch):

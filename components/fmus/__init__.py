@@ -1,5 +1,5 @@
-"""The FMU sources: one module per block of Fig. 2, the NetworkChannel, DeviceBridge and RosSwarm, and the
-baselines that take the place of the controllers (P+d, wave variables, TDPA).
+"""The FMU sources: one module per block of Fig. 2, the NetworkChannel, the hardware bridges (DeviceBridge,
+RosDevice, RosSwarm), and the baselines that take the place of the controllers (P+d, wave variables, TDPA).
 
 Each module name is unique (``hsi_<block>``) because all Python FMUs loaded in
 one process share ``sys.modules``. ``model_base`` is the machinery every FMU
@@ -17,6 +17,7 @@ FMU_MODULES = {
     "SwarmPlant": "hsi_swarm_plant",
     "DeviceBridge": "hsi_device_bridge",
     "RosSwarm": "hsi_ros_swarm",
+    "RosDevice": "hsi_ros_device",
     "PdMasterController": "hsi_pd_master_controller",
     "PdSwarmController": "hsi_pd_swarm_controller",
     "WaveEncoder": "hsi_wave_encoder",

@@ -27,6 +27,7 @@ class Status(enum.IntEnum):
 UNITS: dict[str, dict[str, int]] = {
     "s": {"s": 1},
     "1/s": {"s": -1},
+    "Hz": {"s": -1},
     "m": {"m": 1},
     "m2": {"m": 2},
     "m/s": {"m": 1, "s": -1},

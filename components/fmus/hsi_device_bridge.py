@@ -9,14 +9,10 @@ import numpy as np
 
 from components import device as link
 from components import phantom_omni as omni
+from components.fmus.device_common import arm_outputs, arm_parameters, check_arm, valid_state
 from components.fmus.slave_base import HsiSlave as Fmi2Slave  # the pythonfmu loader finds "class X(Fmi2Slave):"
-from components.fmus.slave_base import ParameterError, Status, Var, positive, require
+from components.fmus.slave_base import ParameterError, Status, Var, require
 
-# The Phantom Omni's limits (docs/model.md, "The device link"): peak force 3.3 N through the Jacobian with
-# links of 0.134 m; joint ranges as an envelope about the model's home pose; a hand's speed.
-U_MAX = [0.88, 0.44, 0.44]
-Q_MIN, Q_MAX = [-0.98, -1.75, -2.06], [0.98, 1.75, 2.06]
-DQ_MAX = 20.0
 HELLO_RETRY_S = 0.01  # s between two HELLOs while the device has not answered the handshake
 
 
@@ -64,10 +60,7 @@ class DeviceBridge(Fmi2Slave):
     def interface(cls, structure: dict[str, int]) -> list[Var]:
         return [
             Var("u_l", "input", "Joint control torques u_l, sent to the device saturated at u_max", "N.m", 3),
-            Var("q_l", "output", "Joint angles q_l of the newest device state", "rad", 3),
-            Var("dq_l", "output", "Joint velocities dq_l of the newest device state", "rad/s", 3),
-            Var("X_l", "output", "End-effector position X_l = f_l(q_l)", "m", 3),
-            Var("dX_l", "output", "End-effector velocity dX_l = J_l dq_l", "m/s", 3),
+            *arm_outputs(),
             Var("age", "output", "Age of the state held: t - its time stamp", "s"),
             Var("received", "output", "Valid state datagrams accepted"),
             Var("late", "output", "Steps whose state did not arrive within the timeout"),
@@ -95,24 +88,11 @@ class DeviceBridge(Fmi2Slave):
             Var("link_timeout", "parameter", "Wall time without a valid state after which the link is lost and zero "
                 f"torque sent (at most {link.MAX_LINK_TIMEOUT_S:g} s)", "s", start=0.05, min=0.0),
             Var("window", "parameter", "Steps back whose TORQUE a state may answer", start=10.0, min=1.0),
-            Var("u_max", "parameter", "Torque limit per joint", "N.m", 3, start=U_MAX, min=0.0),
-            Var("q_min", "parameter", "Lowest joint angles a state may report", "rad", 3, start=Q_MIN),
-            Var("q_max", "parameter", "Highest joint angles a state may report", "rad", 3, start=Q_MAX),
-            Var("dq_max", "parameter", "Highest joint speed a state may report", "rad/s", start=DQ_MAX, min=0.0),
-            Var("l1", "parameter", "Upper-arm length (for X_l)", "m", start=25.0),
-            Var("l2", "parameter", "Forearm length (for X_l)", "m", start=25.0),
-            Var("q_l_0", "parameter", "Joint angles before the first state arrives", "rad", 3, start=[-0.2, 0.1, 0.2]),
-            Var("dq_l_0", "parameter", "Joint velocities before the first state arrives", "rad/s", 3, start=0.0),
+            *arm_parameters(),
         ]
 
     def configure(self) -> None:
-        positive("l1", self.l1)
-        positive("l2", self.l2)
-        require(bool(np.all(self.q_min < self.q_max)), "q_min", "must be below q_max in every joint")
-        require(bool(np.all((self.q_l_0 >= self.q_min) & (self.q_l_0 <= self.q_max))), "q_l_0",
-                f"must lie within [q_min, q_max] = [{self.q_min.tolist()}, {self.q_max.tolist()}], got "
-                f"{self.q_l_0.tolist()}")
-        require(bool(np.all(np.abs(self.dq_l_0) <= self.dq_max)), "dq_l_0", f"must be within dq_max = {self.dq_max:g}")
+        check_arm(self)
         for name in ("window", "device_port", "local_port"):
             value = getattr(self, name)
             require(value == math.floor(value), name, f"must be a whole number, got {value:g}")
@@ -177,8 +157,7 @@ class DeviceBridge(Fmi2Slave):
             return False
         values = np.array(d.values)
         q, dq = values[:3], values[3:]
-        if not (np.all(np.isfinite(values)) and np.all(q >= self.q_min) and np.all(q <= self.q_max)
-                and np.all(np.abs(dq) <= self.dq_max) and math.isfinite(d.time)):
+        if not (np.all(np.isfinite(values)) and valid_state(self, q, dq) and math.isfinite(d.time)):
             self.invalid += 1.0
             return False
         self.state, self.state_time, self.newest = values, d.time, d.seq

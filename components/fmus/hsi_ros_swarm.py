@@ -11,6 +11,7 @@ from components.fmus.slave_base import ParameterError, Status, Var, positive, re
 from components.fmus.swarm_common import plant_ports, robot_parameters
 from components.ros2 import link, robots  # cyclonedds itself is imported only when a Link is made
 from components.ros2.messages import stamp
+from components.ros2.velocity import VelocityFilter
 
 PEER_WAIT_S = 0.5  # how long exitInitializationMode looks for a peer when none has matched at all
 PROBE_S = 0.1  # how long the check for a robot n + 1 on the peers' side waits (discovery between known peers)
@@ -36,7 +37,9 @@ class RosSwarm(Fmi2Slave):
     u held over the step, clamped at v_max. States come as nav_msgs/Odometry on
     <ns>/odom (x, y and, with dims 3, z; twist.linear the velocity), or with ``state``
     pose as geometry_msgs/PoseStamped on <ns>/pose and TwistStamped of the same stamp
-    on <ns>/twist. A state is taken
+    on <ns>/twist, or with pose_only the PoseStamped alone, dq_r then the backward
+    difference of the positions over the stamps through a first-order low-pass of
+    cutoff ``dq_cutoff`` (components/ros2/velocity.py). A state is taken
     only if finite, within |q| <= q_max and |dq| <= dq_max (else ``invalid``) and
     stamped later than the robot's state held (else ``stale``).
 
@@ -63,7 +66,7 @@ class RosSwarm(Fmi2Slave):
 
     STRUCTURE = {"robots": 8, "dims": 2}
     model_description = "Swarm of ROS 2 robots over DDS in place of the SwarmPlant"
-    STATE = ("q", "dq", "stamps", "_taken", "_pending_start")
+    STATE = ("q", "dq", "stamps", "_taken", "_pending_start", "filters")
     # the link and its wall-clock times, and what configure derives
     NOT_STATE = ("link", "commands", "states", "wait", "zoh", "_last_valid", "_outage_start", "_outgoing",
                  "_force", "_clock", "_topics")
@@ -80,8 +83,10 @@ class RosSwarm(Fmi2Slave):
             Var("pattern", "parameter", "Namespace of robot i, with {i} = 1..n", type="String", start="robot_{i}"),
             Var("command", "parameter", "Command kind: wrench, wrench_stamped (<ns>/force), twist or "
                 "twist_stamped (<ns>/cmd_vel)", type="String", start="wrench"),
-            Var("state", "parameter", "State kind: odometry (<ns>/odom) or pose (PoseStamped on <ns>/pose with "
-                "TwistStamped on <ns>/twist)", type="String", start="odometry"),
+            Var("state", "parameter", "State kind: odometry (<ns>/odom), pose (PoseStamped on <ns>/pose with "
+                "TwistStamped on <ns>/twist) or pose_only (PoseStamped alone)", type="String", start="odometry"),
+            Var("dq_cutoff", "parameter", "pose_only: cutoff of the velocity estimate's low-pass", "Hz", start=20.0,
+                min=0.0),
             Var("domain_id", "parameter", "DDS domain id (ROS_DOMAIN_ID)", start=0.0, min=0.0),
             Var("interface", "parameter", "Network interface ('': loopback only)", type="String", start=""),
             Var("lockstep", "parameter", "1: step a simulator by /clock and wait for its states; 0: free running",
@@ -111,11 +116,13 @@ class RosSwarm(Fmi2Slave):
         require(self.lockstep in (0.0, 1.0), "lockstep", f"must be 1 or 0, got {self.lockstep:g}")
         require(not self.lockstep or self.timeout > 0.0, "timeout", "must be > 0 in lockstep (a wait of 0 never "
                 "sees a state)")
-        for name in ("link_timeout", "connect_timeout", "f_max", "v_max", "q_max", "dq_max"):
+        for name in ("link_timeout", "connect_timeout", "f_max", "v_max", "q_max", "dq_max", "dq_cutoff"):
             positive(name, getattr(self, name))
         self.zoh = swarm.ZohSwarm(self.m, self.c, r)
         self.q, self.dq = self.q_r_0.copy(), self.dq_r_0.copy()
         self.stamps = [-1] * n  # ns of each robot's state held
+        self.filters = [VelocityFilter(self.dq_cutoff, self.dq_r_0[i * r:(i + 1) * r]) for i in range(n)] \
+            if self.state == "pose_only" else None  # the velocities of robots that send poses only
         if getattr(self, "link", None) is not None:
             self.link.close()
         try:
@@ -221,7 +228,10 @@ class RosSwarm(Fmi2Slave):
         for ns, q, dq in self.states[i].take():
             if ns <= self.stamps[i]:
                 self.stale += 1.0
-            elif not (all(abs(x) <= q_max for x in q) and all(abs(x) <= dq_max for x in dq)):  # NaN fails too
+                continue
+            if self.filters is not None and all(abs(x) <= q_max for x in q):
+                dq = self.filters[i].update(np.array(q), ns).tolist()
+            if not (all(abs(x) <= q_max for x in q) and all(abs(x) <= dq_max for x in dq)):  # NaN fails too
                 self.invalid += 1.0
             else:
                 self.q[i * r:(i + 1) * r], self.dq[i * r:(i + 1) * r] = q, dq

@@ -34,7 +34,13 @@ def interfaces() -> list[str]:
     return [name for _, name in socket.if_nameindex()]
 
 
-def config_xml(interface: str = "lo") -> str:
+def max_participant_index(domain_id: int) -> int:
+    """The highest participant index whose unicast ports (RTPS: 7400 + 250 domain + 10 + 2 index, + 1) are UDP
+    ports: 64, fewer on the highest domains (62 on domain 232)."""
+    return min(64, (65535 - 7411 - 250 * domain_id) // 2)
+
+
+def config_xml(interface: str = "lo", domain_id: int = 0) -> str:
     """Cyclone DDS configuration of one interface: on loopback, multicast off and 127.0.0.1 the only peer (no
     other machine can join); on another, multicast discovery there, as ROS 2 nodes do by default."""
     loopback = interface == "lo"
@@ -42,7 +48,8 @@ def config_xml(interface: str = "lo") -> str:
     return ('<CycloneDDS><Domain id="any"><General><Interfaces>'
             f'<NetworkInterface name="{interface}"/></Interfaces><AllowMulticast>{"false" if loopback else "true"}'
             '</AllowMulticast></General><Discovery><ParticipantIndex>auto</ParticipantIndex>'
-            f'<MaxAutoParticipantIndex>64</MaxAutoParticipantIndex>{peers}</Discovery></Domain></CycloneDDS>')
+            f'<MaxAutoParticipantIndex>{max_participant_index(domain_id)}</MaxAutoParticipantIndex>{peers}'
+            '</Discovery></Domain></CycloneDDS>')
 
 
 def check_domain(domain_id: float) -> str | None:
@@ -67,6 +74,8 @@ def _idl_types() -> dict[str, type]:
     made: dict[str, type] = {}
 
     def of(kind: object) -> object:
+        if isinstance(kind, tuple) and kind[1] is None:
+            return types.sequence[of(kind[0])]
         if isinstance(kind, tuple):
             return types.array[getattr(types, kind[0]), kind[1]]
         if kind == "string":
@@ -116,7 +125,7 @@ class Link:
                 warn(f"DDS on interface {interface}: the link is unauthenticated (no DDS Security); anyone on that "
                      "network can read and send commands and states")
             if domain_id not in domains:
-                domains[domain_id] = (Domain(domain_id, config_xml(self.config)), self.config)
+                domains[domain_id] = (Domain(domain_id, config_xml(self.config, domain_id)), self.config)
             elif domains[domain_id][1] != self.config:
                 warn(f"DDS domain {domain_id} of this process is on interface {domains[domain_id][1]} already; "
                      f"{self.config} is not joined")

@@ -3,10 +3,12 @@
 A ROS 2 node sees a message type ``pkg/msg/Type`` on DDS as ``pkg::msg::dds_::Type_``, encoded as plain
 (XCDR1) little-endian CDR behind the 4-byte encapsulation header 00 01 00 00: primitives aligned to their
 size (at most 8) from the start of the payload, a string as uint32 length (with its NUL), its bytes and a
-NUL, a fixed array as its elements. Each message here is its definition (``DEFINITIONS``: the fields of
-the .msg files of builtin_interfaces, std_msgs, geometry_msgs, nav_msgs and rosgraph_msgs) and a
-:class:`Codec` made from it: the message flattened to its leaves ("pose.pose.position.x"), runs of
-fixed-size leaves packed by one precompiled ``struct`` per alignment, strings between them. That costs a
+NUL, a fixed array as its elements, an unbounded sequence as uint32 count and its elements (aligned only
+when there is one). Each message here is its definition (``DEFINITIONS``: the fields of the .msg files of
+builtin_interfaces, std_msgs, geometry_msgs, nav_msgs, sensor_msgs, rosgraph_msgs and the haptic drivers'
+omni_msgs) and a :class:`Codec` made from it: the message flattened to its leaves
+("pose.pose.position.x"; a sequence is one leaf, its value a list), runs of fixed-size leaves packed by
+one precompiled ``struct`` per alignment, strings and sequences between them. That costs a
 few microseconds a message where a generic serializer walks the tree in Python (tests/test_ros2.py
 checks every byte against rosbags, an independent implementation).
 """
@@ -18,7 +20,8 @@ import struct
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-# (field, type): a primitive, "string", (primitive, n) for a fixed array, or another message of this table
+# (field, type): a primitive, "string", (primitive, n) for a fixed array, (primitive or "string", None) for an
+# unbounded sequence, or another message of this table
 DEFINITIONS: dict[str, tuple[tuple[str, object], ...]] = {
     "builtin_interfaces/msg/Time": (("sec", "int32"), ("nanosec", "uint32")),
     "std_msgs/msg/Header": (("stamp", "builtin_interfaces/msg/Time"), ("frame_id", "string")),
@@ -39,23 +42,33 @@ DEFINITIONS: dict[str, tuple[tuple[str, object], ...]] = {
                               ("pose", "geometry_msgs/msg/PoseWithCovariance"),
                               ("twist", "geometry_msgs/msg/TwistWithCovariance")),
     "rosgraph_msgs/msg/Clock": (("clock", "builtin_interfaces/msg/Time"),),
+    "sensor_msgs/msg/JointState": (("header", "std_msgs/msg/Header"), ("name", ("string", None)),
+                                   ("position", ("float64", None)), ("velocity", ("float64", None)),
+                                   ("effort", ("float64", None))),
+    # the Phantom Omni / Geomagic Touch drivers' force command (omni_msgs/msg/OmniFeedback.msg)
+    "omni_msgs/msg/OmniFeedback": (("force", "geometry_msgs/msg/Vector3"),
+                                   ("position", "geometry_msgs/msg/Vector3")),
 }
 PRIMITIVES = {"int32": "i", "uint32": "I", "float64": "d", "float32": "f", "int64": "q", "uint64": "Q",
               "uint8": "B", "int8": "b", "bool": "?", "int16": "h", "uint16": "H"}
 HEADER = b"\x00\x01\x00\x00"  # CDR_LE encapsulation, no options
 
 
-# type_description_interfaces/msg/FieldType: the ids of REP 2011's type descriptions (a fixed array adds 48)
+# type_description_interfaces/msg/FieldType: the ids of REP 2011's type descriptions (a fixed array adds 48, an
+# unbounded sequence 144)
 FIELD_TYPE_IDS = {"int8": 2, "uint8": 3, "int16": 4, "uint16": 5, "int32": 6, "uint32": 7, "int64": 8, "uint64": 9,
                   "float32": 10, "float64": 11, "bool": 15, "string": 17}
-NESTED, ARRAY = 1, 48
+NESTED, ARRAY, SEQUENCE = 1, 48, 144
+SEQUENCE_OF = "[]"  # a sequence leaf's kind: its element's kind and this, e.g. "float64[]"
 
 
 def _description(ros_type: str) -> dict:
     fields = []
     for name, kind in DEFINITIONS[ros_type]:
         capacity, nested = 0, ""
-        if isinstance(kind, tuple):
+        if isinstance(kind, tuple) and kind[1] is None:
+            tid = FIELD_TYPE_IDS[kind[0]] + SEQUENCE
+        elif isinstance(kind, tuple):
             tid, capacity = FIELD_TYPE_IDS[kind[0]] + ARRAY, kind[1]
         elif kind in DEFINITIONS:
             tid, nested = NESTED, str(kind)
@@ -89,11 +102,14 @@ def dds_name(ros_type: str) -> str:
 
 
 def leaves(ros_type: str, prefix: str = "") -> list[tuple[str, str]]:
-    """The message's primitive and string fields in wire order, as (dotted path, primitive or "string")."""
+    """The message's primitive, string and sequence fields in wire order, as (dotted path, primitive, "string" or
+    a sequence's element kind + "[]")."""
     out: list[tuple[str, str]] = []
     for name, kind in DEFINITIONS[ros_type]:
         path = f"{prefix}{name}"
-        if isinstance(kind, tuple):
+        if isinstance(kind, tuple) and kind[1] is None:
+            out.append((path, kind[0] + SEQUENCE_OF))
+        elif isinstance(kind, tuple):
             out += [(f"{path}[{k}]", kind[0]) for k in range(kind[1])]
         elif kind in DEFINITIONS:
             out += leaves(kind, f"{path}.")
@@ -128,6 +144,73 @@ def _run(kinds: Sequence[str], first: int) -> _Run:
     return _Run(first, len(kinds), align, packers, offsets)
 
 
+def _variable(kind: str) -> bool:
+    """Whether a leaf's size depends on its value: a string or a sequence."""
+    return kind == "string" or kind.endswith(SEQUENCE_OF)
+
+
+def _put_string(out: bytearray, pos: int, text: str) -> int:
+    raw = text.encode() + b"\x00"
+    pad = -pos % 4
+    out += b"\x00" * pad + struct.pack("<I", len(raw)) + raw
+    return pos + pad + 4 + len(raw)
+
+
+def _get_string(data: bytes, pos: int, ros_type: str) -> tuple[str, int]:
+    pos += -pos % 4
+    (n,) = struct.unpack_from("<I", data, 4 + pos)
+    raw = data[4 + pos + 4:4 + pos + 4 + n]
+    if n == 0 or len(raw) != n or raw[-1] != 0:
+        raise ValueError(f"{ros_type}: malformed string at byte {pos}")
+    return raw[:-1].decode(), pos + 4 + n
+
+
+def _put(out: bytearray, pos: int, kind: str, value: object) -> int:
+    """Append a string or sequence leaf at payload offset ``pos``; the offset after it."""
+    if kind == "string":
+        return _put_string(out, pos, str(value))
+    items = list(value)  # type: ignore[call-overload]
+    pad = -pos % 4
+    out += b"\x00" * pad + struct.pack("<I", len(items))
+    pos += pad + 4
+    element = kind[:-len(SEQUENCE_OF)]
+    if element == "string":
+        for text in items:
+            pos = _put_string(out, pos, str(text))
+        return pos
+    if items:  # the elements' alignment, only where there are some (as Fast CDR and rosbags do)
+        code = PRIMITIVES[element]
+        pad = -pos % min(struct.calcsize(code), 8)
+        packed = struct.pack(f"<{len(items)}{code}", *items)
+        out += b"\x00" * pad + packed
+        pos += pad + len(packed)
+    return pos
+
+
+def _get(data: bytes, pos: int, kind: str, ros_type: str) -> tuple[object, int]:
+    """A string or sequence leaf read at payload offset ``pos``, and the offset after it."""
+    if kind == "string":
+        return _get_string(data, pos, ros_type)
+    pos += -pos % 4
+    (n,) = struct.unpack_from("<I", data, 4 + pos)
+    pos += 4
+    element = kind[:-len(SEQUENCE_OF)]
+    if element == "string":
+        texts = []
+        for _ in range(n):
+            text, pos = _get_string(data, pos, ros_type)
+            texts.append(text)
+        return texts, pos
+    if not n:
+        return [], pos
+    code = PRIMITIVES[element]
+    pos += -pos % min(struct.calcsize(code), 8)
+    if 4 + pos + n * struct.calcsize(code) > len(data):
+        raise ValueError(f"{ros_type}: a sequence of {n} runs past the message's end")
+    items = list(struct.unpack_from(f"<{n}{code}", data, 4 + pos))
+    return items, pos + n * struct.calcsize(code)
+
+
 class Codec:
     """CDR encoder and decoder of one message type over its flat leaf values (``paths`` gives their order)."""
 
@@ -137,32 +220,30 @@ class Codec:
         self.paths = [p for p, _ in flat]
         self.kinds = [k for _, k in flat]
         self.index = {p: k for k, p in enumerate(self.paths)}
-        self._parts: list[_Run | int] = []  # runs, and the leaf indices of strings
+        self._parts: list[_Run | int] = []  # runs, and the leaf indices of strings and sequences
         start = 0
         for k, (_, kind) in enumerate([*flat, ("", "string")]):
-            if kind == "string":
+            if _variable(kind):
                 if k > start:
                     self._parts.append(_run([kd for _, kd in flat[start:k]], start))
                 if k < len(flat):
                     self._parts.append(k)
                 start = k + 1
-        self.defaults = [("" if kind == "string" else 0) for _, kind in flat]
+        self.defaults = [("" if kind == "string" else [] if _variable(kind) else 0) for kind in self.kinds]
 
     def encode(self, values: Sequence[object]) -> bytes:
         """The serialized message (header included, padded to 4 bytes as DDS sends it) of the leaf values."""
         return self.layout(values)[0]
 
     def layout(self, values: Sequence[object]) -> tuple[bytes, list[int]]:
-        """The serialized message and the byte offset of each leaf in it (a string's: its length's)."""
+        """The serialized message and the byte offset of each leaf in it (a string's or sequence's: its
+        length's)."""
         out, pos = bytearray(HEADER), 0
         offsets = [0] * len(self.paths)
         for part in self._parts:
             if isinstance(part, int):
-                text = str(values[part]).encode() + b"\x00"
-                pad = -pos % 4
-                offsets[part] = 4 + pos + pad
-                out += b"\x00" * pad + struct.pack("<I", len(text)) + text
-                pos += pad + 4 + len(text)
+                offsets[part] = 4 + pos + (-pos % 4)
+                pos = _put(out, pos, self.kinds[part], values[part])
             else:
                 pad = -pos % part.align
                 pos += pad
@@ -178,21 +259,16 @@ class Codec:
         if data[:2] != HEADER[:2]:
             raise ValueError(f"{self.ros_type}: not little-endian plain CDR (encapsulation {data[:2].hex()})")
         values: list[object] = []
-        base, pos = 4, 0
+        pos = 0
         try:
             for part in self._parts:
                 if isinstance(part, int):
-                    pos += -pos % 4
-                    (n,) = struct.unpack_from("<I", data, base + pos)
-                    raw = data[base + pos + 4:base + pos + 4 + n]
-                    if n == 0 or len(raw) != n or raw[-1] != 0:
-                        raise ValueError(f"{self.ros_type}: malformed string at byte {pos}")
-                    values.append(raw[:-1].decode())
-                    pos += 4 + n
+                    value, pos = _get(data, pos, self.kinds[part], self.ros_type)
+                    values.append(value)
                 else:
                     pos += -pos % part.align
                     packer = part.packers[pos % 8]
-                    values += packer.unpack_from(data, base + pos)
+                    values += packer.unpack_from(data, 4 + pos)
                     pos += packer.size
         except (struct.error, UnicodeDecodeError) as exc:
             raise ValueError(f"{self.ros_type}: truncated or malformed ({exc})") from None
@@ -221,7 +297,7 @@ class Template:
         """(packer, offset) of ``count`` consecutive leaves from ``path``, all of one size and unpadded."""
         first = self.codec.index[path]
         kinds = self.codec.kinds[first:first + count]
-        if "string" in kinds or len(kinds) != count:
+        if any(map(_variable, kinds)) or len(kinds) != count:
             raise ValueError(f"{self.codec.ros_type}: {count} leaves from {path} are not one unpadded run")
         packer = struct.Struct("<" + "".join(PRIMITIVES[k] for k in kinds))
         start = self._offsets[first]

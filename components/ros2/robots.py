@@ -4,8 +4,8 @@ FMU and ``hsi-cosim ros-swarm`` (docs/ros2.md).
 Robot i (1..n) has a namespace from a pattern (``robot_{i}``): its command on ``<ns>/force``
 (geometry_msgs/Wrench or WrenchStamped) or ``<ns>/cmd_vel`` (Twist or TwistStamped), its state on
 ``<ns>/odom`` (nav_msgs/Odometry), or geometry_msgs/PoseStamped on ``<ns>/pose`` with TwistStamped on
-``<ns>/twist``. A planar robot's two coordinates are x and y; a third is z. The lockstep clock is
-``/clock`` (rosgraph_msgs/Clock).
+``<ns>/twist`` (or alone: ``pose_only``, the velocity then estimated from the poses). A planar robot's two
+coordinates are x and y; a third is z. The lockstep clock is ``/clock`` (rosgraph_msgs/Clock).
 """
 from __future__ import annotations
 
@@ -40,7 +40,8 @@ COMMANDS = {
 ODOMETRY = Kind("nav_msgs/msg/Odometry", "odom", "pose.pose.position", True)
 POSE = Kind("geometry_msgs/msg/PoseStamped", "pose", "pose.position", True)
 TWIST = Kind("geometry_msgs/msg/TwistStamped", "twist", "twist.linear", True)
-STATES = {"odometry": (ODOMETRY,), "pose": (POSE, TWIST)}  # a state's messages: one, or a pose and its twist
+# a state's messages: one, or a pose and its twist; "pose_only": a pose whose velocity the bridge estimates
+STATES = {"odometry": (ODOMETRY,), "pose": (POSE, TWIST), "pose_only": (POSE,)}
 ORIENTATION = {ODOMETRY: "pose.pose.orientation.w", POSE: "pose.orientation.w"}  # set to 1: the identity
 
 
@@ -113,7 +114,8 @@ class Incoming:
 
 class StateReceiver:
     """Robot i's states from its topics: (stamp ns, q, dq) of each Odometry, or of each PoseStamped whose
-    TwistStamped of the same stamp has come too (halves older than a complete state are dropped)."""
+    TwistStamped of the same stamp has come too (halves older than a complete state are dropped); dq is empty
+    for a PoseStamped alone (pose_only)."""
 
     def __init__(self, link: Link, pattern: str, i: int, state: str, r: int) -> None:
         self.kinds = STATES[state]

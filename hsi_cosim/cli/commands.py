@@ -120,6 +120,8 @@ def device_emulator(args: argparse.Namespace) -> int:
     from hsi_cosim import scenario
     from hsi_cosim.studies.emulator import DeviceEmulator
 
+    if args.ros:
+        return _ros_device_emulator(args)
     if not 0 <= args.port <= 65535:
         raise InputError("--port", str(args.port), "a UDP port in 0..65535")
     try:
@@ -143,6 +145,30 @@ def device_emulator(args: argparse.Namespace) -> int:
     print(f"hsi-cosim device-emulator: {emulator.runs} runs, {emulator.steps} steps, {emulator.dropped} replies "
           f"dropped, {emulator.held_back} reordered, {emulator.saturated} torques saturated, {emulator.outages} "
           f"outages; refused: {refused}", flush=True)
+    return args.interruption.exit_status if args.interruption.requested else 0
+
+
+def _ros_device_emulator(args: argparse.Namespace) -> int:
+    from hsi_cosim import scenario
+    from hsi_cosim.studies.ros_device import RosDeviceEmulator
+
+    sc = scenario.load(args.scenario, None, args.fmu_dir)
+    try:
+        emulator = RosDeviceEmulator(sc, args.driver, args.joint_states, args.force_topic, args.domain_id, args.rate,
+                                     args.u_max, args.link_timeout,
+                                     lambda s: print(f"hsi-cosim device-emulator: {s}", file=sys.stderr, flush=True))
+    except ImportError as exc:
+        raise InputError("--ros", "", f"needs the Python package cyclonedds (pip install 'hsi-cosim[ros]'): "
+                         f"{exc}") from None
+    print(f"hsi-cosim device-emulator: the master arm of {sc.source} as a {args.driver} driver on DDS domain "
+          f"{args.domain_id} ({emulator.link.config}): {args.joint_states} at {args.rate:g} Hz, force on "
+          f"{args.force_topic}", flush=True)
+    try:
+        emulator.serve(lambda: args.interruption.requested)
+    finally:
+        emulator.close()
+    print(f"hsi-cosim device-emulator: {emulator.runs} runs, {emulator.steps} steps, {emulator.saturated} torques "
+          f"saturated, {emulator.invalid} invalid forces, {emulator.outages} outages", flush=True)
     return args.interruption.exit_status if args.interruption.requested else 0
 
 

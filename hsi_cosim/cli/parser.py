@@ -62,7 +62,8 @@ def _live_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def _emulator_parser(sub: argparse._SubParsersAction) -> None:
-    em = sub.add_parser("device-emulator", help="the master arm and its scripted human as a UDP device")
+    em = sub.add_parser("device-emulator", help="the master arm and its scripted human as a UDP device (or, with "
+                        "--ros, on a ROS 2 haptic driver's topics)")
     em.add_argument("scenario", help="a scenario whose master_arm and human roles give the arm and the human")
     em.add_argument("--port", type=int, default=DEFAULT_PORT, help="UDP port (default: %(default)s; 0: any free port)")
     em.add_argument("--host", default="127.0.0.1", help="local address to listen on (default: %(default)s; "
@@ -75,6 +76,14 @@ def _emulator_parser(sub: argparse._SubParsersAction) -> None:
     em.add_argument("--loss", type=float, default=0.0, help="probability of dropping a reply")
     em.add_argument("--reorder", type=float, default=0.0, help="probability of holding a reply back one step")
     em.add_argument("--seed", type=int, default=0)
+    ros = em.add_argument_group("ROS 2 (docs/ros2.md): the topics of a Phantom Omni / Geomagic Touch driver")
+    ros.add_argument("--ros", action="store_true", help="serve a driver's ROS 2 topics instead of UDP")
+    ros.add_argument("--driver", default="omni_common", help="the driver's conventions: omni_common, phantom_omni "
+                     "or geomagic_touch (default: %(default)s)")
+    ros.add_argument("--joint-states", default="phantom/joint_states", help="default: %(default)s")
+    ros.add_argument("--force-topic", default="phantom/force_feedback", help="default: %(default)s")
+    ros.add_argument("--domain-id", type=int, default=0, help="DDS domain id (default: %(default)s)")
+    ros.add_argument("--rate", type=float, default=1000.0, help="joint states per second (default: %(default)s)")
     em.set_defaults(func=commands.device_emulator)
 
 

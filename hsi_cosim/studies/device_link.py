@@ -1,5 +1,5 @@
-"""The health of a run's links to hardware (DeviceBridge and RosSwarm instances): summary.json "device" and
-"ros", the console, a stop.
+"""The health of a run's links to hardware (DeviceBridge, RosDevice and RosSwarm instances): summary.json
+"device", "ros_device" and "ros", the console, a stop.
 
 Each bridge counts what it accepted and refused (components/fmus/hsi_device_bridge.py);
 this observer reads those counts at every point, says on the console when a link is
@@ -18,6 +18,7 @@ from typing import TextIO
 
 import numpy as np
 
+from components.fmus.hsi_ros_device import COUNTS as ROS_DEVICE_COUNTS
 from components.fmus.hsi_ros_swarm import COUNTS as ROS_COUNTS
 from hsi_cosim.engine.master import RunView
 from hsi_cosim.engine.signals import Signal
@@ -28,6 +29,7 @@ from hsi_cosim.errors import SimulationError
 class LinkKind:
     """What the observer reads of one FMU type's link and how it names it."""
     fmu_type: str
+    key: str  # its entry in summary.json
     what: str  # "device link"
     safe: str  # what the FMU sends when the link is lost
     messages: str  # what it refuses: "datagrams"
@@ -35,13 +37,15 @@ class LinkKind:
     refused: tuple[str, ...]  # the counters of messages refused, by reason
 
 
-DEVICE = LinkKind("DeviceBridge", "device link", "zero torque", "datagrams",
+DEVICE = LinkKind("DeviceBridge", "device", "device link", "zero torque", "datagrams",
                   ("received", "late", "out_of_order", "future", "invalid", "bad", "forged", "foreign", "other_session",
                    "saturated", "outages", "outage_time"),
                   ("out_of_order", "future", "invalid", "bad", "forged", "foreign", "other_session"))
-ROS = LinkKind("RosSwarm", "ROS 2 link", "zero commands", "samples", tuple(ROS_COUNTS),
+ROS = LinkKind("RosSwarm", "ros", "ROS 2 link", "zero commands", "samples", tuple(ROS_COUNTS),
                ("stale", "invalid", "malformed"))
-KINDS = (DEVICE, ROS)
+ROS_DEVICE = LinkKind("RosDevice", "ros_device", "ROS 2 device link", "zero force", "samples", tuple(ROS_DEVICE_COUNTS),
+                      ("stale", "invalid", "malformed"))
+KINDS = (DEVICE, ROS_DEVICE, ROS)
 HEALTH_EVERY_S = 5.0
 FLOOD_RATE = 100.0  # datagrams refused per second of wall time that make a flood (a clean link refuses none)
 FLOOD_WINDOW_S = 0.2  # wall time over which that rate is measured
@@ -101,9 +105,10 @@ class DeviceLink:
                 self._shown = self._last.copy()
                 for name, c in self.summary().items():
                     refused = sum(c["refused"].values())
-                    if refused or c["late"]:
+                    late = c.get("late", 0.0)  # a free-running bridge that waits for nothing has no late steps
+                    if refused or late:
                         self._say(f"{self.kind.what} of {name} at t = {t:.6g} s: {c['received']:.0f} states, "
-                                  f"{c['late']:.0f} late steps, {refused:.0f} {self.kind.messages} refused")
+                                  f"{late:.0f} late steps, {refused:.0f} {self.kind.messages} refused")
 
     def _flood(self, t: float, now: float) -> None:
         """Whether messages are refused at a flood's rate: said once at its start, kept in ``floods``."""

@@ -34,7 +34,7 @@ import numpy as np
 
 from components import device as link
 from components import phantom_omni as omni
-from components.fmus.hsi_device_bridge import U_MAX
+from components.fmus.device_common import U_MAX
 from components.integrators import rk4_integrate
 from hsi_cosim.errors import InputError
 from hsi_cosim.paper.system import PaperSystem
@@ -57,18 +57,52 @@ POLL_S = 0.05  # the longest wait for a datagram: how often a stop is looked for
 USED = 4096  # host nonces of sessions kept, so that a HELLO recorded in one of them is refused
 
 
-class DeviceEmulator:
-    """A UDP server on ``host`` (loopback by default; ``port`` 0: any free port, then in ``self.port``)."""
+class EmulatedArm:
+    """The master arm (1)-(2) and its scripted human of a scenario's master_arm and human roles, stepped as the
+    MasterArm FMU steps them (RK4 sub-steps no longer than its h_max)."""
 
-    def __init__(self, sc: Scenario, port: int = 0, loss: float = 0.0, reorder: float = 0.0, seed: int = 0,
-                 host: str = "127.0.0.1", key: bytes | None = None, u_max: list[float] | None = None,
-                 link_timeout: float = 0.1) -> None:
+    def __init__(self, sc: Scenario) -> None:
         system = PaperSystem.from_scenario(sc)
         if system is None or system.arm is None or system.human is None:
             fmu = sc.fmu_types.get(dict(sc.analysis).get("master_arm", ""), "none")
             raise InputError(sc.source, "analysis.master_arm", f"master_arm is {fmu}; the emulator plays a MasterArm "
                              "and its HumanOperator: give the scenario the device stands in for "
                              "(scenarios/paper.json)")
+        arm = system.arm
+        self.theta, self.l1, self.l2 = arm.theta_l, arm.parameters.l1, arm.parameters.l2
+        self.x0 = np.concatenate([arm.q_l_0, arm.dq_l_0])
+        self.h_max = float(sc.parameter(system.roles["master_arm"], "h_max"))
+        self.human = system.human
+        self.x = self.x0.copy()
+
+    def step(self, u: np.ndarray, t: float, h: float) -> np.ndarray:
+        """The state at t + h from the present one, as the MasterArm FMU with its HumanOperator computes it."""
+        q, dq = self.x[:3], self.x[3:]
+        X, dX = omni.f_l(q, self.l1, self.l2), omni.J_l(q, self.l1, self.l2) @ dq
+        F = self.human.force(t, X, dX)
+        th, l1, l2 = self.theta, self.l1, self.l2
+        x = rk4_integrate(lambda _t, x: omni.state_derivative(x, u, F, th, l1, l2), t, self.x, h, self.h_max)
+        if not np.all(np.isfinite(x)):
+            raise FloatingPointError(f"non-finite arm state at t = {t + h:.6g}")
+        self.x = x
+        return x
+
+
+def torque_limit(u_max: list[float] | None) -> np.ndarray:
+    """The emulators' torque limit: the given one, or the Phantom Omni's (InputError for another shape)."""
+    limit = np.array(U_MAX if u_max is None else u_max, dtype=float)
+    if limit.shape != (3,) or not np.all(np.isfinite(limit)) or np.any(limit < 0):
+        raise InputError("--u-max", ",".join(map(str, np.ravel(limit))), "three finite torques >= 0")
+    return limit
+
+
+class DeviceEmulator:
+    """A UDP server on ``host`` (loopback by default; ``port`` 0: any free port, then in ``self.port``)."""
+
+    def __init__(self, sc: Scenario, port: int = 0, loss: float = 0.0, reorder: float = 0.0, seed: int = 0,
+                 host: str = "127.0.0.1", key: bytes | None = None, u_max: list[float] | None = None,
+                 link_timeout: float = 0.1) -> None:
+        self.arm = EmulatedArm(sc)
         for name, p in (("--loss", loss), ("--reorder", reorder)):
             if not 0.0 <= p <= 1.0:
                 raise InputError(name, str(p), "a probability must be in [0, 1]")
@@ -77,9 +111,7 @@ class DeviceEmulator:
                              f"within {link.SAFE_STATE_S:g} s of the last valid torque")
         if not 0 <= seed < 2**63:
             raise InputError("--seed", str(seed), "a whole number >= 0")
-        self.u_max = np.array(U_MAX if u_max is None else u_max, dtype=float)
-        if self.u_max.shape != (3,) or not np.all(np.isfinite(self.u_max)) or np.any(self.u_max < 0):
-            raise InputError("--u-max", ",".join(map(str, np.ravel(self.u_max))), "three finite torques >= 0")
+        self.u_max = torque_limit(u_max)
         try:
             address = link.resolve(host, 1)[0]
         except ValueError as exc:
@@ -87,12 +119,6 @@ class DeviceEmulator:
         if key is None and not link.is_loopback(address):
             raise InputError("--host", host, f"outside loopback the link needs a key (${link.KEY_VARIABLE} or "
                              "--key-file)")
-        arm = system.arm
-        self.theta, self.l1, self.l2 = arm.theta_l, arm.parameters.l1, arm.parameters.l2
-        self.x0 = np.concatenate([arm.q_l_0, arm.dq_l_0])
-        self.h_max = float(sc.parameter(system.roles["master_arm"], "h_max"))
-        self.human = system.human
-        self.x = self.x0.copy()
         self.loss, self.reorder, self.link_timeout = loss, reorder, link_timeout
         self.rng = np.random.default_rng(seed)
         self.endpoint = link.Endpoint((address, port), None, key)
@@ -112,18 +138,6 @@ class DeviceEmulator:
     def bad(self) -> int:
         """Datagrams refused, for whatever reason."""
         return sum(self.refused.values())
-
-    def step(self, u: np.ndarray, t: float, h: float) -> np.ndarray:
-        """The state at t + h from the present one, as the MasterArm FMU with its HumanOperator computes it."""
-        q, dq = self.x[:3], self.x[3:]
-        X, dX = omni.f_l(q, self.l1, self.l2), omni.J_l(q, self.l1, self.l2) @ dq
-        F = self.human.force(t, X, dX)
-        th, l1, l2 = self.theta, self.l1, self.l2
-        x = rk4_integrate(lambda _t, x: omni.state_derivative(x, u, F, th, l1, l2), t, self.x, h, self.h_max)
-        if not np.all(np.isfinite(x)):
-            raise FloatingPointError(f"non-finite arm state at t = {t + h:.6g}")
-        self.x = x
-        return x
 
     def _hello(self, data: bytes, sender: tuple) -> None:
         """Answer a HELLO under the key with a WELCOME (the same one to a HELLO sent again)."""
@@ -162,7 +176,7 @@ class DeviceEmulator:
             self._used.popitem(last=False)
         ep.session, self._last_seq = session, -1
         ep.pin(sender)
-        self.x = self.x0.copy()
+        self.arm.x = self.arm.x0.copy()
         self.runs += 1
         return d
 
@@ -192,7 +206,7 @@ class DeviceEmulator:
         clamped = np.clip(u, -self.u_max, self.u_max)
         self.saturated += bool(np.any(clamped != u))
         try:
-            state = self.step(clamped, d.time, h)
+            state = self.arm.step(clamped, d.time, h)
         except FloatingPointError as exc:
             ep.refuse("diverged", str(exc))
             return

@@ -8,8 +8,8 @@ in it), and last the pacer, so that their work is done before each wait.
 
 Before the clock starts, an unpaced trial of the first TRIAL_STEPS steps measures what a step costs on this
 machine; a live step it cannot keep (the median cost above the step's wall budget h/rtf) is refused then,
-with the measured cost, before anything runs. A scenario with a DeviceBridge or RosSwarm gets no trial: it would drive
-the device or the robots.
+with the measured cost, before anything runs. A scenario with a hardware bridge (DeviceBridge, RosDevice,
+RosSwarm) gets no trial: it would drive the device or the robots.
 """
 from __future__ import annotations
 
@@ -60,7 +60,7 @@ def trial_step_cost(sc: Scenario, rtf: float) -> float | None:
     scenario that drives a device or robots, or is too short); raises InputError where it exceeds the budget h/rtf."""
     exp = sc.experiment
     steps = min(TRIAL_STEPS, exp.steps)
-    if {"DeviceBridge", "RosSwarm"} & set(sc.fmu_types.values()) or steps < TRIAL_SKIP + 10:
+    if {"DeviceBridge", "RosDevice", "RosSwarm"} & set(sc.fmu_types.values()) or steps < TRIAL_SKIP + 10:
         return None
     trial = dataclasses.replace(sc, experiment=dataclasses.replace(
         exp, stop_time=min(exp.stop_time, exp.start_time + steps * exp.step)))

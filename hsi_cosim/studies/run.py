@@ -17,7 +17,7 @@ from hsi_cosim.paper.couplings import coupling_warnings
 from hsi_cosim.paper.storage import StorageObserver
 from hsi_cosim.paper.system import PaperSystem
 from hsi_cosim.scenario.loader import Scenario
-from hsi_cosim.studies.device_link import DEVICE, KINDS, ROS, DeviceLink
+from hsi_cosim.studies.device_link import KINDS, DeviceLink
 
 # Every file a run writes into its output folder (results, summary, the operator's record, the figures).
 RESULT_FILES = ("results.csv", "summary.json", "operator.csv", "fig3_task_functions.png", "fig4_tracking_errors.png",
@@ -131,11 +131,11 @@ def simulate(sc: Scenario, progress: bool = False, extra_observers: list[Observe
     trajectory = _metrics(summary, sc, system, times, signals, values, extremes.minimum if extremes else None)
     if channels.channels:
         summary["channels"] = channels.summary()
-    for key, kind in (("device", DEVICE), ("ros", ROS)):
+    for kind in KINDS:
         if (link := links.get(kind.fmu_type)) is not None:
-            summary[key] = link.summary()
+            summary[kind.key] = link.summary()
             if link.floods:
-                summary[f"{key}_floods"] = link.floods
+                summary[f"{kind.key}_floods"] = link.floods
     if storage_obs is not None and len(times):
         summary["storage"] = _storage_summary(values[:, -3:], storage_obs.max_rise)
     return RunResult(info, summary, times, signals, values, system, trajectory)

@@ -11,33 +11,10 @@
 // Usage: fastdds_peer DOMAIN N M C X1 Y1 ... XN YN   (ends after 10 s without a clock)
 // Build: g++ -std=c++17 fastdds_peer.cpp -lfastrtps -lfastcdr
 #include <fastcdr/Cdr.h>
-#include <fastcdr/FastBuffer.h>
-#include <fastdds/dds/domain/DomainParticipant.hpp>
-#include <fastdds/dds/domain/DomainParticipantFactory.hpp>
-#include <fastdds/dds/publisher/DataWriter.hpp>
-#include <fastdds/dds/publisher/Publisher.hpp>
-#include <fastdds/dds/subscriber/DataReader.hpp>
-#include <fastdds/dds/subscriber/SampleInfo.hpp>
-#include <fastdds/dds/subscriber/Subscriber.hpp>
-#include <fastdds/dds/topic/TopicDataType.hpp>
-#include <fastdds/dds/topic/TypeSupport.hpp>
-#include <fastdds/rtps/transport/UDPv4TransportDescriptor.h>
-#include <fastrtps/utils/IPLocator.h>
 
-#include <chrono>
-#include <cstdio>
-#include <cstdlib>
-#include <functional>
-#include <memory>
 #include <string>
-#include <thread>
-#include <vector>
 
-using namespace eprosima::fastdds::dds;
 using eprosima::fastcdr::Cdr;
-using eprosima::fastcdr::FastBuffer;
-using eprosima::fastrtps::rtps::SerializedPayload_t;
-using eprosima::fastrtps::rtps::InstanceHandle_t;
 
 struct Wrench { double force[3]; double torque[3]; };
 struct Clock { int32_t sec; uint32_t nanosec; };
@@ -65,38 +42,7 @@ void read(Cdr& c, Odometry& o) {
     for (double& x : o.twist_covariance) c >> x;
 }
 
-// A type as Fast DDS's own code generator writes one: Fast CDR, DDS_CDR (XCDR1) with its encapsulation.
-template <class T>
-class PubSubType : public TopicDataType {
-public:
-    PubSubType(const char* name, uint32_t size) { setName(name); m_typeSize = size + 4; m_isGetKeyDefined = false; }
-    bool serialize(void* data, SerializedPayload_t* payload) override {
-        FastBuffer buffer(reinterpret_cast<char*>(payload->data), payload->max_size);
-        Cdr ser(buffer, Cdr::DEFAULT_ENDIAN, Cdr::DDS_CDR);
-        payload->encapsulation = ser.endianness() == Cdr::BIG_ENDIANNESS ? CDR_BE : CDR_LE;
-        ser.serialize_encapsulation();
-        write(ser, *static_cast<T*>(data));
-        payload->length = static_cast<uint32_t>(ser.getSerializedDataLength());
-        return true;
-    }
-    bool deserialize(SerializedPayload_t* payload, void* data) override {
-        FastBuffer buffer(reinterpret_cast<char*>(payload->data), payload->length);
-        Cdr deser(buffer, Cdr::DEFAULT_ENDIAN, Cdr::DDS_CDR);
-        try {
-            deser.read_encapsulation();
-            read(deser, *static_cast<T*>(data));
-        } catch (...) {
-            return false;
-        }
-        return true;
-    }
-    std::function<uint32_t()> getSerializedSizeProvider(void*) override { return [this] { return m_typeSize; }; }
-    void* createData() override { return new T(); }
-    void deleteData(void* data) override { delete static_cast<T*>(data); }
-    bool getKey(void*, InstanceHandle_t*, bool) override { return false; }
-};
-
-int64_t ns_of(int32_t sec, uint32_t nanosec) { return int64_t(sec) * 1000000000 + nanosec; }
+#include "fastdds_common.hpp"
 
 int main(int argc, char** argv) {
     if (argc < 5) { std::fprintf(stderr, "usage: fastdds_peer DOMAIN N M C X1 Y1 ...\n"); return 2; }
@@ -106,17 +52,7 @@ int main(int argc, char** argv) {
     std::vector<double> q0(2 * n), q(2 * n), dq(2 * n, 0.0), u(2 * n, 0.0);
     for (int k = 0; k < 2 * n; ++k) q0[k] = q[k] = std::atof(argv[5 + k]);
 
-    // loopback only, discovery by the initial peer 127.0.0.1 (as the Cyclone configuration of the bridge)
-    DomainParticipantQos pqos;
-    pqos.name("fastdds_peer");
-    pqos.transport().use_builtin_transports = false;
-    auto udp = std::make_shared<eprosima::fastdds::rtps::UDPv4TransportDescriptor>();
-    udp->interfaceWhiteList.push_back("127.0.0.1");
-    pqos.transport().user_transports.push_back(udp);
-    eprosima::fastrtps::rtps::Locator_t peer;
-    eprosima::fastrtps::rtps::IPLocator::setIPv4(peer, 127, 0, 0, 1);
-    pqos.wire_protocol().builtin.initialPeersList.push_back(peer);
-    DomainParticipant* dp = DomainParticipantFactory::get_instance()->create_participant(domain, pqos);
+    DomainParticipant* dp = loopback_participant(domain, "fastdds_peer");
     if (!dp) { std::fprintf(stderr, "fastdds_peer: no participant\n"); return 1; }
 
     TypeSupport wrench(new PubSubType<Wrench>("geometry_msgs::msg::dds_::Wrench_", 48));
@@ -127,16 +63,8 @@ int main(int argc, char** argv) {
     odometry.register_type(dp);
     Publisher* pub = dp->create_publisher(PUBLISHER_QOS_DEFAULT);
     Subscriber* sub = dp->create_subscriber(SUBSCRIBER_QOS_DEFAULT);
-    DataReaderQos rqos = DATAREADER_QOS_DEFAULT;
-    rqos.reliability().kind = RELIABLE_RELIABILITY_QOS;
-    rqos.history().kind = KEEP_LAST_HISTORY_QOS;
-    rqos.history().depth = 10;
-    rqos.durability().kind = VOLATILE_DURABILITY_QOS;
-    DataWriterQos wqos = DATAWRITER_QOS_DEFAULT;
-    wqos.reliability().kind = RELIABLE_RELIABILITY_QOS;
-    wqos.history().kind = KEEP_LAST_HISTORY_QOS;
-    wqos.history().depth = 10;
-    wqos.durability().kind = VOLATILE_DURABILITY_QOS;
+    DataReaderQos rqos = ros_default(DATAREADER_QOS_DEFAULT);
+    DataWriterQos wqos = ros_default(DATAWRITER_QOS_DEFAULT);
 
     std::vector<DataReader*> commands;
     std::vector<DataWriter*> states;
