@@ -9,7 +9,9 @@ getReal(all outputs) and doStep are timed separately, averaged over N repeats.
 The loader (fmu_build.native, the FMU's binary): one getReal of a DelayLine's outputs
 through it (served by its direct access) against the same call straight into
 pythonfmu's library, and one getInteger (which its trampoline forwards) both ways,
-on the same instance, timed in alternating blocks of calls (CPU time of this thread).
+on the same instance, timed in alternating blocks of calls (CPU time of this thread); and a getReal through
+the loader cycling over K distinct lists (the six outputs in K orders), K = 1 ... 512: the cost of a list
+the loader has planned before, whatever their number.
 """
 from __future__ import annotations
 
@@ -19,6 +21,7 @@ import os
 import sys
 import tempfile
 import time
+from itertools import islice, permutations
 
 import numpy as np
 
@@ -73,6 +76,9 @@ def bench(fmu_type: str, fmu_dir: str, repeat: int, h: float) -> dict[str, float
             "doStep_us": t_step * scale}
 
 
+LIST_COUNTS = (1, 8, 9, 64, 512)
+
+
 def bench_loader(fmu_dir: str, blocks: int = 60, calls: int = 2000) -> dict[str, float]:
     """Per-call CPU time (microseconds) of a DelayLine's getReal of its outputs through the loader (direct access)
     and straight into pythonfmu's library, and of its getInteger (forwarded by a trampoline) both ways."""
@@ -105,6 +111,20 @@ def bench_loader(fmu_dir: str, blocks: int = 60, calls: int = 2000) -> dict[str,
             for _ in range(calls):
                 fn(*args)
             times[name].append((time.thread_time() - a) / calls * 1e6)
+    refs = list(buf.value_references)
+    for k in LIST_COUNTS:  # each list planned once before the timing; then k lists in turn
+        lists = [(ctypes.c_uint * 6)(*(refs[i] for i in order)) for order in islice(permutations(range(6)), k)]
+        calls_per_list = max(1, calls // k)
+        for vr in lists:
+            inst._get_real(inst._component, vr, buf.c_size, buf.values)
+        spent = []
+        for _ in range(blocks // 4):
+            a = time.thread_time()
+            for _ in range(calls_per_list):
+                for vr in lists:
+                    inst._get_real(inst._component, vr, buf.c_size, buf.values)
+            spent.append((time.thread_time() - a) / (calls_per_list * k) * 1e6)
+        times[f"lists {k}"] = spent
     inst.close()
     median = {name: float(np.median(t)) for name, t in times.items()}
     diff = np.array(times["getInteger loader"]) - np.array(times["getInteger pythonfmu"])
@@ -137,6 +157,8 @@ def main() -> None:
             print(f"DelayLine getInteger (forwarded): {r['getInteger loader']:.3f} us through the loader, "
                   f"{r['getInteger pythonfmu']:.3f} us straight: the trampoline adds {r['trampoline_us']:+.3f} us "
                   f"(standard error {r['spread_us']:.3f} us)")
+            print("DelayLine getReal through the loader, CPU per call, cycling over K lists: " +
+                  ", ".join(f"K = {k}: {r[f'lists {k}']:.3f} us" for k in LIST_COUNTS))
 
 
 if __name__ == "__main__":

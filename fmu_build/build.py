@@ -140,7 +140,7 @@ def source_hash(components_dir: Path = COMPONENTS_DIR, fmi_version: int = 2) -> 
 
 def _build_info(fmu_type: str, structure: dict[str, int], source: str, fmi_version: int = 2,
                 start: dict[str, float | str] | None = None) -> dict:
-    info = {"type": fmu_type, "structure": structure, "source_hash": source}
+    info = {"type": fmu_type, "structure": structure, "source_hash": source, "layout": LAYOUT}
     if fmi_version != 2:
         info["fmi_version"] = fmi_version
     if start:
@@ -228,6 +228,19 @@ def _file_hash(path: Path) -> str:
 # Appended to an FMI 2.0 build's script: pythonfmu 0.7.0 re-runs the script at every instantiation and then
 # releases a reference to its globals that it never took; the appended line, run then too, takes one.
 _KEEP_GLOBALS = "\nfrom components.fmus.slave_base import keep_globals\nkeep_globals(globals())\n"
+# An FMI 2.0 build's script is an entry that imports the model class from the model's own module: pythonfmu
+# 0.7.0 runs the script again at every instantiation and keeps a reference to the MRO of every class that run
+# binds, so a script that defined the class would make (and keep) a new class, its functions and docstrings,
+# at every instantiation (16.4 kB each); the entry binds a stand-in of a short MRO then instead, and pythonfmu
+# takes the model class from the module by its name (components/fmus/slave_base.py, _EntryStandIn).
+_ENTRY = ('"""hsi-cosim: the FMU\'s entry, run again by pythonfmu at every fmi2Instantiate (fmu_build/build.py)."""\n'
+          "from components.fmus.slave_base import entry_class\n"
+          "if locals() is globals():  # imported: the model class, from its module\n"
+          "    from components.{model} import {cls}  # noqa: F401\n"
+          "else:  # pythonfmu's run, with locals of its own: a stand-in (it takes {cls} from the module)\n"
+          "    {cls} = entry_class()\n")
+_MODEL_CLASS = re.compile(r"^class\s+(\w+)\s*\(\s*Fmi2Slave\s*\)\s*:", re.MULTILINE)
+LAYOUT = 2  # of the files in an FMU (2: the FMI 2.0 entry and its model module); in the build record
 _BASE_IMPORT = re.compile(r"^(\s*from\s+components\.fmus\.)slave_base(\s+import\b)", re.MULTILINE)
 
 
@@ -261,6 +274,11 @@ def _build(script: Path, target: Path, info: dict, force: bool, components_dir: 
             _rewrite_imports(path, package)
         private_script = src / f"{private}.py"
         text = fmi3_script(script.read_text(), script) if fmi3 else script.read_text()
+        classes = _MODEL_CLASS.findall(text)
+        if not fmi3 and len(classes) == 1:  # the model in a module of its own, the script its entry
+            # the same name inside the package: the model reads <private>.structure.json by its module's name
+            (src / package / f"{private}.py").write_text(_IMPORT.sub(rf"\g<1>{package}", text))
+            text = _ENTRY.format(model=private, cls=classes[0])
         if not fmi3:
             text += _KEEP_GLOBALS
         private_script.write_text(_IMPORT.sub(rf"\g<1>{package}", text))

@@ -96,3 +96,22 @@ def test_a_reset_instance_is_served_directly_from_its_start(slave):
     again = _three_steps(s)
     assert counts == {"set_real": 0, "get_real": 0, "do_step": 0}
     assert np.array_equal(first, again)
+
+
+def test_any_number_of_lists_is_planned_once_and_served_from_the_cache(slave):
+    """The loader keeps every valueReference list it has planned (a hash table per direction): 64 lists of a
+    DelayLine's outputs in 64 orders are each planned once, and served again without the slave."""
+    from itertools import islice, permutations
+
+    s = slave("DelayLine", name="lists")
+    s.init(T=0.0)
+    s.set(u=[1.0, 2.0, 3.0, 4.0, 5.0, 6.0])
+    s.step(0.001)
+    y = s.get("y").tolist()
+    counts = _count_calls(_python_slave("lists", "DelayLine"), "_real_plan")
+    refs = [s.vr[f"y[{k}]"] for k in range(1, 7)]
+    orders = list(islice(permutations(range(6)), 64))
+    for _ in range(3):
+        for order in orders:
+            assert s.fmu.getReal([refs[k] for k in order]) == [y[k] for k in order]
+    assert counts["_real_plan"] == 63  # each planned at its first sight only (the first order was, by get)

@@ -182,7 +182,7 @@ INPUTS = {
 STATE_PARAMETERS = {  # a delay that buffers; for the channel, the random generator too; a drift correction
     "WaveEncoder": {"lambda_drift": 0.5},
     "DelayLine": {"T": 0.02},
-    "DeviceBridge": {"timeout": 0.001},
+    "DeviceBridge": {"timeout": 0.001, "link_timeout": 0.001},  # lost at the first step's end, whatever the clock
     "RosSwarm": {"connect_timeout": 0.01, "domain_id": 230},
     "RosDevice": {"connect_timeout": 0.01, "domain_id": 231},
     "NetworkChannel": {"T": 0.02, "jitter": "uniform", "jitter_scale": 0.03, "order": "reorder",

@@ -143,6 +143,10 @@ def test_ros_device_against_a_driver_on_fast_dds_holds_its_joint_states_and_it_d
             time.sleep(0.01)
         device.init(domain_id=domain, connect_timeout=20.0, q_min=[-3.0] * 3, q_max=[3.0] * 3, **ARM)
         u = np.array([20.0, -10.0, 5.0])
+        deadline = time.monotonic() + 20  # exitInitializationMode gives up after PEER_WAIT_S where nothing has
+        while device.get("received")[0] == 0 and time.monotonic() < deadline:  # matched yet: discovery of a
+            device.step(h)  # peer of another DDS can take longer
+            time.sleep(h)
         for _ in range(200):
             device.set(u_l=u)
             device.step(h)
@@ -163,5 +167,5 @@ def test_ros_device_against_a_driver_on_fast_dds_holds_its_joint_states_and_it_d
         elif kind == "force":
             forces.add(tuple(map(float, values[:3])))
     assert received > 50 and device.get("invalid")[0] == 0.0
-    assert all(tuple(q) in states for q in held[20:])  # what Fast CDR encoded, we hold
+    assert all(tuple(q) in states for q in held)  # what Fast CDR encoded, we hold
     assert len(forces) > 50 and forces <= {tuple(F) for F in sent} | {(0.0, 0.0, 0.0)}  # what we sent, it decoded

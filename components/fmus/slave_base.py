@@ -10,7 +10,9 @@ from __future__ import annotations
 
 import ctypes
 import datetime
+import sys
 import uuid
+from typing import Any
 from xml.etree.ElementTree import Element, SubElement
 
 import pythonfmu
@@ -44,11 +46,30 @@ def keep_globals(namespace: dict) -> None:
         ctypes.pythonapi.Py_IncRef(ctypes.py_object(namespace))
 
 
+class _EntryStandIn(_PythonFmuSlave):
+    """What an FMU's entry script binds under its model class's name when pythonfmu 0.7.0 runs it again at an
+    fmi2Instantiate (fmu_build/build.py). findClass then reads the model class from the module by that name, and
+    keeps a reference to the MRO list of every class the run bound, with a repr and a bytes copy of each entry
+    (a leak of its own): this class's MRO is four entries long, a model class's eight."""
+
+
+def entry_class() -> type:
+    """The stand-in an entry script binds when pythonfmu runs it again (see :class:`_EntryStandIn`)."""
+    return _EntryStandIn
+
+
 class HsiSlave(HsiModel, _PythonFmuSlave):
     """An hsi-cosim FMU as an FMI 2.0 co-simulation slave (see components.fmus.model_base.HsiModel)."""
 
     DOUBLE_RELEASE_ON_ERROR = pythonfmu.__version__ == "0.7.0"
     FMI_VERSION = 2
+
+    def __init__(self, **kwargs: Any) -> None:
+        # pythonfmu 0.7.0 puts the resources folder first on sys.path at every fmi2Instantiate: the same path
+        # again, which would lengthen every later import's search by one entry per instance ever made
+        if pythonfmu.__version__ == "0.7.0" and sys.path and sys.path[0] in sys.path[1:]:
+            del sys.path[0]
+        super().__init__(**kwargs)
 
     # ---- modelDescription ------------------------------------------------------------
     def to_xml(self, model_options: dict[str, str] | None = None) -> Element:

@@ -13,7 +13,8 @@
  * - doStep calls the slave's do_step directly;
  * - fmi2SetRealInputDerivatives writes the derivatives into the rates at the list's positions and marks the
  *   step to come as interpolating (the slave clears both after it): no Python at all;
- * - a list seen for the first time is planned once by the slave (up to LISTS lists per direction are kept).
+ * - a list seen for the first time is planned once by the slave and kept in a hash table per direction, so any
+ *   number of lists is served at the same cost (up to LISTS_MAX per direction; past it the table starts again).
  * Whatever it cannot serve -- a scalar variable, a parameter, another type, a slave of another protocol --
  * goes through pythonfmu as before, and so do all other functions. Messages the slave logs during a direct
  * call are passed to the host by an empty pythonfmu setReal, which flushes pythonfmu's log queue.
@@ -86,13 +87,54 @@ static void bind_python(void)
 
 /* ---- the record and the slave's offer -------------------------------------------------------------- */
 
-static void forget_lists(List *lists)
+static void forget_lists(ListCache *cache)
 {
-    for (int i = 0; i < LISTS; i++) {
-        free(lists[i].vrs);
-        free(lists[i].positions);
-        memset(&lists[i], 0, sizeof lists[i]);
+    for (size_t i = 0; i < cache->capacity; i++) {
+        free(cache->slots[i].vrs);
+        free(cache->slots[i].positions);
     }
+    free(cache->slots);
+    memset(cache, 0, sizeof *cache);
+}
+
+/* FNV-1a over the references and their count. */
+static uint64_t hash_of(const unsigned *vr, size_t nvr)
+{
+    uint64_t h = 14695981039346656037ULL ^ (uint64_t)nvr;
+    for (size_t i = 0; i < nvr; i++) h = (h ^ vr[i]) * 1099511628211ULL;
+    return h;
+}
+
+/* The list's slot in the table: its own, or the empty one where it belongs (there always is one). */
+static List *slot_of(const ListCache *cache, uint64_t hash, const unsigned *vr, size_t nvr)
+{
+    const size_t mask = cache->capacity - 1;
+    for (size_t i = (size_t)hash & mask;; i = (i + 1) & mask) {
+        List *l = &cache->slots[i];
+        if (!l->used || (l->hash == hash && l->nvr == nvr && (!nvr || !memcmp(l->vrs, vr, nvr * sizeof *vr))))
+            return l;
+    }
+}
+
+/* Room for one list more: the table doubled (its lists moved) when it would be more than 3/4 used. */
+static int make_room(ListCache *cache)
+{
+    if (cache->used >= LISTS_MAX) forget_lists(cache); /* a host making lists without end: start again */
+    if (4 * (cache->used + 1) <= 3 * cache->capacity) return 1;
+    const size_t capacity = cache->capacity ? 2 * cache->capacity : 16;
+    List *slots = calloc(capacity, sizeof *slots);
+    if (!slots) return 0;
+    for (size_t i = 0; i < cache->capacity; i++) {
+        const List *l = &cache->slots[i];
+        if (!l->used) continue;
+        size_t k = (size_t)l->hash & (capacity - 1);
+        while (slots[k].used) k = (k + 1) & (capacity - 1);
+        slots[k] = *l;
+    }
+    free(cache->slots);
+    cache->slots = slots;
+    cache->capacity = capacity;
+    return 1;
 }
 
 /* With the GIL: sys._hsi_cosim_direct[this thread] = a new list, kept in in->slot. */
@@ -174,8 +216,8 @@ static void drop_access(HsiInstance *in)
         py.DecRef(in->access);
         in->access = in->refresh = in->do_step = in->plan = in->log_queue = NULL;
     }
-    forget_lists(in->gets);
-    forget_lists(in->sets);
+    forget_lists(&in->gets);
+    forget_lists(&in->sets);
 }
 
 static int wanted(void)
@@ -239,20 +281,22 @@ void hsi_release(HsiInstance *in)
 /* The plan of a list (made by the slave the first time it is seen). */
 static const List *list_of(HsiInstance *in, int setting, const unsigned *vr, size_t nvr)
 {
-    List *lists = setting ? in->sets : in->gets;
-    for (int i = 0; i < LISTS; i++)
-        if (lists[i].used && lists[i].nvr == nvr && (!nvr || !memcmp(lists[i].vrs, vr, nvr * sizeof *vr)))
-            return &lists[i];
-    unsigned *next = setting ? &in->next_set : &in->next_get;
-    List *l = &lists[(*next)++ % LISTS];
-    free(l->vrs);
-    free(l->positions);
+    ListCache *cache = setting ? &in->sets : &in->gets;
+    const uint64_t hash = hash_of(vr, nvr);
+    if (cache->capacity) {
+        List *known = slot_of(cache, hash, vr, nvr);
+        if (known->used) return known;
+    }
+    if (!make_room(cache)) return NULL;
+    List *l = slot_of(cache, hash, vr, nvr);
     memset(l, 0, sizeof *l);
     l->vrs = malloc(nvr ? nvr * sizeof *vr : 1);
     if (!l->vrs) return NULL;
     if (nvr) memcpy(l->vrs, vr, nvr * sizeof *vr);
     l->nvr = nvr;
+    l->hash = hash;
     l->used = 1;
+    cache->used++;
     PyGILState_STATE gil = py.Ensure();
     PyObject *vrs = py.ListNew((Py_ssize_t)nvr);
     for (size_t i = 0; vrs && i < nvr; i++) py.ListSet(vrs, (Py_ssize_t)i, py.FromUnsigned(vr[i]));

@@ -13,11 +13,12 @@
 #include <stddef.h>
 #include <stdint.h>
 
-#define LISTS 8 /* valueReference lists kept per direction */
+#define LISTS_MAX 65536 /* valueReference lists kept per direction; past it the cache starts again */
 enum { OK = 0, DISCARD = 2, ERROR = 3, FATAL = 4 }; /* the FMI 2.0 and 3.0 status values */
 
 typedef struct {
     int used;
+    uint64_t hash; /* of vrs */
     unsigned *vrs; /* the host's list, copied */
     size_t nvr;
     int served; /* 0: pythonfmu serves it */
@@ -25,6 +26,11 @@ typedef struct {
     size_t count;
     int mask; /* a set marks the outputs stale: bit 0 while running, bit 1 in Initialization Mode */
 } List;
+
+typedef struct {
+    List *slots; /* open addressing, linear probing; a power of two of them, at most 3/4 used; NULL: none yet */
+    size_t capacity, used;
+} ListCache;
 
 typedef struct HsiInstance {
     void *component; /* pythonfmu's: first, the trampolines load it */
@@ -34,8 +40,7 @@ typedef struct HsiInstance {
     Py_buffer store, flags, rates;
     double *values, *rates_of; /* rates: the first, then the second derivatives, each the store's size */
     unsigned char *flag;
-    List gets[LISTS], sets[LISTS];
-    unsigned next_get, next_set;
+    ListCache gets, sets;
     double last_successful_time; /* of the last direct doStep */
     int terminated;
 } HsiInstance;

@@ -323,14 +323,13 @@ def _connections(source: str, items: list[list[Any]], fmus: dict[str, Any], coup
 
 
 def _record(source: str, items: list[str], fmus: dict[str, Any]) -> list[Signal]:
-    out: list[Signal] = []
+    out: dict[Signal, None] = {}  # in order, each once (a set's lookup: 1024 robots record 6,000 signals)
     for k, text in enumerate(items):
         for sig in _signals(source, f"record.{k}", text, fmus):
             if fmus[sig.instance].variables[sig.variable].causality != "output":
                 raise InputError(source, f"record.{k}", f"{sig} is not an output")
-            if sig not in out:
-                out.append(sig)
-    return out
+            out.setdefault(sig)
+    return list(out)
 
 
 def check_initialization(scenario: Scenario) -> None:

@@ -97,12 +97,14 @@ def simulate(sc: Scenario, progress: bool = False, extra_observers: list[Observe
     record = list(sc.record)
     extremes = None
     if system:
-        record += [s for s in analysis.recorded(system, vecs) if s not in record]
+        known = set(record)  # membership by hash: a large swarm records thousands of signals
+        record += [s for s in analysis.recorded(system, vecs) if s not in known]
         extremes = analysis.Extremes(analysis.minimum_signals(system, vecs))
     recorder = Recorder(record, sc.experiment.interval)
     observe = record + (list(extremes.signals) if extremes else [])
+    observed = set(observe)
     observe += [s for obs in extra_observers if isinstance(getattr(obs, "signals", None), list)
-                for s in obs.signals if s not in observe]
+                for s in obs.signals if s not in observed]
     storage_obs = None
     if storage:
         what = "the storage functional (14)"
@@ -218,7 +220,8 @@ def reference(sc: Scenario, h: float, interruption: Interruption | None = None, 
 
     system = PaperSystem.required(sc, "the reference")
     vecs = _vectors(sc)
-    record = list(sc.record) + [s for s in analysis.recorded(system, vecs) if s not in sc.record]
+    known = set(sc.record)
+    record = list(sc.record) + [s for s in analysis.recorded(system, vecs) if s not in known]
     signals = available(system, record)
     info, times, values, minima = simulate_reference(system, sc.experiment, h, signals, sc.experiment.interval,
                                                      analysis.minimum_signals(system, vecs), interruption,

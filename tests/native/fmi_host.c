@@ -1,8 +1,8 @@
 /* A minimal native FMI co-simulation host with no Python in it (tests/test_native.py), compiled as an
  * FMI 2.0 host (-DHOST_FMI_VERSION=2) or an FMI 3.0 one (-DHOST_FMI_VERSION=3).
  *
- * usage: fmi_host [--runs K] [--threads] [--preload LIB MODE] FMU_DIR MODEL_ID GUID STEPS H VR[:N][,VR[:N]...]
- *        [FMU_DIR ...]
+ * usage: fmi_host [--runs K] [--rss] [--threads] [--preload LIB MODE] FMU_DIR MODEL_ID GUID STEPS H
+ *        VR[:N][,VR[:N]...] [FMU_DIR ...]
  *
  * --preload loads the library LIB before any FMU, as a host that embeds a Python of its own does: MODE is
  * local or global (RTLD_LOCAL or RTLD_GLOBAL), with "-started" (local-started, global-started) its Python
@@ -11,8 +11,10 @@
  * Each FMU (an extracted folder) is loaded with dlopen(RTLD_NOW | RTLD_LOCAL), as FMI tools do; K times it
  * is instantiated, initialized at t = 0, stepped STEPS times by H, its Real (FMI 3.0: Float64) variables VR
  * read (N values of an FMI 3.0 array), terminated and freed. With --threads every FMU runs in a thread of its
- * own, all at once (libcosim steps its slaves so). Prints "MODEL_ID run value ..." per run (%.17g) and the
- * FMUs' log on stderr. Exit status 0, or 1 when an FMI call failed; an instantiation that returns NULL is
+ * own, all at once (libcosim steps its slaves so). Prints "MODEL_ID run value ..." per run (%.17g; of the first
+ * and the last run only past 100 runs) and the FMUs' log on stderr. With --rss it prints, at the end,
+ * "MODEL_ID rss KB0 KB1 N": the resident set after run 100 (after run 1 with fewer runs) and after the last,
+ * N runs apart. Exit status 0, or 1 when an FMI call failed; an instantiation that returns NULL is
  * reported on stderr and the host goes on with the next run.
  */
 #include <dlfcn.h>
@@ -23,10 +25,12 @@
 #include <string.h>
 
 #define MAX_VALUES 256
+#define WARM_RUNS 100 /* runs before the resident set is first read (allocator arenas, caches) */
 
 typedef struct {
     const char *dir, *id, *guid;
     int steps, runs, nvr, nvalues, failed;
+    long rss[2]; /* kB after the warm-up and after the last run */
     double h;
     unsigned vr[MAX_VALUES];
     size_t count[MAX_VALUES];
@@ -50,8 +54,24 @@ static void *lib_symbol(void *lib, const char *name, Job *job)
         if (s_ > 1) { fprintf(stderr, "%s: %s returned %d\n", job->id, #call, s_); job->failed = 1; return; } \
     } while (0)
 
+static long resident_kb(void)
+{
+    long pages = 0, resident = 0;
+    FILE *f = fopen("/proc/self/statm", "r");
+    if (f) {
+        if (fscanf(f, "%ld %ld", &pages, &resident) != 2) resident = 0;
+        fclose(f);
+    }
+    return resident * 4;
+}
+
+/* After run r of the job: its values (the first and last run only, past WARM_RUNS runs), its resident set. */
 static void print_values(Job *job, int run, const double *values)
 {
+    const int warm = job->runs > 2 * WARM_RUNS ? WARM_RUNS - 1 : 0;
+    if (run == warm) job->rss[0] = resident_kb();
+    if (run == job->runs - 1) job->rss[1] = resident_kb();
+    if (job->runs > WARM_RUNS && run != 0 && run != job->runs - 1) return;
     job->used += snprintf(job->out + job->used, sizeof job->out - job->used, "%s %d", job->id, run);
     for (int i = 0; i < job->nvalues; i++)
         job->used += snprintf(job->out + job->used, sizeof job->out - job->used, " %.17g", values[i]);
@@ -174,9 +194,10 @@ static int preload(const char *lib, const char *mode)
 
 int main(int argc, char **argv)
 {
-    int runs = 1, threads = 0, a = 1;
+    int runs = 1, threads = 0, rss = 0, a = 1;
     for (; a < argc && strncmp(argv[a], "--", 2) == 0; a++) {
         if (strcmp(argv[a], "--threads") == 0) threads = 1;
+        else if (strcmp(argv[a], "--rss") == 0) rss = 1;
         else if (strcmp(argv[a], "--runs") == 0 && a + 1 < argc) runs = atoi(argv[++a]);
         else if (strcmp(argv[a], "--preload") == 0 && a + 2 < argc) {
             if (preload(argv[a + 1], argv[a + 2])) return 2;
@@ -186,7 +207,7 @@ int main(int argc, char **argv)
     }
     int n = (argc - a) / 6;
     if (n < 1 || n > 64 || (argc - a) % 6) {
-        fprintf(stderr, "usage: fmi_host [--runs K] [--threads] [--preload LIB MODE] DIR ID GUID STEPS H VR[:N],..."
+        fprintf(stderr, "usage: fmi_host [--runs K] [--rss] [--threads] [--preload LIB MODE] DIR ID GUID STEPS H VR,..."
                 " [DIR ...]\n");
         return 2;
     }
@@ -213,6 +234,10 @@ int main(int argc, char **argv)
     for (int j = 0; j < n; j++) {
         if (threads) pthread_join(tid[j], NULL);
         fputs(jobs[j].out, stdout);
+        if (rss) {
+            const int warm = runs > 2 * WARM_RUNS ? WARM_RUNS - 1 : 0;
+            printf("%s rss %ld %ld %d\n", jobs[j].id, jobs[j].rss[0], jobs[j].rss[1], runs - 1 - warm);
+        }
         failed |= jobs[j].failed;
     }
     fflush(stdout);
