@@ -182,6 +182,17 @@ def test_unreadable_resources_fail_instantiate_with_one_line(hosts, fmu_dir, tmp
     assert "python_environment.txt" in refused(hosts[2], case, CLEAN)
 
 
+def test_a_missing_model_script_is_refused_with_one_line_not_a_crash(hosts, fmu_dir, tmp_path):
+    """pythonfmu's findClass dies on a resources folder without the model's script (SIGSEGV, host and all); the
+    loader looks for it first, with logging on or off."""
+    case = delay_line(fmu_dir, tmp_path)
+    module = (case.dir / "resources" / "slavemodule.txt").read_text().strip()
+    (case.dir / "resources" / f"{module}.py").unlink()
+    assert f"resources/{module}.py is missing (the model's script)" in refused(hosts[2], case, CLEAN)
+    done = run_host(hosts[2], ["--quiet", *case.args()])
+    assert done.returncode == 0 and "is missing (the model's script)" in done.stderr, done.stderr
+
+
 def test_hsi_cosim_python_naming_another_version_or_nothing_is_refused(hosts, fmu_dir, tmp_path):
     case = delay_line(fmu_dir, tmp_path)
     other = tmp_path / "py312"

@@ -26,6 +26,7 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <sys/stat.h>
 
 #include "direct.h"
 #include "python_env.h"
@@ -143,10 +144,39 @@ static int load(void)
 
 /* ---- the functions that exist before an instance does ------------------------------------------ */
 
-/* pythonfmu's own instantiate function, once its library is loaded (else NULL, failure says why). */
+/* Why this instantiation is refused, where it is: the load's failure, or what script_present found. */
+static _Thread_local char refusal[MESSAGE];
+
+/* pythonfmu reads the model's module name from resources/slavemodule.txt and runs resources/<module>.py; where
+ * that script is missing its findClass returns no class with no Python exception set, and the host dies
+ * (SIGSEGV). 1 when it is there, else 0 with refusal naming what is missing. */
+static int script_present(void)
+{
+    char folder[PATHLEN], path[PATHLEN + 300], module[256] = "";
+    if (!hsi_own_folder(folder, sizeof folder)) return 1;
+    snprintf(path, sizeof path, "%s/../../resources/slavemodule.txt", folder);
+    FILE *f = fopen(path, "r");
+    if (f) {
+        if (!fgets(module, sizeof module, f)) module[0] = '\0';
+        fclose(f);
+    }
+    module[strcspn(module, "\r\n")] = '\0';
+    if (module[0]) snprintf(path, sizeof path, "%s/../../resources/%s.py", folder, module);
+    struct stat st;
+    if (module[0] && stat(path, &st) == 0 && S_ISREG(st.st_mode)) return 1;
+    snprintf(refusal, sizeof refusal, "the FMU's resources are incomplete: %s is missing%s", path,
+             module[0] ? " (the model's script)" : " or empty");
+    return 0;
+}
+
+/* pythonfmu's own instantiate function, once its library is loaded (else NULL, refusal says why). */
 static void *instantiate_function(const char *name)
 {
-    return load() ? dlsym(pythonfmu, name) : NULL;
+    if (!load()) {
+        snprintf(refusal, sizeof refusal, "%s", hsi_failure);
+        return NULL;
+    }
+    return script_present() ? dlsym(pythonfmu, name) : NULL;
 }
 
 #if HSI_FMI_VERSION == 2
@@ -171,7 +201,7 @@ EXPORT void *fmi2Instantiate(const char *name, int type, const char *guid, const
     }
     char text[2 * MESSAGE];
     size_t j = 0;
-    for (const char *p = hsi_failure; *p && j + 2 < sizeof text; p++) {
+    for (const char *p = refusal; *p && j + 2 < sizeof text; p++) {
         text[j++] = *p;
         if (*p == '%') text[j++] = '%'; /* the FMI 2.0 logger reads its message as a format */
     }
@@ -179,7 +209,7 @@ EXPORT void *fmi2Instantiate(const char *name, int type, const char *guid, const
     if (callbacks && callbacks->logger)
         callbacks->logger(callbacks->componentEnvironment, name, 3 /* fmi2Error */, "logError", text);
     else
-        fprintf(stderr, "%s: %s\n", name ? name : "FMU", hsi_failure);
+        fprintf(stderr, "%s: %s\n", name ? name : "FMU", refusal);
     return NULL;
 }
 #else
@@ -194,8 +224,8 @@ EXPORT const char *fmi3GetVersion(void) { return "3.0"; }
 
 static void *refuse(const char *name, void *environment, Fmi3Log log)
 {
-    if (log) log(environment, 3 /* fmi3Error */, "logError", hsi_failure);
-    else fprintf(stderr, "%s: %s\n", name ? name : "FMU", hsi_failure);
+    if (log) log(environment, 3 /* fmi3Error */, "logError", refusal);
+    else fprintf(stderr, "%s: %s\n", name ? name : "FMU", refusal);
     return NULL;
 }
 

@@ -1,7 +1,7 @@
 /* A minimal native FMI co-simulation host with no Python in it (tests/test_native.py), compiled as an
  * FMI 2.0 host (-DHOST_FMI_VERSION=2) or an FMI 3.0 one (-DHOST_FMI_VERSION=3).
  *
- * usage: fmi_host [--runs K] [--rss] [--threads] [--preload LIB MODE] FMU_DIR MODEL_ID GUID STEPS H
+ * usage: fmi_host [--runs K] [--rss] [--quiet] [--threads] [--preload LIB MODE] FMU_DIR MODEL_ID GUID STEPS H
  *        VR[:N][,VR[:N]...] [FMU_DIR ...]
  *
  * --preload loads the library LIB before any FMU, as a host that embeds a Python of its own does: MODE is
@@ -14,7 +14,7 @@
  * own, all at once (libcosim steps its slaves so). Prints "MODEL_ID run value ..." per run (%.17g; of the first
  * and the last run only past 100 runs) and the FMUs' log on stderr. With --rss it prints, at the end,
  * "MODEL_ID rss KB0 KB1 N": the resident set after run 100 (after run 1 with fewer runs) and after the last,
- * N runs apart. Exit status 0, or 1 when an FMI call failed; an instantiation that returns NULL is
+ * N runs apart. --quiet instantiates with loggingOn false (errors must reach the logger all the same). Exit status 0, or 1 when an FMI call failed; an instantiation that returns NULL is
  * reported on stderr and the host goes on with the next run.
  */
 #include <dlfcn.h>
@@ -31,6 +31,7 @@ typedef struct {
     const char *dir, *id, *guid;
     int steps, runs, nvr, nvalues, failed;
     long rss[2]; /* kB after the warm-up and after the last run */
+    int logging; /* loggingOn of the instantiation */
     double h;
     unsigned vr[MAX_VALUES];
     size_t count[MAX_VALUES];
@@ -116,7 +117,7 @@ static void run(Job *job)
     if (job->failed) return;
     Callbacks callbacks = {logger, calloc, free, NULL, NULL};
     for (int r = 0; r < job->runs; r++) {
-        void *c = fmi2Instantiate(job->id, 1 /* fmi2CoSimulation */, job->guid, uri, &callbacks, 0, 1);
+        void *c = fmi2Instantiate(job->id, 1 /* fmi2CoSimulation */, job->guid, uri, &callbacks, 0, job->logging);
         if (!c) { fprintf(stderr, "%s: fmi2Instantiate returned NULL\n", job->id); continue; }
         CHECK(fmi2SetupExperiment(c, 0, 0.0, 0.0, 0, 0.0));
         CHECK(fmi2EnterInitializationMode(c));
@@ -153,8 +154,8 @@ static void run(Job *job)
     SYMBOL(void (*)(void *), fmi3FreeInstance);
     if (job->failed) return;
     for (int r = 0; r < job->runs; r++) {
-        void *c = fmi3InstantiateCoSimulation(job->id, job->guid, resources, 0, 1, 0, 0, NULL, 0, (void *)job->id,
-                                              logger, NULL);
+        void *c = fmi3InstantiateCoSimulation(job->id, job->guid, resources, 0, job->logging, 0, 0, NULL, 0,
+                                              (void *)job->id, logger, NULL);
         if (!c) { fprintf(stderr, "%s: fmi3InstantiateCoSimulation returned NULL\n", job->id); continue; }
         CHECK(fmi3EnterInitializationMode(c, 0, 0.0, 0.0, 0, 0.0));
         CHECK(fmi3ExitInitializationMode(c));
@@ -194,10 +195,11 @@ static int preload(const char *lib, const char *mode)
 
 int main(int argc, char **argv)
 {
-    int runs = 1, threads = 0, rss = 0, a = 1;
+    int runs = 1, threads = 0, rss = 0, logging = 1, a = 1;
     for (; a < argc && strncmp(argv[a], "--", 2) == 0; a++) {
         if (strcmp(argv[a], "--threads") == 0) threads = 1;
         else if (strcmp(argv[a], "--rss") == 0) rss = 1;
+        else if (strcmp(argv[a], "--quiet") == 0) logging = 0;
         else if (strcmp(argv[a], "--runs") == 0 && a + 1 < argc) runs = atoi(argv[++a]);
         else if (strcmp(argv[a], "--preload") == 0 && a + 2 < argc) {
             if (preload(argv[a + 1], argv[a + 2])) return 2;
@@ -207,7 +209,8 @@ int main(int argc, char **argv)
     }
     int n = (argc - a) / 6;
     if (n < 1 || n > 64 || (argc - a) % 6) {
-        fprintf(stderr, "usage: fmi_host [--runs K] [--rss] [--threads] [--preload LIB MODE] DIR ID GUID STEPS H VR,..."
+        fprintf(stderr, "usage: fmi_host [--runs K] [--rss] [--quiet] [--threads] [--preload LIB MODE] DIR ID GUID STEPS "
+                "H VR,..."
                 " [DIR ...]\n");
         return 2;
     }
@@ -215,7 +218,7 @@ int main(int argc, char **argv)
     for (int j = 0; j < n; j++, a += 6) {
         Job *job = &jobs[j];
         job->dir = argv[a], job->id = argv[a + 1], job->guid = argv[a + 2];
-        job->steps = atoi(argv[a + 3]), job->h = atof(argv[a + 4]), job->runs = runs;
+        job->steps = atoi(argv[a + 3]), job->h = atof(argv[a + 4]), job->runs = runs, job->logging = logging;
         for (char *save = NULL, *p = strtok_r(argv[a + 5], ",", &save); p && job->nvr < MAX_VALUES;
              p = strtok_r(NULL, ",", &save)) {
             char *colon = strchr(p, ':');
