@@ -399,7 +399,7 @@ int hsi_reset(HsiInstance *in, int (*reset)(void *))
     open_offer(in);
     int status = reset(in->component);
     close_offer(in, 1);
-    in->last_successful_time = 0.0;
+    in->last_successful_time = in->start_time;
     in->terminated = 0;
     return status;
 }

@@ -41,7 +41,8 @@ typedef struct HsiInstance {
     double *values, *rates_of; /* rates: the first, then the second derivatives, each the store's size */
     unsigned char *flag;
     ListCache gets, sets;
-    double last_successful_time; /* of the last direct doStep */
+    double start_time; /* of fmi2SetupExperiment (FMI 2.0) */
+    double last_successful_time; /* of the last direct doStep, the start time before the first */
     int terminated;
 } HsiInstance;
 

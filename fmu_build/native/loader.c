@@ -37,7 +37,7 @@
  * pythonfmu's from it); WRAPPED are written out in direct.c, the instantiate and version functions below. */
 #if HSI_FMI_VERSION == 2
 #define FORWARDED(X) \
-    X(fmi2SetDebugLogging) X(fmi2SetupExperiment) X(fmi2EnterInitializationMode) \
+    X(fmi2SetDebugLogging) X(fmi2EnterInitializationMode) \
     X(fmi2ExitInitializationMode) X(fmi2Terminate) X(fmi2GetInteger) \
     X(fmi2GetBoolean) X(fmi2GetString) X(fmi2SetInteger) X(fmi2SetBoolean) X(fmi2SetString) \
     X(fmi2GetFMUstate) X(fmi2SetFMUstate) X(fmi2FreeFMUstate) X(fmi2SerializedFMUstateSize) \
@@ -46,7 +46,7 @@
     X(fmi2GetStatus) X(fmi2GetIntegerStatus) X(fmi2GetStringStatus)
 #define WRAPPED(X) \
     X(fmi2FreeInstance) X(fmi2Reset) X(fmi2GetReal) X(fmi2SetReal) X(fmi2DoStep) X(fmi2GetRealStatus) \
-    X(fmi2GetBooleanStatus) X(fmi2SetRealInputDerivatives)
+    X(fmi2GetBooleanStatus) X(fmi2SetRealInputDerivatives) X(fmi2SetupExperiment)
 #elif HSI_FMI_VERSION == 3
 #define FORWARDED(X) \
     X(fmi3ActivateModelPartition) X(fmi3CompletedIntegratorStep) X(fmi3DeserializeFMUState) \

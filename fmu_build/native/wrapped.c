@@ -1,7 +1,8 @@
 /* The FMI functions of the loader that direct access serves (direct.c, the WRAPPED list of loader.c):
  * getReal/setReal (getFloat64/setFloat64) and doStep served directly where the slave gave its access and the
  * list is one of vector elements, else forwarded to pythonfmu's with pythonfmu's component; the status
- * queries of FMI 2.0 that doStep answers; reset and free, which take the record along.
+ * queries of FMI 2.0 that doStep answers (and setupExperiment, which gives the last successful time before the
+ * first step: the start time); reset and free, which take the record along.
  */
 #include "direct.h"
 
@@ -13,7 +14,8 @@
 typedef int (*SetReal)(void *, const unsigned *, size_t, const double *);
 typedef int (*GetReal)(void *, const unsigned *, size_t, double *);
 extern void *hsi_fwd_fmi2SetReal, *hsi_fwd_fmi2GetReal, *hsi_fwd_fmi2DoStep, *hsi_fwd_fmi2GetRealStatus,
-    *hsi_fwd_fmi2GetBooleanStatus, *hsi_fwd_fmi2Reset, *hsi_fwd_fmi2FreeInstance, *hsi_fwd_fmi2SetRealInputDerivatives;
+    *hsi_fwd_fmi2GetBooleanStatus, *hsi_fwd_fmi2Reset, *hsi_fwd_fmi2FreeInstance, *hsi_fwd_fmi2SetRealInputDerivatives,
+    *hsi_fwd_fmi2SetupExperiment;
 
 void hsi_flush_log(HsiInstance *in) { ((SetReal)hsi_fwd_fmi2SetReal)(in->component, NULL, 0, NULL); }
 
@@ -42,6 +44,16 @@ EXPORT int fmi2SetRealInputDerivatives(void *c, const unsigned *vr, size_t nvr, 
                ? status
                : ((int (*)(void *, const unsigned *, size_t, const int *, const double *))
                       hsi_fwd_fmi2SetRealInputDerivatives)(in->component, vr, nvr, order, value);
+}
+
+EXPORT int fmi2SetupExperiment(void *c, int tolerance_defined, double tolerance, double start, int stop_defined,
+                               double stop)
+{
+    HsiInstance *in = c;
+    if (!in) return ERROR;
+    in->start_time = in->last_successful_time = start;
+    return ((int (*)(void *, int, double, double, int, double))hsi_fwd_fmi2SetupExperiment)(
+        in->component, tolerance_defined, tolerance, start, stop_defined, stop);
 }
 
 EXPORT int fmi2DoStep(void *c, double t, double h, int no_set_state)
