@@ -141,6 +141,28 @@ def system(folder: Path, fmu_dir: str, stop: float) -> None:
         print(f"{step * 1e3:4.0f}ms {w_ros:10.2f} {stop / w_ros:8.2f} {stop / w_paper:9.2f} {rel:21.3g}", flush=True)
 
 
+def time_to_zero(recorder, server: subprocess.Popen, live: subprocess.Popen, driving: int) -> float:
+    """Kill ``server`` once ``recorder`` holds ``driving`` messages that are not zero; the wall time from the kill
+    to the first zero one (the run ``live`` ends meanwhile)."""
+    try:
+        while sum(any(v) for _, v in recorder.got) < driving:
+            assert live.poll() is None, "the run ended before the kill"
+            time.sleep(0.01)
+        server.kill()
+        killed = time.monotonic()
+        live.wait(timeout=60)
+    finally:
+        server.wait()
+        recorder.close()
+    return next(t for t, v in recorder.got if t > killed and not any(v)) - killed
+
+
+def report(delays: list[float], what: str) -> None:
+    delays = sorted(delays)
+    print(f"{what}, {len(delays)} kills: median {delays[len(delays) // 2] * 1e3:.1f} ms, worst "
+          f"{delays[-1] * 1e3:.1f} ms")
+
+
 def loss(folder: Path, fmu_dir: str, trials: int) -> None:
     sys.path.insert(0, str(ROOT / "tests"))
     from test_ros2 import CommandRecorder, write_scenario
@@ -155,19 +177,8 @@ def loss(folder: Path, fmu_dir: str, trials: int) -> None:
         live = subprocess.Popen([sys.executable, "-m", "hsi_cosim.cli", "--fmu-dir", fmu_dir, "live", str(path),
                                  "--out", str(folder / f"loss_{k}"), "--quiet", "--no-plots"],
                                 stderr=subprocess.DEVNULL)
-        try:
-            recorder.wait_for(1000)
-            sim.kill()
-            killed = time.monotonic()
-            live.wait(timeout=60)
-        finally:
-            sim.wait()
-            recorder.close()
-        zero = next(t for t, v in recorder.got if t > killed and not any(v))
-        delays.append(zero - killed)
-    delays.sort()
-    print(f"zero commands after the robots fell silent (link_timeout 0.1 s, step 1 ms), {trials} kills: median "
-          f"{delays[len(delays) // 2] * 1e3:.1f} ms, worst {delays[-1] * 1e3:.1f} ms")
+        delays.append(time_to_zero(recorder, sim, live, 1000))
+    report(delays, "zero commands after the robots fell silent (link_timeout 0.1 s, step 1 ms)")
 
 
 def main() -> None:

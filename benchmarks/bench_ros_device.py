@@ -18,7 +18,6 @@ import os
 import subprocess
 import sys
 import tempfile
-import threading
 import time
 from pathlib import Path
 
@@ -82,32 +81,13 @@ def step_cost(fmu_dir: str, steps: int) -> tuple[float, float, float]:
     return wall / steps * 1e6, cpu / steps * 1e6, received / steps
 
 
-class ForceRecorder:
-    """A subscriber of the force topic of its own (what the driver sees), with arrival times."""
-
-    def __init__(self, domain: int) -> None:
-        from components.ros2 import haptic, link
-
-        self.link = link.Link(domain, "", print)
-        self.reader = self.link.reader("phantom/force_feedback", haptic.OMNI_FEEDBACK)
-        self.wait = self.link.waitset([self.reader])
-        self.got: list[tuple[float, list[float]]] = []
-        self.stop = threading.Event()
-        self.thread = threading.Thread(target=self._run, daemon=True)
-        self.thread.start()
-
-    def _run(self) -> None:
-        while not self.stop.is_set():
-            self.wait(0.05)
-            self.got += [(time.monotonic(), v[:3]) for v in self.reader.take(64)]
-
-    def close(self) -> None:
-        self.stop.set()
-        self.thread.join()
-        self.link.close()
-
-
 def loss(folder: Path, fmu_dir: str, trials: int) -> None:
+    sys.path.insert(0, str(ROOT / "tests"))
+    from bench_ros import report, time_to_zero
+    from test_ros2 import TopicRecorder
+
+    from components.ros2 import haptic
+
     delays = []
     for k in range(trials):
         domain = DOMAIN + 1 + k % 5  # the trials run one after another
@@ -116,25 +96,13 @@ def loss(folder: Path, fmu_dir: str, trials: int) -> None:
         raw["instances"]["master_arm"]["parameters"]["domain_id"] = domain
         path = folder / f"ros_device_{domain}.json"
         path.write_text(json.dumps(raw))
-        recorder = ForceRecorder(domain)
+        recorder = TopicRecorder(domain, "phantom/force_feedback", haptic.OMNI_FEEDBACK, lambda v: v[:3])
         emu = emulator(fmu_dir, domain)
         live = subprocess.Popen([sys.executable, "-m", "hsi_cosim.cli", "--fmu-dir", fmu_dir, "live", str(path),
                                  "--out", str(folder / f"loss_{k}"), "--quiet", "--no-plots"],
                                 stderr=subprocess.DEVNULL)
-        try:
-            while sum(any(v) for _, v in recorder.got) < 300:  # 1.5 s of the run driving the device
-                time.sleep(0.01)
-            emu.kill()
-            killed = time.monotonic()
-            live.wait(timeout=60)
-        finally:
-            emu.wait()
-            recorder.close()
-        zero = next(t for t, v in recorder.got if t > killed and not any(v))
-        delays.append(zero - killed)
-    delays.sort()
-    print(f"zero force after the device fell silent (link_timeout 50 ms, step 5 ms), {trials} kills: median "
-          f"{delays[len(delays) // 2] * 1e3:.1f} ms, worst {delays[-1] * 1e3:.1f} ms")
+        delays.append(time_to_zero(recorder, emu, live, 300))  # 1.5 s of the run driving the device
+    report(delays, "zero force after the device fell silent (link_timeout 50 ms, step 5 ms)")
 
 
 def main() -> None:

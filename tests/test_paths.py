@@ -14,6 +14,7 @@ import math
 import numpy as np
 import pytest
 from fmpy.fmi1 import FMICallException
+from test_direct import _count_calls, _python_slave
 
 from conftest import Slave
 from fmu_build import build_fmu
@@ -138,22 +139,10 @@ def test_the_last_successful_time_before_any_step_is_the_start_time(fmu_dir, mon
 
 def test_fmi3_vector_elements_bypass_python(fmu_dir, monkeypatch):
     """FMI 3.0 is served directly too: getFloat64, setFloat64 and doStep of arrays reach no Python method."""
-    import gc
-
     monkeypatch.setenv("HSI_COSIM_DIRECT", "1")
     s = Slave(build_fmu("MasterArm", fmu_dir, fmi_version=3), "probe3")
     try:
-        (model,) = [o for o in gc.get_objects() if type(o).__name__ == "MasterArm"
-                    and getattr(o, "instance_name", None) == "probe3"]
-        counts = dict.fromkeys(("set_float64", "get_float64", "do_step"), 0)
-        for name in counts:
-            method = getattr(model, name)
-
-            def counted(*args, _method=method, _name=name):
-                counts[_name] += 1
-                return _method(*args)
-
-            setattr(model, name, counted)
+        counts = _count_calls(_python_slave("probe3", "MasterArm"), "set_float64", "get_float64", "do_step")
         s.init()
         s.set(u_l=[0.1, -0.2, 0.05], F_l=[0.0, 0.0, 0.0])
         s.step(0.001)

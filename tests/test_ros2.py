@@ -9,6 +9,7 @@ import subprocess
 import sys
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -119,24 +120,25 @@ def test_poses_alone_give_velocities_that_lag_by_the_filters_time_constant(fmu_d
     assert not run.info.error and 0.0 < error <= np.max(np.abs(ddq)) / (2 * np.pi * 20.0), error
 
 
-class CommandRecorder:
-    """A subscriber of robot 1's force commands of its own (what a robot would see), with their arrival times."""
+class TopicRecorder:
+    """A subscriber of its own to one topic (what a robot or a device would see): the vector ``pick`` reads of
+    each sample, with its arrival time."""
 
-    def __init__(self, domain_id: int) -> None:
+    def __init__(self, domain_id: int, topic: str, ros_type: str, pick: Callable[[list], list[float]]) -> None:
         self.link = link.Link(domain_id, "", print)
-        self.reader = self.link.reader("robot_1/force", "geometry_msgs/msg/Wrench")
+        self.reader = self.link.reader(topic, ros_type)
         self.wait = self.link.waitset([self.reader])
+        self.pick = pick
         self.got: list[tuple[float, list[float]]] = []
         self.stop = threading.Event()
         self.thread = threading.Thread(target=self._run, daemon=True)
         self.thread.start()
 
     def _run(self) -> None:
-        at = robots.Incoming(robots.COMMANDS["wrench"], 2)
         while not self.stop.is_set():
             self.wait(0.05)
             for values in self.reader.take(64):
-                self.got.append((time.monotonic(), at.vector(values)))
+                self.got.append((time.monotonic(), self.pick(values)))
 
     def wait_for(self, n: int, timeout: float = 120.0) -> None:
         deadline = time.monotonic() + timeout
@@ -148,6 +150,14 @@ class CommandRecorder:
         self.stop.set()
         self.thread.join()
         self.link.close()
+
+
+class CommandRecorder(TopicRecorder):
+    """Robot 1's force commands."""
+
+    def __init__(self, domain_id: int) -> None:
+        super().__init__(domain_id, "robot_1/force", "geometry_msgs/msg/Wrench",
+                         robots.Incoming(robots.COMMANDS["wrench"], 2).vector)
 
 
 def test_a_simulator_that_dies_in_lockstep_ends_the_run_naming_the_robot(fmu_dir, tmp_path):

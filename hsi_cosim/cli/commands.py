@@ -4,6 +4,7 @@ from __future__ import annotations
 import argparse
 import os
 import sys
+from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -137,14 +138,23 @@ def device_emulator(args: argparse.Namespace) -> int:
     auth = "authenticated" if key else "unauthenticated (no device key: loopback only)"
     print(f"hsi-cosim device-emulator: the master arm of {sc.source} on udp://{args.host}:{emulator.port}, {auth}",
           flush=True)
+
+    def summary() -> str:
+        refused = ", ".join(f"{n} {r}" for r, n in emulator.refused.items() if n) or "none"
+        return (f"{emulator.runs} runs, {emulator.steps} steps, {emulator.dropped} replies dropped, "
+                f"{emulator.held_back} reordered, {emulator.saturated} torques saturated, {emulator.outages} outages; "
+                f"refused: {refused}")
+
+    return _serve(emulator, "device-emulator", summary, args)
+
+
+def _serve(server: Any, name: str, summary: Callable[[], str], args: argparse.Namespace) -> int:
+    """Serve until stopped (Ctrl-C, SIGTERM), close, print ``summary()``; the exit status."""
     try:
-        emulator.serve(lambda: args.interruption.requested)
+        server.serve(lambda: args.interruption.requested)
     finally:
-        emulator.close()
-    refused = ", ".join(f"{n} {r}" for r, n in emulator.refused.items() if n) or "none"
-    print(f"hsi-cosim device-emulator: {emulator.runs} runs, {emulator.steps} steps, {emulator.dropped} replies "
-          f"dropped, {emulator.held_back} reordered, {emulator.saturated} torques saturated, {emulator.outages} "
-          f"outages; refused: {refused}", flush=True)
+        server.close()
+    print(f"hsi-cosim {name}: {summary()}", flush=True)
     return args.interruption.exit_status if args.interruption.requested else 0
 
 
@@ -163,13 +173,9 @@ def _ros_device_emulator(args: argparse.Namespace) -> int:
     print(f"hsi-cosim device-emulator: the master arm of {sc.source} as a {args.driver} driver on DDS domain "
           f"{args.domain_id} ({emulator.link.config}): {args.joint_states} at {args.rate:g} Hz, force on "
           f"{args.force_topic}", flush=True)
-    try:
-        emulator.serve(lambda: args.interruption.requested)
-    finally:
-        emulator.close()
-    print(f"hsi-cosim device-emulator: {emulator.runs} runs, {emulator.steps} steps, {emulator.saturated} torques "
-          f"saturated, {emulator.invalid} invalid forces, {emulator.outages} outages", flush=True)
-    return args.interruption.exit_status if args.interruption.requested else 0
+    return _serve(emulator, "device-emulator", lambda: f"{emulator.runs} runs, {emulator.steps} steps, "
+                  f"{emulator.saturated} torques saturated, {emulator.invalid} invalid forces, {emulator.outages} "
+                  "outages", args)
 
 
 def ros_swarm(args: argparse.Namespace) -> int:
@@ -186,13 +192,8 @@ def ros_swarm(args: argparse.Namespace) -> int:
     mode = "lockstep on /clock" if sim.lockstep else f"free running at {sim.rate:g} Hz"
     print(f"hsi-cosim ros-swarm: {sim.n} robots of {sc.source} ({sim.instance}) on DDS domain {sim.domain_id}, "
           f"{sim.link.config}, {mode}", flush=True)
-    try:
-        sim.serve(lambda: args.interruption.requested)
-    finally:
-        sim.close()
-    print(f"hsi-cosim ros-swarm: {sim.runs} runs, {sim.steps} steps, {sim.late} late, {sim.invalid} invalid "
-          f"commands, {sim.outages} outages", flush=True)
-    return args.interruption.exit_status if args.interruption.requested else 0
+    return _serve(sim, "ros-swarm", lambda: f"{sim.runs} runs, {sim.steps} steps, {sim.late} late, {sim.invalid} "
+                  f"invalid commands, {sim.outages} outages", args)
 
 
 def _finish(sc: Scenario, result: RunResult, out: Path, args: argparse.Namespace, what: str) -> int:
