@@ -169,3 +169,39 @@ def test_ros_device_against_a_driver_on_fast_dds_holds_its_joint_states_and_it_d
     assert received > 50 and device.get("invalid")[0] == 0.0
     assert all(tuple(q) in states for q in held)  # what Fast CDR encoded, we hold
     assert len(forces) > 50 and forces <= {tuple(F) for F in sent} | {(0.0, 0.0, 0.0)}  # what we sent, it decoded
+
+
+def test_a_state_refused_leaves_the_velocity_estimate_as_it_was(slave):
+    """A joint state with NaN, one out of range and one not newer are refused and counted, and the velocity
+    estimate of the states around them is what those alone give."""
+    domain, driver = 227, haptic.DRIVERS["omni_common"]
+    peer = link.Link(domain, "", print)
+    writer = peer.writer("phantom/joint_states", haptic.JOINT_STATE)
+    codec = CODECS[haptic.JOINT_STATE]
+    names = [*haptic.JOINTS, *haptic.GIMBAL]
+
+    def send(q: list[float], t_ns: int) -> None:
+        values = codec.values(name=names, position=haptic.state_from_joints(driver, np.array(q)))
+        values[0], values[1] = divmod(t_ns, 1_000_000_000)
+        writer.write(values)
+
+    device = slave("RosDevice")
+    try:
+        device.init(domain_id=domain, connect_timeout=0.01, link_timeout=0.05, **ARM)
+        assert peer.matched(10.0)
+        v = np.array([0.1, -0.2, 0.05])
+        t0 = 10_000_000_000
+        for k, ns in enumerate([t0, t0 + 1_000_000]):
+            send((np.array([-0.2, 0.1, 0.2]) + v * k * 1e-3).tolist(), ns)
+        send([math.nan, 0.1, 0.2], t0 + 2_000_000)  # not finite
+        send([-0.2, 9.0, 0.2], t0 + 2_500_000)  # past q_max
+        send([-0.2, 0.1, 0.2], t0 + 500_000)  # older than the state held
+        send((np.array([-0.2, 0.1, 0.2]) + v * 2e-3).tolist(), t0 + 2_000_000)
+        time.sleep(0.3)
+        device.set(u_l=[0.0, 0.0, 0.0])
+        device.step(0.001)
+        assert device.get("received")[0] == 3 and device.get("invalid")[0] == 2 and device.get("stale")[0] == 1
+        a = 1.0 - math.exp(-2 * math.pi * 20.0 * 1e-3)  # the filter's gain over 1 ms
+        assert np.allclose(device.get("dq_l"), v * (1 - (1 - a) ** 2), rtol=1e-9)  # two differences of v
+    finally:
+        peer.close()

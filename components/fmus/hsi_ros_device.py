@@ -159,9 +159,12 @@ class RosDevice(Fmi2Slave):
                 self.invalid += 1.0
                 continue
             q = joints - self.q_offset
+            if not valid_state(self, q, np.zeros(3)):  # NaN fails too, before the filter sees it
+                self.invalid += 1.0
+                continue
             rates = haptic.joints_from_state(driver, values[names], values[velocities])
             dq = self.filter.update(q, ns) if rates is None else rates
-            if not (np.all(np.isfinite(q)) and np.all(np.isfinite(dq)) and valid_state(self, q, dq)):
+            if not valid_state(self, q, dq):
                 self.invalid += 1.0
                 continue
             self.q, self.dq, self.stamp = q, dq.copy(), ns

@@ -229,9 +229,10 @@ class RosSwarm(Fmi2Slave):
             if ns <= self.stamps[i]:
                 self.stale += 1.0
                 continue
-            if self.filters is not None and all(abs(x) <= q_max for x in q):
+            in_range = all(abs(x) <= q_max for x in q)  # NaN fails too
+            if self.filters is not None and in_range:
                 dq = self.filters[i].update(np.array(q), ns).tolist()
-            if not (all(abs(x) <= q_max for x in q) and all(abs(x) <= dq_max for x in dq)):  # NaN fails too
+            if not (in_range and all(abs(x) <= dq_max for x in dq)):
                 self.invalid += 1.0
             else:
                 self.q[i * r:(i + 1) * r], self.dq[i * r:(i + 1) * r] = q, dq
