@@ -29,14 +29,26 @@ def third_party_leftovers(*patterns: str) -> Iterator[None]:
             shutil.rmtree(path, ignore_errors=True)
 
 
-def build_fastdds(source: str, out: Path) -> Path:
-    """A Fast DDS peer of tests/native compiled to ``out`` (Debian's libfastrtps-dev 2.9, which .ci/run installs);
-    the test is skipped, saying why, where that is not installed."""
+_FASTDDS: dict[str, tuple[subprocess.Popen | None, Path]] = {}  # the peers' builds, started together
+
+
+def build_fastdds(source: str, folder: Path) -> Path:
+    """A Fast DDS peer of tests/native compiled into ``folder`` (Debian's libfastrtps-dev 2.9, which .ci/run
+    installs); the test is skipped, saying why, where that is not installed. The first call starts every peer's
+    build at once (one core each), the later ones wait for theirs."""
     import pytest
 
     if not Path("/usr/include/fastdds/dds/domain/DomainParticipant.hpp").is_file() or not shutil.which("g++"):
         pytest.skip("g++ and Debian's libfastrtps-dev (Fast DDS 2.9) are not installed: .ci/run installs them")
-    done = subprocess.run(["g++", "-std=c++17", "-O1", "-o", str(out), str(ROOT / "tests" / "native" / source),
-                           "-lfastrtps", "-lfastcdr"], capture_output=True, text=True, timeout=300)
-    assert done.returncode == 0, done.stderr[-3000:]
+    if not _FASTDDS:
+        for path in sorted((ROOT / "tests" / "native").glob("fastdds_*.cpp")):
+            out = folder / path.stem
+            _FASTDDS[path.name] = (subprocess.Popen(
+                ["g++", "-std=c++17", "-O1", "-o", str(out), str(path), "-lfastrtps", "-lfastcdr"],
+                stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True), out)
+    build, out = _FASTDDS[source]
+    if build is not None:
+        _, err = build.communicate(timeout=300)
+        assert build.returncode == 0, err[-3000:]
+        _FASTDDS[source] = (None, out)
     return out

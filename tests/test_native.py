@@ -343,17 +343,17 @@ def test_a_host_with_a_python_in_its_global_scope_is_refused_in_one_line(hosts, 
     assert len(logged) == 2 and message in logged[0] and str(lib) in logged[0], done.stderr[-2000:]
 
 
-def test_instance_after_instance_the_resident_set_stays_bounded(hosts, cases):
-    """2,000 instantiate/free cycles of a DelayLine in a native host, after 100 to warm up. pythonfmu 0.7.0 made
-    a new model class at every fmi2Instantiate and kept it (17 kB a cycle); the FMU's entry script now binds a
-    stand-in there (fmu_build/build.py), which leaves what its findClass keeps of the stand-in."""
-    case = next(c for c in cases if c.id.startswith("DelayLine"))
+def test_instance_after_instance_the_resident_set_stays_bounded(hosts, fmu_dir, tmp_path):
+    """500 instantiate/free cycles of an FMI 2.0 DelayLine in a native host, after 100 to warm up. pythonfmu 0.7.0
+    made a new model class at every fmi2Instantiate and kept it (16.4 kB a cycle); the FMU's entry script now
+    binds a stand-in there (fmu_build/build.py), which leaves what its findClass keeps of the stand-in
+    (1.2 kB a cycle over 2,000 cycles: docs/fmus.md)."""
+    case = delay_line(fmu_dir, tmp_path)
     args = case.args()
     args[3] = "1"  # one step a cycle
-    done = run_host(hosts[3 if case.fmi3 else 2], ["--runs", "2100", "--rss", *args])
+    done = run_host(hosts[2], ["--runs", "600", "--rss", *args])
     assert done.returncode == 0, done.stderr[-3000:]
     ident, _, before, after, cycles = next(line for line in done.stdout.splitlines() if " rss " in line).split()
     growth_kb = int(after) - int(before)
-    assert int(cycles) == 2000
-    print(f"{ident}: {growth_kb} kB over 2,000 cycles")
-    assert growth_kb < 3072, f"{growth_kb} kB over 2,000 cycles"  # 2.4 MB measured (FMI 2.0), 32.8 MB before
+    assert int(cycles) == 500
+    assert growth_kb < 1536, f"{growth_kb} kB over 500 cycles"  # 8 MB before

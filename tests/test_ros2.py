@@ -231,7 +231,7 @@ def test_free_running_the_link_is_lost_when_the_robots_fall_silent_and_every_rob
 @pytest.fixture(scope="module")
 def fastdds_peer(tmp_path_factory) -> Path:
     """The Fast DDS robot simulator, compiled here."""
-    return build_fastdds("fastdds_peer.cpp", tmp_path_factory.mktemp("fastdds") / "fastdds_peer")
+    return build_fastdds("fastdds_peer.cpp", tmp_path_factory.getbasetemp())
 
 
 def test_the_loop_closes_through_a_fast_dds_peer_that_decodes_our_commands(fmu_dir, tmp_path, fastdds_peer):

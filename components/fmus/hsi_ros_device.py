@@ -13,7 +13,7 @@ from components.ros2 import haptic, link  # cyclonedds itself is imported only w
 from components.ros2.messages import nanoseconds
 from components.ros2.velocity import VelocityFilter
 
-PEER_WAIT_S = 0.5  # how long exitInitializationMode looks for the driver when nothing has matched at all
+PEER_WAIT_S = 0.2  # how long exitInitializationMode looks for the driver when nothing has matched at all
 COUNTS = {  # the link's counters, outputs
     "received": "Valid joint states accepted",
     "stale": "Joint states refused for a stamp not later than the state held",

@@ -13,7 +13,7 @@ from components.ros2 import link, robots  # cyclonedds itself is imported only w
 from components.ros2.messages import stamp
 from components.ros2.velocity import VelocityFilter
 
-PEER_WAIT_S = 0.5  # how long exitInitializationMode looks for a peer when none has matched at all
+PEER_WAIT_S = 0.2  # how long exitInitializationMode looks for a peer when none has matched at all
 PROBE_S = 0.1  # how long the check for a robot n + 1 on the peers' side waits (discovery between known peers)
 COUNTS = {  # the link's counters, outputs
     "received": "Valid states accepted",
