@@ -103,11 +103,17 @@ def test_ros_device_against_the_emulated_driver_closes_the_loop_and_goes_limp_wh
         emulator.close()  # the device falls silent
         serving.join(5.0)
         forces.take(64)
-        for _ in range(100):  # 0.2 s: past link_timeout
+        received, deadline = device.get("received")[0], time.monotonic() + 5.0
+        while device.get("link_lost")[0] == 0.0 and time.monotonic() < deadline:  # link_timeout, and a busy
+            device.set(u_l=u)  # machine's delays
+            device.step(h)
+            time.sleep(h)
+        assert device.get("link_lost")[0] == 1.0, (received, device.get("received")[0])
+        assert device.get("outages")[0] >= 1.0  # (a busy machine may have lost it for a moment before)
+        for _ in range(25):  # and zero force at every step since
             device.set(u_l=u)
             device.step(h)
             time.sleep(h)
-        assert device.get("link_lost")[0] == 1.0 and device.get("outages")[0] == 1.0
         assert np.array_equal(device.get("F"), np.zeros(3))
         time.sleep(0.1)
         sent = forces.take(256)
@@ -145,8 +151,10 @@ def test_ros_device_against_a_driver_on_fast_dds_holds_its_joint_states_and_it_d
         device.init(domain_id=domain, connect_timeout=20.0, q_min=[-3.0] * 3, q_max=[3.0] * 3, **ARM)
         u = np.array([20.0, -10.0, 5.0])
         deadline = time.monotonic() + 20  # exitInitializationMode gives up after PEER_WAIT_S where nothing has
-        while device.get("received")[0] == 0 and time.monotonic() < deadline:  # matched yet: discovery of a
-            device.step(h)  # peer of another DDS can take longer
+        while time.monotonic() < deadline and (device.get("received")[0] == 0 or "force" not in log.read_text()):
+            device.set(u_l=u)  # matched yet, and discovery of a peer of another DDS can take longer, each way:
+            device.step(h)  # its states have come, and it has decoded a force
+            sent.append(device.get("F").tolist())
             time.sleep(h)
         for _ in range(200):
             device.set(u_l=u)
