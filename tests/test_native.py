@@ -193,6 +193,25 @@ def test_a_missing_model_script_is_refused_with_one_line_not_a_crash(hosts, fmu_
     assert done.returncode == 0 and "is missing (the model's script)" in done.stderr, done.stderr
 
 
+@pytest.mark.parametrize("version", [2, 3])
+def test_a_model_that_cannot_be_made_is_named_in_one_line_with_logging_off(hosts, fmu_dir, tmp_path, version):
+    """pythonfmu (FMI 2.0) says why an instantiation failed only with loggingOn true; FMI has errors reported
+    whatever it says, so the loader asks again with it on and passes the reason on in one line. pythonfmu3 (FMI
+    3.0) reports it itself."""
+    case = Case(build_fmu("DelayLine", fmu_dir, fmi_version=version), tmp_path)
+    module = (case.dir / "resources" / "slavemodule.txt").read_text().strip()
+    script = case.dir / "resources" / f"{module}.py"
+    with open(script, "a") as f:  # the model's constructor fails (a model module that raises crashes pythonfmu3)
+        f.write("\ndef _broken(self, **kwargs):\n    raise RuntimeError('a broken model')\n\n\n"
+                "DelayLine.__init__ = _broken\n")
+    done = run_host(hosts[version], ["--quiet", *case.args()])
+    assert done.returncode == 0 and done.stdout == "", done.stderr
+    logged = [line for line in done.stderr.splitlines() if "status 3" in line or "status 4" in line]
+    assert len(logged) == 1 and "a broken model" in " ".join(done.stderr.splitlines()), done.stderr
+    if version == 2:
+        assert "status 3 logError: " in logged[0] and "RuntimeError('a broken model')" in logged[0]
+
+
 def test_hsi_cosim_python_naming_another_version_or_nothing_is_refused(hosts, fmu_dir, tmp_path):
     case = delay_line(fmu_dir, tmp_path)
     other = tmp_path / "py312"

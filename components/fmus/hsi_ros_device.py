@@ -1,6 +1,7 @@
 """FMU source: a haptic device on its ROS 2 driver (Phantom Omni / Geomagic Touch) in the MasterArm's place."""
 from __future__ import annotations
 
+import math
 import time
 
 import numpy as np
@@ -128,6 +129,7 @@ class RosDevice(Fmi2Slave):
         while not self._take() and time.monotonic() < deadline:
             self.wait(deadline - time.monotonic())
         if self.stamp < 0:  # the safe state until the driver has spoken
+            self._last_valid = -math.inf  # never valid: no step may call the link back before a state
             self.link_lost, self.outages = 1.0, self.outages + 1.0
             self._send(np.zeros(3))
             self.log(f"{self.instance_name}: no joint state on {self.joint_states} within connect_timeout = "

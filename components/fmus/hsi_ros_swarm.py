@@ -157,6 +157,7 @@ class RosSwarm(Fmi2Slave):
             return
         missing = self._gather(None, time.monotonic() + (self.connect_timeout if matched else 0.0))
         if missing:  # free running: the safe state until every robot has spoken
+            self._last_valid[missing] = -np.inf  # never valid: no step may call the link back before a state
             self.link_lost, self.outages = 1.0, self.outages + 1.0
             self.zero()
             self.log(f"{self.instance_name}: no state from robot {missing[0] + 1} ({self._topics[missing[0]]}) "

@@ -23,6 +23,7 @@
 #define _GNU_SOURCE
 #include <dlfcn.h>
 #include <pthread.h>
+#include <stdarg.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -180,6 +181,39 @@ static void *instantiate_function(const char *name)
 }
 
 #if HSI_FMI_VERSION == 2
+/* FMI: errors reach the host's logger whatever loggingOn says, but pythonfmu (FMI 2.0; pythonfmu3 logs them
+ * anyway) says why it could not instantiate only with loggingOn true. So an FMI 2.0 instantiation that fails
+ * with it false is asked again with it true and a logger of the loader's, which keeps the error lines; they
+ * reach the host's logger as one line. */
+typedef struct {
+    char text[MESSAGE];
+    size_t used;
+} Captured;
+
+static void keep(Captured *c, int status, const char *message)
+{
+    if (status < 3 /* Error, Fatal */ || !message) return;
+    for (const char *p = message; *p && c->used + 3 < sizeof c->text; p++) {
+        if (*p == '\n') {
+            c->text[c->used++] = ';';
+            c->text[c->used++] = ' ';
+        } else {
+            c->text[c->used++] = *p;
+        }
+    }
+    if (c->used + 3 < sizeof c->text) {
+        c->text[c->used++] = ';';
+        c->text[c->used++] = ' ';
+    }
+    c->text[c->used] = '\0';
+}
+
+static void reason_of(Captured *c)
+{
+    while (c->used && (c->text[c->used - 1] == ' ' || c->text[c->used - 1] == ';')) c->text[--c->used] = '\0';
+    snprintf(refusal, sizeof refusal, "%s", c->used ? c->text : "pythonfmu gave no instance and no reason");
+}
+
 typedef void (*Fmi2Logger)(void *, const char *, int, const char *, const char *, ...);
 typedef struct {
     Fmi2Logger logger;
@@ -191,13 +225,35 @@ typedef void *(*Fmi2Instantiate)(const char *, int, const char *, const char *, 
 EXPORT const char *fmi2GetTypesPlatform(void) { return "default"; }
 EXPORT const char *fmi2GetVersion(void) { return "2.0"; }
 
+static void capture2(void *env, const char *name, int status, const char *category, const char *message, ...)
+{
+    (void)name;
+    (void)category;
+    char text[MESSAGE];
+    va_list args;
+    va_start(args, message);
+    vsnprintf(text, sizeof text, message, args);
+    va_end(args);
+    keep(env, status, text);
+}
+
 EXPORT void *fmi2Instantiate(const char *name, int type, const char *guid, const char *resources,
                              const Fmi2Callbacks *callbacks, int visible, int logging)
 {
     Fmi2Instantiate forward = (Fmi2Instantiate)instantiate_function("fmi2Instantiate");
     if (forward) {
         HsiInstance *in = hsi_begin();
-        return in ? hsi_end(in, forward(name, type, guid, resources, callbacks, visible, logging)) : NULL;
+        void *made = in ? hsi_end(in, forward(name, type, guid, resources, callbacks, visible, logging)) : NULL;
+        if (made || logging || !in) return made;
+        Captured captured = {.used = 0};
+        Fmi2Callbacks mine = callbacks ? *callbacks : (Fmi2Callbacks){0};
+        mine.logger = capture2;
+        mine.componentEnvironment = &captured;
+        in = hsi_begin();
+        made = in ? hsi_end(in, forward(name, type, guid, resources, &mine, visible, 1)) : NULL;
+        if (made) /* made this time, but with the loader's logger (of this call): freed, the failure reported */
+            hsi_free(made, (void (*)(void *))hsi_fwd_fmi2FreeInstance);
+        reason_of(&captured);
     }
     char text[2 * MESSAGE];
     size_t j = 0;
