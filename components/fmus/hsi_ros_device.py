@@ -11,7 +11,7 @@ from components.fmus.device_common import arm_outputs, arm_parameters, check_arm
 from components.fmus.slave_base import HsiSlave as Fmi2Slave  # the pythonfmu loader finds "class X(Fmi2Slave):"
 from components.fmus.slave_base import ParameterError, Status, Var, positive, require
 from components.ros2 import haptic, link  # cyclonedds itself is imported only when a Link is made
-from components.ros2.messages import nanoseconds
+from components.ros2.messages import CODECS, nanoseconds
 from components.ros2.velocity import VelocityFilter
 
 PEER_WAIT_S = 0.2  # how long exitInitializationMode looks for the driver when nothing has matched at all
@@ -58,7 +58,7 @@ class RosDevice(Fmi2Slave):
 
     model_description = "Haptic device on its ROS 2 driver in place of the master arm"
     STATE = ("q", "dq", "stamp", "_taken", "filter")
-    NOT_STATE = ("link", "states", "force", "message", "wait", "_last_valid", "_outage_start")
+    NOT_STATE = ("link", "states", "force", "message", "wait", "_last_valid", "_outage_start", "_driver", "_fields")
 
     @classmethod
     def interface(cls, structure: dict[str, int]) -> list[Var]:
@@ -113,7 +113,9 @@ class RosDevice(Fmi2Slave):
         except ImportError as exc:
             raise ParameterError("driver", f"the ROS 2 bridge needs the Python package cyclonedds (pip install "
                                  f"'hsi-cosim[ros]'): {exc}") from None
-        driver = haptic.DRIVERS[self.driver]
+        driver = self._driver = haptic.DRIVERS[self.driver]
+        index = CODECS[haptic.JOINT_STATE].index  # where a JointState's fields are, once
+        self._fields = (index["header.stamp.sec"], index["name"], index["position"], index["velocity"])
         self.message = haptic.ForceMessage(driver)
         self.force = self.link.writer(self.force_topic, driver.force_type)
         self.states = self.link.reader(self.joint_states, haptic.JOINT_STATE)
@@ -146,10 +148,8 @@ class RosDevice(Fmi2Slave):
 
     def _take(self) -> bool:
         """Take the joint states waiting, in order (refusals counted); whether one was valid."""
-        codec = self.states.codec
-        names, positions, velocities = (codec.index[f] for f in ("name", "position", "velocity"))
-        stamp_at = codec.index["header.stamp.sec"]
-        driver = haptic.DRIVERS[self.driver]
+        stamp_at, names, positions, velocities = self._fields
+        driver = self._driver
         taken = False
         for values in self.states.take(64):
             ns = nanoseconds(values[stamp_at], values[stamp_at + 1])

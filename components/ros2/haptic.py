@@ -94,6 +94,7 @@ class ForceMessage:
         self._force = self.template.field(f"{driver.force}.x", 3)
         self._position = self.template.field(f"{driver.position}.x", 3) if driver.position else None
         self._stamp = self.template.field("header.stamp.sec", 2) if driver.force_type == WRENCH_STAMPED else None
+        self._force_at = codec.index[f"{driver.force}.x"]  # where a decoded message's force starts
 
     def encode(self, F: np.ndarray, X: np.ndarray, t_ns: int) -> bytes:
         """F (N) and the end-effector X (m), both in the device's frame, stamped t_ns where the type has one."""
@@ -110,8 +111,7 @@ class ForceMessage:
 
     def decode(self, values: list) -> np.ndarray:
         """The force in the device's frame from a message's decoded leaves."""
-        at = CODECS[self.driver.force_type].index[f"{self.driver.force}.x"]
-        return self.driver.from_message(values[at:at + 3])
+        return self.driver.from_message(values[self._force_at:self._force_at + 3])
 
 
 def joint_force(J: np.ndarray, u: np.ndarray) -> np.ndarray:

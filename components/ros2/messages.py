@@ -204,11 +204,11 @@ def _get(data: bytes, pos: int, kind: str, ros_type: str) -> tuple[object, int]:
     if not n:
         return [], pos
     code = PRIMITIVES[element]
-    pos += -pos % min(struct.calcsize(code), 8)
-    if 4 + pos + n * struct.calcsize(code) > len(data):
+    size = struct.calcsize(code)
+    pos += -pos % min(size, 8)
+    if 4 + pos + n * size > len(data):
         raise ValueError(f"{ros_type}: a sequence of {n} runs past the message's end")
-    items = list(struct.unpack_from(f"<{n}{code}", data, 4 + pos))
-    return items, pos + n * struct.calcsize(code)
+    return list(struct.unpack_from(f"<{n}{code}", data, 4 + pos)), pos + n * size
 
 
 class Codec:
