@@ -167,17 +167,18 @@ def test_ros_device_against_a_driver_on_fast_dds_holds_its_joint_states_and_it_d
     finally:
         driver.kill()
         driver.communicate(timeout=30)
-    states, forces = set(), set()
+    states, forces = set(), []
     for line in log.read_text().splitlines()[1:]:
         kind, *values = line.split()
         if kind == "state":
             waist, shoulder, elbow = map(float, values[1:])
             states.add((waist / -1.0, shoulder, shoulder + elbow))  # omni_common's mapping, undone
         elif kind == "force":
-            forces.add(tuple(map(float, values[:3])))
+            forces.append(tuple(map(float, values[:3])))
     assert received > 10 and device.get("invalid")[0] == 0.0
     assert all(tuple(q) in states for q in held)  # what Fast CDR encoded, we hold
-    assert len(forces) > 10 and forces <= {tuple(F) for F in sent} | {(0.0, 0.0, 0.0)}  # what we sent, it decoded
+    # forces decoded (one per step; a step holding its state repeats its force), each one that we sent
+    assert len(forces) > 10 and set(forces) <= {tuple(F) for F in sent} | {(0.0, 0.0, 0.0)}
 
 
 def test_a_state_refused_leaves_the_velocity_estimate_as_it_was(slave):
