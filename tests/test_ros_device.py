@@ -140,7 +140,7 @@ def test_ros_device_against_a_driver_on_fast_dds_holds_its_joint_states_and_it_d
     domain, h = 226, 0.002
     log = tmp_path / "driver.txt"  # a file, not a pipe: a full pipe would stall the driver
     with open(log, "w") as out:
-        driver = subprocess.Popen([str(fastdds_driver), str(domain), "500", "20"], stdout=out,
+        driver = subprocess.Popen([str(fastdds_driver), str(domain), "500", "60"], stdout=out,
                                   stderr=subprocess.PIPE, text=True)
     device = slave("RosDevice")
     held, sent = [], []
@@ -176,7 +176,7 @@ def test_ros_device_against_a_driver_on_fast_dds_holds_its_joint_states_and_it_d
         elif kind == "force":
             forces.append(tuple(map(float, values[:3])))
     assert received > 10 and device.get("invalid")[0] == 0.0
-    assert all(tuple(q) in states for q in held)  # what Fast CDR encoded, we hold
+    assert not [q for q in held if tuple(q) not in states]  # what Fast CDR encoded, we hold
     # forces decoded (one per step; a step holding its state repeats its force), each one that we sent
     assert len(forces) > 10 and set(forces) <= {tuple(F) for F in sent} | {(0.0, 0.0, 0.0)}
 

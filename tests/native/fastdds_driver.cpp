@@ -68,9 +68,11 @@ int main(int argc, char** argv) {
             std::chrono::system_clock::now().time_since_epoch()).count();
         j.sec = int32_t(now / 1000000000);
         j.nanosec = uint32_t(now % 1000000000);
-        states->write(&j);
+        // Logged before it is written: a state the device holds is then in the log even if we are killed.
         std::printf("state %lld %.17g %.17g %.17g\n", (long long)ns_of(j.sec, j.nanosec), j.position[0],
                     j.position[1], j.position[2]);
+        std::fflush(stdout);
+        states->write(&j);
         OmniFeedback f;
         while (forces->take_next_sample(&f, &info) == ReturnCode_t::RETCODE_OK) {
             if (info.valid_data)
