@@ -123,14 +123,48 @@ class HumanOperator:
         w = (t - times[i - 1]) / (times[i] - times[i - 1])
         return [a + w * (b - a) for a, b in zip(rows[i - 1], rows[i])]
 
-    def force(self, t: float, X_l: np.ndarray, dX_l: np.ndarray) -> np.ndarray:
-        """F_l(t)."""
+    def _recorded_rate(self, t: float) -> list[float]:
+        """The table's slope at t (from the right: a row's time starts its segment); 0 outside the table."""
+        times, rows = self._table
+        i = bisect.bisect_right(times, t)
+        if i == 0 or i == len(times):
+            return [0.0] * len(rows[0])
+        dt = times[i] - times[i - 1]
+        return [(b - a) / dt for a, b in zip(rows[i - 1], rows[i])]
+
+    def rate_into(self, out: np.ndarray, t: float, rX_l: np.ndarray | None, rdX_l: np.ndarray | None,
+                  r_target: np.ndarray | None = None, target: bool = False) -> None:
+        """dF_l/dt at t written into ``out``, for inputs moving at rX_l, rdX_l and r_target (None: held).
+
+        dF_l/dt = K (dX_d/dt - dX_l/dt) + (B_neg - B) d(dX_l)/dt + 2 pi f_ext F_ext cos(2 pi f_ext t): the
+        derivative of force_into's F_l between the schedule's switches (X_d is constant on a segment; with
+        ``target``, X_d is the input, moving at r_target); 0 in free motion; a table's slope.
+        """
+        if self.table is not None:
+            out[:] = self._recorded_rate(t)
+            return
+        if not target and self._segment(t) < 0:
+            out[:] = 0.0
+            return
+        held = [0.0] * len(out)  # scalar arithmetic, as force_into
+        rx, rv = (held if r is None else r.tolist() for r in (rX_l, rdX_l))
+        rt = r_target.tolist() if target and r_target is not None else held
+        K, damping = self.K, self.B_neg - self.B
+        dF = [K * (a - b) + damping * c for a, b, c in zip(rt, rx, rv)]
+        if self.f_ext and any(self._F_ext):
+            w = 2.0 * math.pi * self.f_ext
+            dF = [d + w * math.cos(w * t) * e for d, e in zip(dF, self._F_ext)]
+        out[:] = dF
+
+    def force(self, t: float, X_l: np.ndarray, dX_l: np.ndarray, segment_time: float | None = None) -> np.ndarray:
+        """F_l(t); ``segment_time``: the time whose schedule segment applies (default t; an integrator's stages
+        take the step's start, the left limit at a switch that ends the step)."""
         out = np.empty(len(X_l))
-        self.force_into(out, t, X_l, dX_l)
+        self.force_into(out, t, X_l, dX_l, segment_time=segment_time)
         return out
 
     def force_into(self, out: np.ndarray, t: float, X_l: np.ndarray, dX_l: np.ndarray,
-                   target: np.ndarray | None = None) -> None:
+                   target: np.ndarray | None = None, segment_time: float | None = None) -> None:
         """F_l(t) written into ``out``, in scalar arithmetic (3 elements: cheaper than numpy's, same rounding).
 
         ``target``: X_d given from outside (the live view's mouse) instead of the schedule's.
@@ -143,7 +177,7 @@ class HumanOperator:
         if target is not None:
             X_d = target.tolist()
         else:
-            i = self._segment(t)
+            i = self._segment(t if segment_time is None else segment_time)
             if i < 0:
                 out[:] = 0.0
                 return

@@ -641,6 +641,15 @@ def zoh_step(q, dq, u_r, u_e, p11, p12, p21, p22, g1, g2):
 
 
 @njit(**_OPTIONS)
+def zoh_rate_step(q, dq, du_r, du_e, d2u_r, d2u_e, q1, d1, q2, d2):
+    """Add, in place, a held step's exact response to the input's rates (swarm.ZohSwarm.rate_step)."""
+    for i in range(q.size):
+        du, d2u = du_r[i] + du_e[i], d2u_r[i] + d2u_e[i]
+        q[i] += q1[i] * du + q2[i] * d2u
+        dq[i] += d1[i] * du + d2[i] * d2u
+
+
+@njit(**_OPTIONS)
 def add_scaled(y, a, x):
     """y += a x in place (the adaptive update (13) over a step: Theta_hat += h dtheta)."""
     for i in range(y.size):

@@ -19,6 +19,7 @@ from __future__ import annotations
 import functools
 import hashlib
 import os
+import re
 import shutil
 import site
 import subprocess
@@ -162,11 +163,12 @@ def install(items: list[tuple[zipfile.ZipInfo, bytes]], fmi_version: int) -> lis
 
     pythonfmu's library is renamed <modelIdentifier>_pythonfmu.so beside the loader, and the environment
     record added to the resources. Where no loader can be built, unchanged but for the modelDescription, which
-    then claims no input derivatives (pythonfmu's own library does not take them).
+    then claims no input or output derivatives (pythonfmu's own library serves neither).
     """
     loader = loader_binary(fmi_version)
     if loader is None:
-        return [(item, data.replace(b'canInterpolateInputs="true"', b'canInterpolateInputs="false"')
+        return [(item, re.sub(rb'maxOutputDerivativeOrder="\d+"', b'maxOutputDerivativeOrder="0"', data.replace(
+                    b'canInterpolateInputs="true"', b'canInterpolateInputs="false"'))
                  if item.filename == "modelDescription.xml" else data) for item, data in items]
     folder = PLATFORM_FOLDER[fmi_version]
     out: list[tuple[zipfile.ZipInfo, bytes]] = []

@@ -115,3 +115,56 @@ def test_the_arm_integrates_its_inputs_polynomials_at_each_stage(slave):
                      rtol=1e-12, atol=1e-14).y[:, -1]
     error = np.abs(moving - sol.y[:, -1]).max()
     assert error < 1e-3 * np.abs(held - sol.y[:, -1]).max() and math.isfinite(error)
+
+
+def test_the_human_gives_dF_l_dt_for_its_inputs_derivatives(slave, tmp_path):
+    """HumanOperator's output derivative (fmi2GetRealOutputDerivatives, served by the FMU's binary) against a
+    forward difference of F_l over a step of 1e-7 s with the inputs moved along their derivatives: the spring,
+    the damper, the negative damping and the force's cosine; 0 in free motion; a force table's slope; an order
+    above maxOutputDerivativeOrder refused with one line."""
+    from fmpy.fmi1 import FMICallException
+
+    human = slave("HumanOperator")
+    human.init(K=2.0, B=1.5, B_neg=0.4, F_ext=[0.3, -0.2, 0.1], f_ext=0.7, schedule="0.5: 8, 2, 4")
+    F_vrs = [human.vr[f"F_l[{i}]"] for i in (1, 2, 3)]
+    assert human.fmu.getRealOutputDerivatives(F_vrs, [1, 1, 1]) == [0.0, 0.0, 0.0]  # free motion
+    human.step(0.6)
+    X, dX, rX, rdX = (np.array(v) for v in ([7.0, 2.5, 3.0], [0.1, -0.2, 0.3], [0.4, 0.1, -0.3], [2.0, -1.0, 0.5]))
+    human.set(X_l=X, dX_l=dX)
+    vrs = [human.vr[f"{name}[{i}]"] for name in ("X_l", "dX_l") for i in (1, 2, 3)]
+    human.fmu.setRealInputDerivatives(vrs, [1] * 6, [*rX, *rdX])
+    F0, dF = human.get("F_l"), np.array(human.fmu.getRealOutputDerivatives(F_vrs, [1, 1, 1]))
+    eps = 1e-7
+    human.step(eps)
+    human.set(X_l=X + eps * rX, dX_l=dX + eps * rdX)
+    assert np.allclose((human.get("F_l") - F0) / eps, dF, rtol=1e-6, atol=1e-6)
+    w = 2 * math.pi * 0.7
+    expected = -2.0 * rX + (0.4 - 1.5) * rdX + w * math.cos(w * 0.6) * np.array([0.3, -0.2, 0.1])
+    assert np.allclose(dF, expected, rtol=1e-12)
+    with pytest.raises(FMICallException):
+        human.fmu.getRealOutputDerivatives(F_vrs, [2, 2, 2])
+    assert any("order 2 asked" in m and "maxOutputDerivativeOrder" in m for m in human.messages)
+
+    table = tmp_path / "force.csv"
+    table.write_text("t,Fx,Fy,Fz\n0,0,0,0\n1,2,-4,6\n")
+    recorded = slave("HumanOperator", "recorded")
+    recorded.init(force_table=str(table))
+    recorded.step(0.25)
+    assert recorded.fmu.getRealOutputDerivatives(F_vrs, [1, 1, 1]) == [2.0, -4.0, 6.0]
+
+
+
+def test_an_input_from_an_fmu_with_output_derivatives_is_extrapolated_from_its_slope(test_fmus):
+    """A source that switches on at 0.3 s (y = 2 + 5 (t - 0.3)) and gives dy/dt into the integrator: the master
+    passes that derivative, not the difference of the last points, so the integral is exact to rounding, the
+    switch included; extrapolated from the differences it would be off by c h / 2 from the switch on."""
+    h, t_s, c, b = 0.1, 0.3, 2.0, 5.0
+    inst = [InstanceSetup("src", str(test_fmus["hsi_test_step_source"]), {"t_s": t_s, "c": c, "b": b}),
+            InstanceSetup("integ", str(test_fmus["hsi_test_ramp_integrator"]), {"x0": 0.0})]
+    conns = [Connection(Signal.parse("src.y[1]"), Signal.parse("integ.u[1]"), "linear")]
+    sim = CoSimulation(inst, conns, Experiment(0.0, 1.0, h), observe=[Signal.parse("integ.y[1]")])
+    rec = Recorder([Signal.parse("integ.y[1]")], h)
+    assert sim.run([rec]).error is None
+    times, x = rec.data()[0], rec.data()[1][:, 0]
+    s = np.maximum(times - t_s, 0.0)
+    assert np.allclose(x, c * s + b * s * s / 2, rtol=1e-12, atol=1e-12)

@@ -67,8 +67,9 @@ class Case:
         vrs = ",".join(f"{vr}:{n}" if self.fmi3 else str(vr) for vr, n in refs.items())
         return [str(self.dir), self.id, self.guid, str(STEPS), repr(H), vrs]
 
-    def reference(self) -> np.ndarray:
-        """The same calls through our master's FMU instance (a Python host)."""
+    def reference(self, rates: bool = False) -> np.ndarray:
+        """The same calls through our master's FMU instance (a Python host); with ``rates``, the first
+        derivatives after the values (as the host's --rates prints them)."""
         inst = open_instance("reference", str(self.path))
         inst.instantiate(0.0, None)
         inst.enter_initialization()
@@ -77,6 +78,8 @@ class Case:
         for k in range(STEPS):
             inst.do_step(k * H, H)
         values = inst.get_outputs().copy()
+        if rates:
+            values = np.concatenate([values, inst.get_output_rates()])
         inst.close()
         return values
 
@@ -120,6 +123,17 @@ def test_every_type_at_once_from_threads_of_a_native_process(hosts, cases):
     got = rows(done.stdout)
     for case in cases:
         assert np.array_equal(got[case.id, 0], case.reference()), case.id
+
+
+def test_a_native_host_reads_the_output_derivatives_the_master_reads(hosts, test_fmus, tmp_path):
+    """fmi2GetRealOutputDerivatives in a C host (served by the loader, no Python in the host): the switched
+    ramp's y = 1 + 0.5 t and dy/dt = 0.5 after ten steps, as our master reads them through FMPy."""
+    case = Case(test_fmus["hsi_test_step_source"], tmp_path)
+    done = run_host(hosts[2], ["--rates", *case.args()])
+    assert done.returncode == 0, done.stderr[-3000:]
+    expected = case.reference(rates=True)
+    assert np.array_equal(rows(done.stdout)[case.id, 0], expected)
+    assert np.allclose(expected, [1.0 + 0.5 * STEPS * H, 0.5], rtol=1e-14)
 
 
 def test_the_loader_exports_what_pythonfmus_library_does(cases):

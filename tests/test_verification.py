@@ -104,21 +104,24 @@ def test_reference_agrees_with_the_cosimulation(fmu_dir, name):
     assert np.max(np.abs(d)) < 0.02  # vs signals of size 1..50
 
 
-@pytest.mark.parametrize("coupling,orders", [("hold", (0.8, 1.3)), ("linear", (1.8, 2.3))])
-def test_error_shrinks_at_the_couplings_order(fmu_dir, coupling, orders):
+def test_error_shrinks_at_the_couplings_order(fmu_dir):
     """The zero-order hold makes the co-simulation first order in the step; linear extrapolation into the
-    FMUs that take input derivatives (and u_k into the delay lines) makes it second order."""
-    rows, _ = convergence.study(lambda h, c: paper(fmu_dir, stop_time=3.0, step=h, output_interval=0.02,
-                                                   coupling=c), [0.02, 0.01, 0.005], 0.0025, couplings=[coupling])
-    by_signal: dict[str, list] = {}
+    FMUs that take input derivatives (and u_k into the delay lines) makes it second order, across the
+    operator's first switch at 20 s too (the human gives dF_l/dt, the reference's stages keep the step's
+    target)."""
+    orders = {"hold": (0.8, 1.3), "linear": (1.8, 2.3)}
+    rows, _ = convergence.study(lambda h, c: paper(fmu_dir, stop_time=21.0, step=h, output_interval=0.02,
+                                                   coupling=c), [0.02, 0.01, 0.005], 0.0025, couplings=list(orders))
+    by_signal: dict[tuple[str, str], list] = {}
     for r in rows:
-        by_signal.setdefault(r.signal, []).append(r)
-    assert len(by_signal) == 6
-    for signal, rs in by_signal.items():
+        by_signal.setdefault((r.coupling, r.signal), []).append(r)
+    assert len(by_signal) == 12
+    for (coupling, signal), rs in by_signal.items():
         errors = [r.rms for r in sorted(rs, key=lambda r: -r.step)]
         assert errors[0] > errors[1] > errors[2], signal
         measured = [r.order for r in rs if r.order is not None]
-        assert all(orders[0] < o < orders[1] for o in measured), (signal, measured)
+        low, high = orders[coupling]
+        assert all(low < o < high for o in measured), (coupling, signal, measured)
 
 
 def test_storage_function_is_non_increasing_in_free_motion(fmu_dir):

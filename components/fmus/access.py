@@ -4,18 +4,20 @@
 plan is made once, and a batched get or set of vector elements is one numpy operation on the
 contiguous store that every vector attribute is a view of.
 
-Direct access: the FMU's binary (fmu_build/native/direct.c) serves getReal/setReal of vector elements
-and doStep itself, without pythonfmu's per-call conversions. While it instantiates a slave it leaves an
-empty list in ``sys._hsi_cosim_direct`` under the thread's ident; the slave puts :meth:`ValueAccess._direct_access`
-there (``offer_direct_access``). The loader then copies values between the host's arrays and the store,
-sets the stale flag as ``_touch`` would, and calls back into Python only to recompute stale outputs,
-to step, and once per new valueReference list (``_direct_list``). Whatever it cannot serve (scalars,
-parameters, other types) goes through pythonfmu as before (docs/fmus.md, "Direct access").
+Direct access: the FMU's binary (fmu_build/native/direct.c) serves getReal/setReal of vector elements,
+doStep and the input and output derivatives itself, without pythonfmu's per-call conversions. While it
+instantiates a slave it leaves an empty list in ``sys._hsi_cosim_direct`` under the thread's ident; the slave
+puts :meth:`ValueAccess._direct_access` there (``offer_direct_access``). The loader then copies values between
+the host's arrays and the store, sets the stale flag as ``_touch`` would, and calls back into Python only to
+recompute stale outputs, to step, to compute output derivatives, and once per new valueReference list
+(``_direct_list``). Whatever it cannot serve (scalars, parameters, other types) goes through pythonfmu as
+before (docs/fmus.md, "Direct access").
 """
 from __future__ import annotations
 
 import sys
 import threading
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -115,10 +117,12 @@ class ValueAccess:
 
     # ---- direct access (see the module docstring) ---------------------------------------------
     def _direct_access(self) -> tuple:
-        """(protocol, store, flags, refresh, do_step, list, log queue, rates): what the loader calls and shares;
-        rates (2 x the store's size) takes the input derivatives of fmi2SetRealInputDerivatives."""
+        """(protocol, store, flags, refresh, do_step, list, log queue, rates, output_rates, output rates): what
+        the loader calls and shares; rates (2 x the store's size) takes the input derivatives of
+        fmi2SetRealInputDerivatives, output_rates(order) fills the output rates (1 x the store's size) that
+        fmi2GetRealOutputDerivatives copies out."""
         return (DIRECT_PROTOCOL, self._store, self._flags, self._direct_refresh, self.do_step, self._direct_list,
-                self.log_queue, self._rates)
+                self.log_queue, self._rates, self.output_rates, self._output_rates)
 
     def _direct_list(self, vrs: list[int], setting: bool) -> tuple[bytes, int] | None:
         """How the loader serves a Real valueReference list: the store positions of its elements (int64) and,
@@ -140,12 +144,16 @@ class ValueAccess:
 
     def _direct_refresh(self) -> bool:
         """The loader's getReal of stale outputs: recompute them; False (the cause logged) if that fails."""
+        return self._reported("outputs", self._refresh) if self._has_outputs else True
+
+    def _reported(self, what: str, compute: Callable[[], None]) -> bool:
+        """compute(), for the loader: False with the cause logged if it raises (the host sees an error status
+        and this line)."""
         try:
-            if self._has_outputs:
-                self._refresh()
+            compute()
             return True
-        except Exception as exc:  # the host sees an error status and this message
-            self.log(f"{self.instance_name}: outputs at t={self.time:.9g}: {type(exc).__name__}: {exc}",
+        except Exception as exc:
+            self.log(f"{self.instance_name}: {what} at t={self.time:.9g}: {type(exc).__name__}: {exc}",
                      Status.error)
             return False
 
@@ -157,7 +165,7 @@ class ValueAccess:
             self._stale = True
 
 
-DIRECT_PROTOCOL = 2  # what direct.c expects of _direct_access; a loader of another protocol ignores the offer
+DIRECT_PROTOCOL = 3  # what direct.c expects of _direct_access; a loader of another protocol ignores the offer
 
 
 def offer_direct_access(slave: Any) -> None:

@@ -26,10 +26,18 @@ class HumanOperator(Fmi2Slave):
 
     Feedthrough: F_l depends directly on X_l, dX_l and X_target. Initial output: the force
     at the start time for the inputs given in Initialization Mode.
+
+    Derivatives (FMI 2.0): it takes the inputs' derivatives (canInterpolateInputs) and gives
+    dF_l/dt (maxOutputDerivativeOrder 1) for them: K (dX_d/dt - dX_l/dt) + (B_neg - B)
+    d(dX_l)/dt + the cosine of F_ext, exact between the schedule's switches (inputs without
+    derivatives: held), so that a master extrapolates F_l from its slope after a switch
+    instead of across the jump (docs/master.md, "Coupling").
     """
 
     model_description = "Human operator: spring-damper towards a scheduled end-effector target"
     STATE = ("model",)
+    INTERPOLATES_INPUTS = True  # its input derivatives give the output's
+    OUTPUT_DERIVATIVE_ORDER = 1
 
     @classmethod
     def interface(cls, structure: dict[str, int]) -> list[Var]:
@@ -72,6 +80,11 @@ class HumanOperator(Fmi2Slave):
     def compute_outputs(self) -> None:
         target = self.X_target if self.target_source == "input" else None
         self.model.force_into(self.F_l, self.time, self.X_l, self.dX_l, target)
+
+    def compute_output_rates(self) -> None:
+        names = ("X_l", "dX_l", "X_target")
+        X_l, dX_l, X_target = (self.input_rates(n)[0] for n in names) if self._interpolating else (None,) * 3
+        self.model.rate_into(self.output_rate("F_l"), self.time, X_l, dX_l, X_target, self.target_source == "input")
 
     def advance(self, t: float, h: float) -> None:
         pass  # memoryless

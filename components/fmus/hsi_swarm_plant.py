@@ -49,6 +49,10 @@ class SwarmPlant(Fmi2Slave):
             self.q, self.dq = self.zoh.step(self.q, self.dq, self.u_r + self.u_e, h)
         control, external = self.input_rates("u_r"), self.input_rates("u_e")
         if control is not None:  # the inputs move over the step: their rates' exact response added
-            self.zoh.rate_step(self.q, self.dq, control[0] + external[0], control[1] + external[1], h)
+            if KERNELS is not None:
+                KERNELS.zoh_rate_step(self.q, self.dq, control[0], external[0], control[1], external[1],
+                                      *self.zoh.rate_terms.reshape(4, -1))
+            else:
+                self.zoh.rate_step(self.q, self.dq, control[0] + external[0], control[1] + external[1], h)
         if not all_finite(self.q, self.dq):
             raise FloatingPointError("non-finite swarm state")

@@ -16,7 +16,9 @@ Input derivatives (FMI 2.0's canInterpolateInputs): a model with INTERPOLATES_IN
 derivatives of its Real vector inputs at the start of a step (fmi2SetRealInputDerivatives, served by the
 FMU's binary), valid for that step: ``input_rates(name)`` gives them, and ``inputs_at(tau)`` sets the inputs
 to their polynomial u + du tau + d2u tau^2/2 for a while, so that a model can integrate with the input as it
-moves over the step instead of held (docs/master.md, "Coupling").
+moves over the step instead of held (docs/master.md, "Coupling"). Output derivatives
+(maxOutputDerivativeOrder): a model with OUTPUT_DERIVATIVE_ORDER = 1 fills ``output_rate(name)`` in
+``compute_output_rates()`` (fmi2GetRealOutputDerivatives, served by the binary too).
 
 Life cycle and hook order: parameters may be set until exitInitializationMode.
 ``configure()`` runs once the parameters are needed (at exitInitializationMode, or
@@ -89,6 +91,9 @@ class HsiModel(Description, ValueAccess):
     model_description: ClassVar[str] = ""
     # Whether the model uses input derivatives within a step (the modelDescription's canInterpolateInputs).
     INTERPOLATES_INPUTS: ClassVar[bool] = False
+    # The highest order of output derivatives the model gives (the modelDescription's maxOutputDerivativeOrder,
+    # FMI 2.0): 0 none, else compute_output_rates() fills output_rate(name) for each output.
+    OUTPUT_DERIVATIVE_ORDER: ClassVar[int] = 0
     # pythonfmu 0.7.0 and pythonfmu3 0.3.4 release their references to the slave class, the instance and the
     # log queue once when a Python call raises (PySlaveInstance::handle_py_exception) and again when the
     # instance is freed, without clearing them: the second release corrupts memory. One extra reference taken
@@ -111,6 +116,7 @@ class HsiModel(Description, ValueAccess):
         # the first and second time derivatives of the vector inputs over the step, at the store's positions
         self._rates = np.zeros((2, self._store.size))
         self._input_mask = np.zeros(self._store.size)  # 1 at the inputs' elements
+        self._output_rates = np.zeros((1, self._store.size))  # fmi2GetRealOutputDerivatives' (order 1)
         self._offset: dict[str, int] = {}
         first = 0
         for var in vectors:
@@ -252,6 +258,32 @@ class HsiModel(Description, ValueAccess):
             yield
         finally:
             self._store[:] = saved
+
+    # ---- output derivatives (maxOutputDerivativeOrder) ---------------------------------
+    def output_rate(self, name: str) -> np.ndarray:
+        """The first time derivative of the vector output ``name`` now (a view compute_output_rates fills)."""
+        first = self._offset[name]
+        return self._output_rates[0, first:first + getattr(self, name).size]
+
+    def compute_output_rates(self) -> None:
+        """Hook of a model with OUTPUT_DERIVATIVE_ORDER >= 1: write d(output)/dt at the present time, for the
+        present inputs and their derivatives (input_rates; none given: held), into output_rate(name); called
+        with the outputs up to date and every rate zero."""
+        raise NotImplementedError
+
+    def output_rates(self, order: int) -> bool:
+        """fmi2GetRealOutputDerivatives (served by the FMU's binary): fill the output derivatives up to
+        ``order``; False (the cause logged) when the model gives none of that order or computing them fails."""
+        if not 1 <= order <= self.OUTPUT_DERIVATIVE_ORDER:
+            self.log(f"{self.instance_name}: output derivatives of order {order} asked; this FMU gives orders 1 to "
+                     f"{self.OUTPUT_DERIVATIVE_ORDER} (maxOutputDerivativeOrder)", Status.error)
+            return False
+        return self._reported("output derivatives", self._fill_output_rates)
+
+    def _fill_output_rates(self) -> None:
+        self._refresh()
+        self._output_rates[:] = 0.0
+        self.compute_output_rates()
 
     def _ensure_configured(self) -> None:
         if not self._configured:

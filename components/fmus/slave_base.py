@@ -83,6 +83,7 @@ class HsiSlave(HsiModel, _PythonFmuSlave):
             modelIdentifier=self.modelName, needsExecutionTool="false",
             canHandleVariableCommunicationStepSize="true",
             canInterpolateInputs="true" if self.INTERPOLATES_INPUTS else "false",
+            maxOutputDerivativeOrder=str(self.OUTPUT_DERIVATIVE_ORDER),
             canBeInstantiatedOnlyOncePerProcess="false", canNotUseMemoryManagementFunctions="true",
             canGetAndSetFMUstate="true", canSerializeFMUstate="true"))
         self._common_xml(root)

@@ -3,16 +3,18 @@
  * lookup by name, a log flush that builds strings: 1-2 us a call, and 30 ns a value).
  *
  * Every Real vector of an hsi-cosim FMU lives in one contiguous float64 store (components/fmus/model_base.py).
- * While pythonfmu instantiates the slave, the slave hands over (components/fmus/access.py, protocol 2):
+ * While pythonfmu instantiates the slave, the slave hands over (components/fmus/access.py, protocol 3):
  * the store, its flags [stale, initializing, interpolating] (a bytearray), the callables that recompute
- * stale outputs, step, and plan a valueReference list, and the rates (2 x the store's size, float64) that
- * input derivatives are written into. Then
+ * stale outputs, step, and plan a valueReference list, the rates (2 x the store's size, float64) that
+ * input derivatives are written into, and the callable and buffer of the output derivatives. Then
  * - setReal copies the host's values into the store at the list's positions and marks the outputs stale
  *   where an output depends on the list (as the slave's own _touch would): no Python at all;
  * - getReal recomputes stale outputs (one Python call) and copies them out;
  * - doStep calls the slave's do_step directly;
  * - fmi2SetRealInputDerivatives writes the derivatives into the rates at the list's positions and marks the
  *   step to come as interpolating (the slave clears both after it): no Python at all;
+ * - fmi2GetRealOutputDerivatives has the slave compute its output derivatives into the output rates (one
+ *   Python call, which refuses an order above the model's maxOutputDerivativeOrder) and copies them out;
  * - a list seen for the first time is planned once by the slave and kept in a hash table per direction, so any
  *   number of lists is served at the same cost (up to LISTS_MAX per direction; past it the table starts again).
  * Whatever it cannot serve -- a scalar variable, a parameter, another type, a slave of another protocol --
@@ -30,7 +32,7 @@
 #include <stdlib.h>
 #include <string.h>
 
-#define PROTOCOL 2
+#define PROTOCOL 3
 enum { STALE = 0, INITIALIZING = 1, INTERPOLATING = 2 };
 
 /* ---- the Python functions ------------------------------------------------------------------------ */
@@ -170,9 +172,9 @@ static void take_offer(HsiInstance *in)
     if (waiting && key && py.DictDel(waiting, key) < 0) py.ErrClear();
     if (key) py.DecRef(key);
     PyObject *access = py.ListSize(in->slot) == 1 ? py.ListGet(in->slot, 0) : NULL;
-    if (access && py.TupleSize(access) == 8 && py.AsLong(py.TupleGet(access, 0)) == PROTOCOL) {
-        Py_buffer *store = &in->store, *flags = &in->flags, *rates = &in->rates;
-        int taken = 0; /* buffers taken: store, flags, rates */
+    if (access && py.TupleSize(access) == 10 && py.AsLong(py.TupleGet(access, 0)) == PROTOCOL) {
+        Py_buffer *store = &in->store, *flags = &in->flags, *rates = &in->rates, *out = &in->out_rates;
+        int taken = 0; /* buffers taken: store, flags, rates, output rates */
         const int writable = PyBUF_WRITABLE | PyBUF_FORMAT | PyBUF_C_CONTIGUOUS;
         if (py.GetBuffer(py.TupleGet(access, 1), store, writable) == 0) {
             taken = 1;
@@ -181,21 +183,29 @@ static void take_offer(HsiInstance *in)
                 taken = 2;
                 if (flags->len >= 3 && py.GetBuffer(py.TupleGet(access, 7), rates, writable) == 0) {
                     taken = 3;
-                    if (rates->len == 2 * store->len && rates->itemsize == 8) {
-                        in->access = access;
-                        py.IncRef(access);
-                        in->values = store->buf;
-                        in->rates_of = rates->buf;
-                        in->flag = flags->buf;
-                        in->refresh = py.TupleGet(access, 3);
-                        in->do_step = py.TupleGet(access, 4);
-                        in->plan = py.TupleGet(access, 5);
-                        in->log_queue = py.TupleGet(access, 6);
+                    if (rates->len == 2 * store->len && rates->itemsize == 8
+                        && py.GetBuffer(py.TupleGet(access, 9), out, writable) == 0) {
+                        taken = 4;
+                        if (out->itemsize == 8 && (!store->len || out->len % store->len == 0)) {
+                            in->access = access;
+                            py.IncRef(access);
+                            in->values = store->buf;
+                            in->rates_of = rates->buf;
+                            in->out_rates_of = out->buf;
+                            in->out_orders = store->len ? (size_t)(out->len / store->len) : 0;
+                            in->flag = flags->buf;
+                            in->refresh = py.TupleGet(access, 3);
+                            in->do_step = py.TupleGet(access, 4);
+                            in->plan = py.TupleGet(access, 5);
+                            in->log_queue = py.TupleGet(access, 6);
+                            in->output_rates = py.TupleGet(access, 8);
+                        }
                     }
                 }
             }
         }
         if (!in->access) { /* an offer this loader cannot use: every buffer it took given back */
+            if (taken >= 4) py.BufferRelease(out);
             if (taken >= 3) py.BufferRelease(rates);
             if (taken >= 2) py.BufferRelease(flags);
             if (taken >= 1) py.BufferRelease(store);
@@ -213,8 +223,9 @@ static void drop_access(HsiInstance *in)
         py.BufferRelease(&in->store);
         py.BufferRelease(&in->flags);
         py.BufferRelease(&in->rates);
+        py.BufferRelease(&in->out_rates);
         py.DecRef(in->access);
-        in->access = in->refresh = in->do_step = in->plan = in->log_queue = NULL;
+        in->access = in->refresh = in->do_step = in->plan = in->log_queue = in->output_rates = NULL;
     }
     forget_lists(&in->gets);
     forget_lists(&in->sets);
@@ -377,6 +388,32 @@ int hsi_rates(HsiInstance *in, const unsigned *vr, size_t nvr, const int *order,
     for (size_t i = 0; i < nvr; i++) in->rates_of[(size_t)(order[i] - 1) * size + (size_t)l->positions[i]] = value[i];
     in->flag[INTERPOLATING] = 1;
     *status = OK;
+    return 1;
+}
+
+int hsi_output_rates(HsiInstance *in, const unsigned *vr, size_t nvr, const int *order, double *value, int *status)
+{
+    const List *l = in->access ? list_of(in, 0, vr, nvr) : NULL;
+    if (!l || !l->served || l->count != nvr) return 0;
+    int asked = 0, below = 0; /* the highest order asked; 0 where one is below 1 (the slave says why not) */
+    for (size_t i = 0; i < nvr; i++) {
+        below |= order[i] < 1;
+        asked = order[i] > asked ? order[i] : asked;
+    }
+    PyGILState_STATE gil = py.Ensure();
+    PyObject *arg = py.FromUnsigned((unsigned long)(below ? 0 : asked));
+    PyObject *result = arg ? py.Vectorcall(in->output_rates, &arg, 1, NULL) : NULL;
+    if (arg) py.DecRef(arg);
+    *status = finish_call(in, result, gil, ERROR);
+    if (*status != OK) return 1;
+    const size_t size = (size_t)in->store.len / sizeof(double);
+    for (size_t i = 0; i < nvr; i++) {
+        if ((size_t)order[i] > in->out_orders) { /* the slave gives an order its buffer has no room for */
+            *status = ERROR;
+            return 1;
+        }
+        value[i] = in->out_rates_of[(size_t)(order[i] - 1) * size + (size_t)l->positions[i]];
+    }
     return 1;
 }
 

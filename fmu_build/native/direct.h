@@ -36,9 +36,11 @@ typedef struct HsiInstance {
     void *component; /* pythonfmu's: first, the trampolines load it */
     PyObject *slot; /* the list the slave offers its access in, during instantiation */
     PyObject *access; /* the offered tuple, which owns the objects below; NULL: no direct access */
-    PyObject *refresh, *do_step, *plan, *log_queue;
-    Py_buffer store, flags, rates;
+    PyObject *refresh, *do_step, *plan, *log_queue, *output_rates;
+    Py_buffer store, flags, rates, out_rates;
     double *values, *rates_of; /* rates: the first, then the second derivatives, each the store's size */
+    double *out_rates_of; /* the outputs' derivatives, order 1 to out_orders, each the store's size */
+    size_t out_orders;
     unsigned char *flag;
     ListCache gets, sets;
     double start_time; /* of fmi2SetupExperiment (FMI 2.0) */
@@ -61,6 +63,10 @@ int hsi_step(HsiInstance *in, double t, double h); /* the status; only where in-
 /* fmi2SetRealInputDerivatives of vector elements, orders 1 and 2 (the slave uses them over the next step):
  * 1 when served (its status in *status), 0 for pythonfmu's path. */
 int hsi_rates(HsiInstance *in, const unsigned *vr, size_t nvr, const int *order, const double *value, int *status);
+
+/* fmi2GetRealOutputDerivatives of vector elements (the slave computes them, once per call): 1 when served (its
+ * status in *status), 0 for pythonfmu's path. */
+int hsi_output_rates(HsiInstance *in, const unsigned *vr, size_t nvr, const int *order, double *value, int *status);
 
 /* pythonfmu's reset (a new slave, whose offer is taken as at instantiation), its free (the record freed too),
  * and direct access given up. */

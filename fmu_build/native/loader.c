@@ -43,11 +43,11 @@
     X(fmi2GetBoolean) X(fmi2GetString) X(fmi2SetInteger) X(fmi2SetBoolean) X(fmi2SetString) \
     X(fmi2GetFMUstate) X(fmi2SetFMUstate) X(fmi2FreeFMUstate) X(fmi2SerializedFMUstateSize) \
     X(fmi2SerializeFMUstate) X(fmi2DeSerializeFMUstate) X(fmi2GetDirectionalDerivative) \
-    X(fmi2GetRealOutputDerivatives) X(fmi2CancelStep) \
+    X(fmi2CancelStep) \
     X(fmi2GetStatus) X(fmi2GetIntegerStatus) X(fmi2GetStringStatus)
 #define WRAPPED(X) \
     X(fmi2FreeInstance) X(fmi2Reset) X(fmi2GetReal) X(fmi2SetReal) X(fmi2DoStep) X(fmi2GetRealStatus) \
-    X(fmi2GetBooleanStatus) X(fmi2SetRealInputDerivatives) X(fmi2SetupExperiment)
+    X(fmi2GetBooleanStatus) X(fmi2SetRealInputDerivatives) X(fmi2SetupExperiment) X(fmi2GetRealOutputDerivatives)
 #elif HSI_FMI_VERSION == 3
 #define FORWARDED(X) \
     X(fmi3ActivateModelPartition) X(fmi3CompletedIntegratorStep) X(fmi3DeserializeFMUState) \

@@ -2,7 +2,7 @@
  * getReal/setReal (getFloat64/setFloat64) and doStep served directly where the slave gave its access and the
  * list is one of vector elements, else forwarded to pythonfmu's with pythonfmu's component; the status
  * queries of FMI 2.0 that doStep answers (and setupExperiment, which gives the last successful time before the
- * first step: the start time); reset and free, which take the record along.
+ * first step: the start time); the input and output derivatives; reset and free, which take the record along.
  */
 #include "direct.h"
 
@@ -15,7 +15,7 @@ typedef int (*SetReal)(void *, const unsigned *, size_t, const double *);
 typedef int (*GetReal)(void *, const unsigned *, size_t, double *);
 extern void *hsi_fwd_fmi2SetReal, *hsi_fwd_fmi2GetReal, *hsi_fwd_fmi2DoStep, *hsi_fwd_fmi2GetRealStatus,
     *hsi_fwd_fmi2GetBooleanStatus, *hsi_fwd_fmi2Reset, *hsi_fwd_fmi2FreeInstance, *hsi_fwd_fmi2SetRealInputDerivatives,
-    *hsi_fwd_fmi2SetupExperiment;
+    *hsi_fwd_fmi2SetupExperiment, *hsi_fwd_fmi2GetRealOutputDerivatives;
 
 void hsi_flush_log(HsiInstance *in) { ((SetReal)hsi_fwd_fmi2SetReal)(in->component, NULL, 0, NULL); }
 
@@ -44,6 +44,17 @@ EXPORT int fmi2SetRealInputDerivatives(void *c, const unsigned *vr, size_t nvr, 
                ? status
                : ((int (*)(void *, const unsigned *, size_t, const int *, const double *))
                       hsi_fwd_fmi2SetRealInputDerivatives)(in->component, vr, nvr, order, value);
+}
+
+EXPORT int fmi2GetRealOutputDerivatives(void *c, const unsigned *vr, size_t nvr, const int *order, double *value)
+{
+    HsiInstance *in = c;
+    int status;
+    if (!in) return ERROR;
+    return hsi_output_rates(in, vr, nvr, order, value, &status)
+               ? status
+               : ((int (*)(void *, const unsigned *, size_t, const int *, double *))
+                      hsi_fwd_fmi2GetRealOutputDerivatives)(in->component, vr, nvr, order, value);
 }
 
 EXPORT int fmi2SetupExperiment(void *c, int tolerance_defined, double tolerance, double start, int stop_defined,

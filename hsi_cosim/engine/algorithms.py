@@ -34,13 +34,17 @@ class InputTransfer:
 
 @dataclass(frozen=True)
 class OutputTransfer:
-    """One batched fmi2GetReal: the instance's bound outputs go to y[targets]."""
+    """One batched fmi2GetReal: the instance's bound outputs go to y[targets]; with ``dy``, their derivatives
+    (fmi2GetRealOutputDerivatives) to dy[targets]."""
 
     instance: FmuInstance
     targets: slice
+    dy: np.ndarray | None = None
 
     def apply(self, y: np.ndarray) -> None:
         y[self.targets] = self.instance.get_outputs()
+        if self.dy is not None:
+            self.dy[self.targets] = self.instance.get_output_rates()
 
 
 class Algorithm:
@@ -52,12 +56,14 @@ class Algorithm:
 
     name: ClassVar[str]
 
-    def __init__(self, sim: CoSimulation, plan: list[Visit]) -> None:
+    def __init__(self, sim: CoSimulation, plan: list[Visit], coupled: bool = True) -> None:
         self.y = sim.y
         self.order = list(dict.fromkeys(v.instance for v in plan))
         self.multiple = {n: sim.setups[n].multiple for n in self.order}
         self.period = math.lcm(*self.multiple.values())  # after it, every instance's points repeat
-        self.outputs = [OutputTransfer(sim.instances[n], sim.output_slice[n]) for n in self.order]
+        rated = sim.rated_sources() if coupled else set()
+        self.outputs = [OutputTransfer(sim.instances[n], sim.output_slice[n], sim.dy if n in rated else None)
+                        for n in self.order]
 
     def at(self, k: int, n: str) -> bool:
         """Whether instance n communicates at point k."""
@@ -77,7 +83,7 @@ class GaussSeidel(Algorithm):
     name = "gauss-seidel"
 
     def __init__(self, sim: CoSimulation, plan: list[Visit], coupled: bool = True) -> None:
-        super().__init__(sim, plan)  # coupled: the inputs follow their coupling orders (else held: initialization)
+        super().__init__(sim, plan, coupled)  # coupled: inputs follow their couplings (else held: initialization)
         reads = dict(zip(self.order, self.outputs))
         passes = [(v.instance, sim.transfer(v.instance, list(v.early), coupled), reads[v.instance]) for v in plan]
         early = {c for v in plan for c in v.early}
@@ -106,7 +112,7 @@ class Jacobi(Algorithm):
     name = "jacobi"
 
     def __init__(self, sim: CoSimulation, plan: list[Visit], coupled: bool = True) -> None:
-        super().__init__(sim, plan)  # coupled: the inputs follow their coupling orders (else held: initialization)
+        super().__init__(sim, plan, coupled)  # coupled: inputs follow their couplings (else held: initialization)
         transfers = [(n, sim.transfer(n, [c for c in sim.connections if c.dst == n], coupled)) for n in self.order]
         self.inputs = [[t for n, t in transfers if t and self.at(k, n)] for k in range(self.period)]
         self.reads = [[o for n, o in zip(self.order, self.outputs) if self.at(k, n)] for k in range(self.period)]

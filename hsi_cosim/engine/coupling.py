@@ -11,7 +11,10 @@ points, spaced by the instance's step H (Arnold, Clauss and Schierz 2013):
   step's line ended to the linear extrapolation at t_(k+1) = 2 u_k - u_(k-1): continuous at the points, where
   plain extrapolation jumps (the value given at t_k is then that end point, not u_k).
 
-The first points fall back to lower orders (no history: hold). An FMU that declares canInterpolateInputs
+The first points fall back to lower orders (no history: hold). Where the source's FMU gives output
+derivatives (maxOutputDerivativeOrder >= 1) du is its dy at t_k, from the first point on, and a quadratic's
+d2u the change of dy over the last step: a source whose output jumps at t_k (an operator's new target) is
+then extrapolated from its slope after the jump, not across it. An FMU that declares canInterpolateInputs
 (FMI 2.0) gets the value at t_k and the derivatives (fmi2SetRealInputDerivatives), and integrates with the
 polynomial. Any other FMU can only be given one value per step, and the master does not know what the FMU
 does with it: it gets u_k, held (the master builds no CoupledTransfer for it). The polynomial's mean over
@@ -32,7 +35,12 @@ COUPLINGS = ("hold", "linear", "quadratic", "continuous")
 @dataclass
 class CoupledTransfer:
     """A batched set of inputs with coupling orders into an FMU that takes input derivatives (see the module):
-    like InputTransfer, and the derivatives from the history of the sources at this transfer's points."""
+    like InputTransfer, and the derivatives from the history of the sources at this transfer's points.
+
+    Every order is linear in what the transfer remembers, z = [u_k, u_(k-1), u_(k-2), dy_k, dy_(k-1), the
+    continuous lines' last ends] (n each): the values, the first and second derivatives it sends and the
+    lines' new ends are one matrix product M z, with one M per history length (one point, two, three or more).
+    """
 
     instance: FmuInstance
     sources: np.ndarray
@@ -40,60 +48,73 @@ class CoupledTransfer:
     names: list[str]  # the inputs
     kinds: list[str]  # per input, one of COUPLINGS
     step: float  # the instance's communication step H
+    dy: np.ndarray | None = None  # the sources' first derivatives (the master's, where their FMUs give them)
+    derived: np.ndarray | None = None  # per input: whether dy has its source's derivative
     seen: int = field(init=False, default=0)
 
     def __post_init__(self) -> None:
-        n = len(self.sources)
         kinds = np.array(self.kinds)
-        self.history = np.zeros((3, n))  # the sources at the last three points, newest first
-        self.start = np.zeros(n)  # the polynomial's value at t_k
-        self.rates = np.zeros((2, n))
-        self.line_end = np.zeros(n)  # where the continuous variant's last line ended
+        given = np.zeros(len(kinds), dtype=bool) if self.derived is None or self.dy is None else self.derived
+        self.source_rates = bool(np.any(given & (kinds != "hold")))  # whether any input takes dy
+        self.coupled = np.flatnonzero(kinds != "hold")
         self.quadratic = np.flatnonzero(kinds == "quadratic")
         self.continuous = np.flatnonzero(kinds == "continuous")
-        self.coupled = np.flatnonzero(kinds != "hold")
-        self.weights = self._weights(kinds, self.step)
-        self._terms = np.zeros((2, 3, n))
+        self.maps = [_map(kinds, given & (kinds != "hold"), self.step, level) for level in range(3)]
+        self.z = np.zeros(6 * len(kinds))
+        self.out = np.zeros(self.maps[0].shape[0])
         # one call with every coupled input's first derivative, then the quadratic's second
         self.first = self.instance.rate_buffers([self.names[i] for i in self.coupled], 1)
         self.second = self.instance.rate_buffers([self.names[i] for i in self.quadratic], 2)
-
-    @staticmethod
-    def _weights(kinds: np.ndarray, H: float) -> np.ndarray:
-        """W[level, j, i, input]: derivative j is the sum over i of W * (the source i points back), by how many
-        points there are (level 0: one, 1: two, 2: three or more; the lower orders first)."""
-        W = np.zeros((3, 2, 3, len(kinds)))
-        extrapolated = kinds != "hold"
-        W[1:, 0, 0, extrapolated], W[1:, 0, 1, extrapolated] = 1.0 / H, -1.0 / H  # backward difference
-        q = kinds == "quadratic"
-        W[2, 0, :, q] = np.array([3.0, -4.0, 1.0]) / (2.0 * H)  # the parabola through three points
-        W[2, 1, :, q] = np.array([1.0, -2.0, 1.0]) / (H * H)
-        return W
-
-    def _polynomial(self) -> None:
-        """start and rates of the polynomial over the step to come, from the history."""
-        h, rates, H = self.history, self.rates, self.step
-        self.start[:] = h[0]
-        np.multiply(self.weights[min(self.seen, 3) - 1], h, out=self._terms)
-        self._terms.sum(axis=1, out=rates)
-        c = self.continuous
-        if len(c):  # from where the last line ended to the linear extrapolation at t_(k+1)
-            if self.seen >= 2:
-                self.start[c] = self.line_end[c]
-            rates[0, c] = (h[0, c] + rates[0, c] * H - self.start[c]) / H
-            self.line_end[c] = self.start[c] + rates[0, c] * H
+        n, nc, nq, z, out = len(kinds), len(self.coupled), len(self.quadratic), self.z, self.out
+        # views made once: the hot path below is a few numpy calls and the FMI calls
+        self._older, self._newer, self._now = z[n:3 * n], z[:2 * n], z[:n]
+        self._rate_older, self._rate_now = z[4 * n:5 * n], z[3 * n:4 * n]
+        self._values, self._first = out[:n], out[n:n + nc]
+        self._second, self._ends = out[n + nc:n + nc + nq], out[n + nc + nq:]
+        self._line_ends = 5 * n + self.continuous
 
     def apply(self, y: np.ndarray) -> None:
-        h = self.history
-        h[2] = h[1]
-        h[1] = h[0]
-        y.take(self.sources, out=h[0], mode="clip")
+        self._older[:] = self._newer  # the history one point older (numpy buffers the overlapping copy)
+        y.take(self.sources, out=self._now, mode="clip")
+        if self.source_rates:
+            self._rate_older[:] = self._rate_now
+            self.dy.take(self.sources, out=self._rate_now, mode="clip")
         self.seen += 1
-        self._polynomial()
-        self.buffers.view[:] = self.start
+        np.dot(self.maps[self.seen - 1 if self.seen < 3 else 2], self.z, out=self.out)
+        self.buffers.view[:] = self._values
         self.instance.send(self.buffers)
-        self.first.view[:] = self.rates[0, self.coupled]
+        self.first.view[:] = self._first
         self.instance.send_rates(self.first)
         if self.second.size:
-            self.second.view[:] = self.rates[1, self.quadratic]
+            self.second.view[:] = self._second
             self.instance.send_rates(self.second)
+        if len(self.continuous):
+            self.z[self._line_ends] = self._ends
+
+
+def _map(kinds: np.ndarray, given: np.ndarray, H: float, level: int) -> np.ndarray:
+    """M of CoupledTransfer for a history of level + 1 points (1, 2, 3 or more): rows the values (n), the first
+    derivatives of the coupled inputs, the second of the quadratic ones and the continuous lines' new ends;
+    columns z's (see CoupledTransfer)."""
+    n = len(kinds)
+    h = [np.arange(n) + j * n for j in range(3)]  # z's columns of u_k, u_(k-1), u_(k-2) per input
+    g0, g1, end = np.arange(n) + 3 * n, np.arange(n) + 4 * n, np.arange(n) + 5 * n
+    start, rate, second = np.zeros((n, 6 * n)), np.zeros((n, 6 * n)), np.zeros((n, 6 * n))
+    for i, kind in enumerate(kinds):
+        if given[i]:  # the source's own derivative, from the first point on
+            rate[i, g0[i]] = 1.0
+            if kind == "quadratic" and level >= 1:
+                second[i, g0[i]], second[i, g1[i]] = 1.0 / H, -1.0 / H
+        elif kind == "quadratic" and level >= 2:  # the parabola through three points
+            rate[i, [h[0][i], h[1][i], h[2][i]]] = np.array([3.0, -4.0, 1.0]) / (2.0 * H)
+            second[i, [h[0][i], h[1][i], h[2][i]]] = np.array([1.0, -2.0, 1.0]) / (H * H)
+        elif kind != "hold" and level >= 1:  # the backward difference
+            rate[i, h[0][i]], rate[i, h[1][i]] = 1.0 / H, -1.0 / H
+        start[i, h[0][i]] = 1.0
+    line_end = start + H * rate  # the linear extrapolation at t_(k+1): where a continuous line ends
+    c = np.flatnonzero(kinds == "continuous")
+    if level >= 1:  # from where the last line ended
+        start[c] = 0.0
+        start[c, end[c]] = 1.0
+    rate[c] = (line_end[c] - start[c]) / H
+    return np.vstack([start, rate[kinds != "hold"], second[kinds == "quadratic"], line_end[c]])

@@ -49,7 +49,8 @@ class ValueBuffers:
 
 @dataclass(frozen=True)
 class RateBuffers(ValueBuffers):
-    """ValueBuffers for one fmi2SetRealInputDerivatives: the values are derivatives of the order in ``orders``."""
+    """ValueBuffers for one fmi2SetRealInputDerivatives or fmi2GetRealOutputDerivatives: the values are
+    derivatives of the order in ``orders``."""
 
     orders: ctypes.Array | None = None
 
@@ -67,13 +68,14 @@ class Fmu2Instance(FmuBase):
         self.slave = FMU2Slave(guid=md.guid, unzipDirectory=unzip_dir,
                                modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
         self._in = self._out = ValueBuffers.of([])
+        self._out_rates = RateBuffers.of([])
 
     def instantiate(self, start_time: float, stop_time: float | None) -> None:
         self.call("fmi2Instantiate", self.slave.instantiate, False, self._callbacks, True)
         self._instantiated = True
         dll, self._component = self.slave.dll, ctypes.c_void_p(self.slave.component)
-        self._set_real, self._get_real, self._set_rates = (raw_function(dll, f) for f in (
-            "fmi2SetReal", "fmi2GetReal", "fmi2SetRealInputDerivatives"))
+        self._set_real, self._get_real, self._set_rates, self._get_rates = (raw_function(dll, f) for f in (
+            "fmi2SetReal", "fmi2GetReal", "fmi2SetRealInputDerivatives", "fmi2GetRealOutputDerivatives"))
         self._do_step = dll.fmi2DoStep  # FMPy's prototype converts the two floats
         self.time = start_time
         self.call("fmi2SetupExperiment", self.slave.setupExperiment, None, start_time, stop_time)
@@ -116,7 +118,7 @@ class Fmu2Instance(FmuBase):
         return bool(self.interface.model_description.coSimulation.canInterpolateInputs)
 
     def rate_buffers(self, names: list[str], order: int) -> RateBuffers:
-        """Preallocated buffers for the derivatives of one order of some Real inputs (see send_rates)."""
+        """Preallocated buffers for the derivatives of one order of some Real variables (see send_rates)."""
         return RateBuffers.of([self.vars[v].valueReference for v in names],
                               orders=(fmi2Integer * len(names))(*[order] * len(names)))
 
@@ -126,6 +128,23 @@ class Fmu2Instance(FmuBase):
             status = self._set_rates(self._component, buf.value_references, buf.c_size, buf.orders, buf.values)
             if status > 1:
                 self.check("fmi2SetRealInputDerivatives", status)
+
+    @property
+    def output_derivative_order(self) -> int:
+        return int(self.interface.model_description.coSimulation.maxOutputDerivativeOrder or 0)
+
+    def bind(self, inputs: list[str], outputs: list[str]) -> None:
+        super().bind(inputs, outputs)
+        if self.output_derivative_order:
+            self._out_rates = self.rate_buffers(outputs, 1)
+
+    def get_output_rates(self) -> np.ndarray:
+        buf = self._out_rates
+        if buf.size:
+            status = self._get_rates(self._component, buf.value_references, buf.c_size, buf.orders, buf.values)
+            if status > 1:
+                self.check("fmi2GetRealOutputDerivatives", status)
+        return buf.view
 
     def get_outputs(self) -> np.ndarray:
         """One batched fmi2GetReal of the bound outputs (a view, valid until the next call)."""

@@ -111,6 +111,15 @@ class FmuBase:
     def rate_buffers(self, names: list[str], order: int) -> Any:
         raise NotImplementedError(f"{self.name}: the FMU takes no input derivatives")
 
+    @property
+    def output_derivative_order(self) -> int:
+        """The highest order of output derivatives the FMU gives (FMI 2.0's maxOutputDerivativeOrder)."""
+        return 0
+
+    def get_output_rates(self) -> np.ndarray:
+        """The first derivatives of the bound outputs now (a view, valid until the next call)."""
+        raise NotImplementedError(f"{self.name}: the FMU gives no output derivatives")
+
     def send_rates(self, buf: Any) -> None:
         raise NotImplementedError(f"{self.name}: the FMU takes no input derivatives")
 

@@ -185,6 +185,7 @@ class CoSimulation:
                 self.index[Signal(n, var)] = len(self.index)
             self.output_slice[n] = slice(first, len(self.index))
         self.y = np.zeros(len(self.index))
+        self.dy = np.zeros(len(self.index))  # d/dt of y, where the FMU gives it and a coupled input uses it
         self.run_info = RunInfo()
         self.instances: dict[str, FmuInstance] = {}
 
@@ -211,8 +212,16 @@ class CoSimulation:
         names = [c.target.variable for c in conns]
         if not coupled or not inst.interpolates or all(c.coupling == "hold" for c in conns):
             return InputTransfer(inst, sources, inst.buffers(names))  # without input derivatives: u_k, held
+        rated = self.rated_sources()
         return CoupledTransfer(inst, sources, inst.buffers(names), names, [c.coupling for c in conns],
-                               self.experiment.step * self.setups[name].multiple)
+                               self.experiment.step * self.setups[name].multiple, self.dy,
+                               np.array([c.src in rated for c in conns], dtype=bool))
+
+    def rated_sources(self) -> set[str]:
+        """The instances whose output derivatives (maxOutputDerivativeOrder) a coupled input takes, instead of
+        differences of past points: the sources of extrapolated connections into FMUs that interpolate."""
+        return {c.src for c in self.connections if c.coupling != "hold" and self.instances[c.dst].interpolates
+                and self.instances[c.src].output_derivative_order >= 1}
 
     def _report_non_finite(self, t: float) -> None:
         bad = [sig for sig, i in self.index.items() if not np.isfinite(self.y[i])]

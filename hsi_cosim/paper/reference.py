@@ -75,9 +75,11 @@ class ReferenceSystem:
         i = np.cumsum([3, 3, 8, rn, rn])
         return tuple(np.split(x, i))
 
-    def evaluate(self, t: float, x: np.ndarray, hist_l: History, hist_r: History, h: float
-                 ) -> tuple[np.ndarray, dict[tuple[str, str], np.ndarray]]:
-        """dx/dt and every signal at (t, x)."""
+    def evaluate(self, t: float, x: np.ndarray, hist_l: History, hist_r: History, h: float,
+                 step_start: float | None = None) -> tuple[np.ndarray, dict[tuple[str, str], np.ndarray]]:
+        """dx/dt and every signal at (t, x); ``step_start``: the start of the RK4 step whose stage this is (the
+        human's target is that of the step's start: a switch at the step's end would otherwise enter its last
+        stage, an O(h) error per switch that made the reference first order)."""
         s = self.system
         arm = s.arm.parameters
         q_l, dq_l, th_l, q_r, dq_r, th_r = self.split(x)
@@ -89,7 +91,7 @@ class ReferenceSystem:
             X_r_d, dX_r_d = f_r(q_r, law.tasks, s.dims), J_r(q_r, law.tasks, s.dims) @ dq_r
         else:
             X_r_d, dX_r_d = hist_r.at(t - s.T_r, h)
-        F_l = s.human.force(t, X_l, dX_l)
+        F_l = s.human.force(t, X_l, dX_l, step_start)
         ml = s.master_law.evaluate(q_l, dq_l, X_r_d, dX_r_d, th_l)
         sr = law.evaluate(q_r, dq_r, X_l_d, dX_l_d, th_r)
         dx_arm = omni.state_derivative(x[:6], ml.u, F_l, s.arm.theta_l, arm.l1, arm.l2)
@@ -158,9 +160,9 @@ def simulate_reference(system: PaperSystem, experiment: Experiment, h: float, co
                 hist_l.append(t, sig[arm, "X_l"], sig[arm, "dX_l"])
                 hist_r.append(t, sig[ctrl, "X_r"], sig[ctrl, "dX_r"])
             # RK4 stages; the history reads at t + h/2 - T and t + h - T stay behind t when h <= T.
-            dx2, _ = ref.evaluate(t + h / 2, x + h / 2 * dx1, hist_l, hist_r, h)
-            dx3, _ = ref.evaluate(t + h / 2, x + h / 2 * dx2, hist_l, hist_r, h)
-            dx4, _ = ref.evaluate(t + h, x + h * dx3, hist_l, hist_r, h)
+            dx2, _ = ref.evaluate(t + h / 2, x + h / 2 * dx1, hist_l, hist_r, h, t)
+            dx3, _ = ref.evaluate(t + h / 2, x + h / 2 * dx2, hist_l, hist_r, h, t)
+            dx4, _ = ref.evaluate(t + h, x + h * dx3, hist_l, hist_r, h, t)
             x = x + h / 6 * (dx1 + 2 * dx2 + 2 * dx3 + dx4)
             if not np.all(np.isfinite(x)):
                 raise FloatingPointError("non-finite state")

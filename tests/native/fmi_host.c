@@ -1,7 +1,7 @@
 /* A minimal native FMI co-simulation host with no Python in it (tests/test_native.py), compiled as an
  * FMI 2.0 host (-DHOST_FMI_VERSION=2) or an FMI 3.0 one (-DHOST_FMI_VERSION=3).
  *
- * usage: fmi_host [--runs K] [--rss] [--quiet] [--threads] [--preload LIB MODE] FMU_DIR MODEL_ID GUID STEPS H
+ * usage: fmi_host [--runs K] [--rss] [--quiet] [--threads] [--rates] [--preload LIB MODE] FMU_DIR MODEL_ID GUID STEPS H
  *        VR[:N][,VR[:N]...] [FMU_DIR ...]
  *
  * --preload loads the library LIB before any FMU, as a host that embeds a Python of its own does: MODE is
@@ -14,7 +14,9 @@
  * own, all at once (libcosim steps its slaves so). Prints "MODEL_ID run value ..." per run (%.17g; of the first
  * and the last run only past 100 runs) and the FMUs' log on stderr. With --rss it prints, at the end,
  * "MODEL_ID rss KB0 KB1 N": the resident set after run 100 (after run 1 with fewer runs) and after the last,
- * N runs apart. --quiet instantiates with loggingOn false (errors must reach the logger all the same). Exit status 0, or 1 when an FMI call failed; an instantiation that returns NULL is
+ * N runs apart. --quiet instantiates with loggingOn false (errors must reach the logger all the same). --rates
+ * (FMI 2.0) reads the variables' first derivatives too (fmi2GetRealOutputDerivatives), printed after the
+ * values. Exit status 0, or 1 when an FMI call failed; an instantiation that returns NULL is
  * reported on stderr and the host goes on with the next run.
  */
 #include <dlfcn.h>
@@ -32,6 +34,7 @@ typedef struct {
     int steps, runs, nvr, nvalues, failed;
     long rss[2]; /* kB after the warm-up and after the last run */
     int logging; /* loggingOn of the instantiation */
+    int rates; /* read the first derivatives too (FMI 2.0) */
     double h;
     unsigned vr[MAX_VALUES];
     size_t count[MAX_VALUES];
@@ -74,7 +77,7 @@ static void print_values(Job *job, int run, const double *values)
     if (run == job->runs - 1) job->rss[1] = resident_kb();
     if (job->runs > WARM_RUNS && run != 0 && run != job->runs - 1) return;
     job->used += snprintf(job->out + job->used, sizeof job->out - job->used, "%s %d", job->id, run);
-    for (int i = 0; i < job->nvalues; i++)
+    for (int i = 0; i < job->nvalues * (job->rates ? 2 : 1); i++)
         job->used += snprintf(job->out + job->used, sizeof job->out - job->used, " %.17g", values[i]);
     job->used += snprintf(job->out + job->used, sizeof job->out - job->used, "\n");
 }
@@ -123,8 +126,15 @@ static void run(Job *job)
         CHECK(fmi2EnterInitializationMode(c));
         CHECK(fmi2ExitInitializationMode(c));
         for (int k = 0; k < job->steps; k++) CHECK(fmi2DoStep(c, k * job->h, job->h, 1));
-        double values[MAX_VALUES];
+        double values[2 * MAX_VALUES];
         CHECK(fmi2GetReal(c, job->vr, (size_t)job->nvr, values));
+        if (job->rates) {
+            SYMBOL(Status (*)(void *, const unsigned *, size_t, const int *, double *), fmi2GetRealOutputDerivatives);
+            int order[MAX_VALUES];
+            for (int i = 0; i < job->nvr; i++) order[i] = 1;
+            if (job->failed) return;
+            CHECK(fmi2GetRealOutputDerivatives(c, job->vr, (size_t)job->nvr, order, values + job->nvr));
+        }
         print_values(job, r, values);
         CHECK(fmi2Terminate(c));
         fmi2FreeInstance(c);
@@ -195,11 +205,12 @@ static int preload(const char *lib, const char *mode)
 
 int main(int argc, char **argv)
 {
-    int runs = 1, threads = 0, rss = 0, logging = 1, a = 1;
+    int runs = 1, threads = 0, rss = 0, logging = 1, rates = 0, a = 1;
     for (; a < argc && strncmp(argv[a], "--", 2) == 0; a++) {
         if (strcmp(argv[a], "--threads") == 0) threads = 1;
         else if (strcmp(argv[a], "--rss") == 0) rss = 1;
         else if (strcmp(argv[a], "--quiet") == 0) logging = 0;
+        else if (strcmp(argv[a], "--rates") == 0) rates = 1;
         else if (strcmp(argv[a], "--runs") == 0 && a + 1 < argc) runs = atoi(argv[++a]);
         else if (strcmp(argv[a], "--preload") == 0 && a + 2 < argc) {
             if (preload(argv[a + 1], argv[a + 2])) return 2;
@@ -209,7 +220,7 @@ int main(int argc, char **argv)
     }
     int n = (argc - a) / 6;
     if (n < 1 || n > 64 || (argc - a) % 6) {
-        fprintf(stderr, "usage: fmi_host [--runs K] [--rss] [--quiet] [--threads] [--preload LIB MODE] DIR ID GUID STEPS "
+        fprintf(stderr, "usage: fmi_host [--runs K] [--rss] [--quiet] [--threads] [--rates] [--preload LIB MODE] DIR ID GUID STEPS "
                 "H VR,..."
                 " [DIR ...]\n");
         return 2;
@@ -219,6 +230,7 @@ int main(int argc, char **argv)
         Job *job = &jobs[j];
         job->dir = argv[a], job->id = argv[a + 1], job->guid = argv[a + 2];
         job->steps = atoi(argv[a + 3]), job->h = atof(argv[a + 4]), job->runs = runs, job->logging = logging;
+        job->rates = rates;
         for (char *save = NULL, *p = strtok_r(argv[a + 5], ",", &save); p && job->nvr < MAX_VALUES;
              p = strtok_r(NULL, ",", &save)) {
             char *colon = strchr(p, ':');
