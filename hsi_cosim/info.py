@@ -3,6 +3,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from fmpy.model_description import ModelDescription
+
 from hsi_cosim.engine.fmu import archive_problem, interface
 from hsi_cosim.engine.signals import split_element
 from hsi_cosim.errors import InputError
@@ -44,10 +46,23 @@ def describe(fmu: str, fmu_dir: str | None = None, markdown: bool = False) -> st
         rows.append((base, v.causality, v.type, size, v.unit or "", ft, start, desc))
     head = ("name", "causality", "type", "size", "unit", "feedthrough from", "start", "description")
     title = f"{md.modelName} ({Path(path).name}): {md.description or ''}"
+    notes = derivatives(md)
     if markdown:
-        lines = [f"**{title}**", "", "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+        lines = [f"**{title}**", *(["", notes] if notes else []), "", "| " + " | ".join(head) + " |",
+                 "|" + "---|" * len(head)]
         lines += ["| " + " | ".join(str(c).replace("|", "/") for c in r) + " |" for r in rows]
         return "\n".join(lines)
     widths = [max(len(str(r[i])) for r in [head, *rows]) for i in range(len(head) - 1)]
     fmt = "  ".join(f"{{:<{w}}}" for w in widths) + "  {}"
-    return "\n".join([title, fmt.format(*head)] + [fmt.format(*r) for r in rows])
+    return "\n".join([title, *([notes] if notes else []), fmt.format(*head)] + [fmt.format(*r) for r in rows])
+
+
+def derivatives(md: ModelDescription) -> str:
+    """What the FMU's co-simulation interface says about derivatives ('' for nothing)."""
+    cs = md.coSimulation
+    said = []
+    if cs is not None and cs.canInterpolateInputs:
+        said.append("takes its inputs' derivatives (canInterpolateInputs)")
+    if cs is not None and cs.maxOutputDerivativeOrder:
+        said.append(f"gives its outputs' up to order {cs.maxOutputDerivativeOrder} (maxOutputDerivativeOrder)")
+    return f"Derivatives: {'; '.join(said)}." if said else ""

@@ -69,6 +69,8 @@ class Fmu2Instance(FmuBase):
                                modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
         self._in = self._out = ValueBuffers.of([])
         self._out_rates = RateBuffers.of([])
+        self._rates = np.zeros(0)  # get_output_rates' answer: every bound output's, 0 for a discrete one
+        self._rated = np.zeros(0, dtype=np.intp)  # the bound outputs' positions that have derivatives
 
     def instantiate(self, start_time: float, stop_time: float | None) -> None:
         self.call("fmi2Instantiate", self.slave.instantiate, False, self._callbacks, True)
@@ -135,8 +137,11 @@ class Fmu2Instance(FmuBase):
 
     def bind(self, inputs: list[str], outputs: list[str]) -> None:
         super().bind(inputs, outputs)
-        if self.output_derivative_order:
-            self._out_rates = self.rate_buffers(outputs, 1)
+        if self.output_derivative_order:  # FMI 2.0 defines them for continuous Real outputs only
+            self._rated = np.array([i for i, o in enumerate(outputs) if self.vars[o].variability == "continuous"],
+                                   dtype=np.intp)
+            self._out_rates = self.rate_buffers([outputs[i] for i in self._rated], 1)
+            self._rates = np.zeros(len(outputs))
 
     def get_output_rates(self) -> np.ndarray:
         buf = self._out_rates
@@ -144,7 +149,8 @@ class Fmu2Instance(FmuBase):
             status = self._get_rates(self._component, buf.value_references, buf.c_size, buf.orders, buf.values)
             if status > 1:
                 self.check("fmi2GetRealOutputDerivatives", status)
-        return buf.view
+            self._rates[self._rated] = buf.view
+        return self._rates
 
     def get_outputs(self) -> np.ndarray:
         """One batched fmi2GetReal of the bound outputs (a view, valid until the next call)."""
