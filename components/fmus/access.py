@@ -119,7 +119,7 @@ class ValueAccess:
     def _direct_access(self) -> tuple:
         """(protocol, store, flags, refresh, do_step, list, log queue, rates, output_rates, output rates): what
         the loader calls and shares; rates (2 x the store's size) takes the input derivatives of
-        fmi2SetRealInputDerivatives, output_rates(order) fills the output rates (1 x the store's size) that
+        fmi2SetRealInputDerivatives, output_rates(order) fills the output rates (the store's size per order) that
         fmi2GetRealOutputDerivatives copies out."""
         return (DIRECT_PROTOCOL, self._store, self._flags, self._direct_refresh, self.do_step, self._direct_list,
                 self.log_queue, self._rates, self.output_rates, self._output_rates)

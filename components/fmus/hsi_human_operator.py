@@ -38,6 +38,7 @@ class HumanOperator(Fmi2Slave):
     STATE = ("model",)
     INTERPOLATES_INPUTS = True  # its input derivatives give the output's
     OUTPUT_DERIVATIVE_ORDER = 1
+    INPUTS = ("X_l", "dX_l", "X_target")  # whose derivatives dF_l/dt takes
 
     @classmethod
     def interface(cls, structure: dict[str, int]) -> list[Var]:
@@ -82,8 +83,7 @@ class HumanOperator(Fmi2Slave):
         self.model.force_into(self.F_l, self.time, self.X_l, self.dX_l, target)
 
     def compute_output_rates(self) -> None:
-        names = ("X_l", "dX_l", "X_target")
-        X_l, dX_l, X_target = (self.input_rates(n)[0] for n in names) if self._interpolating else (None,) * 3
+        X_l, dX_l, X_target = (self.input_rates(n)[0] for n in self.INPUTS) if self._interpolating else (None,) * 3
         self.model.rate_into(self.output_rate("F_l"), self.time, X_l, dX_l, X_target, self.target_source == "input")
 
     def advance(self, t: float, h: float) -> None:

@@ -116,7 +116,8 @@ class HsiModel(Description, ValueAccess):
         # the first and second time derivatives of the vector inputs over the step, at the store's positions
         self._rates = np.zeros((2, self._store.size))
         self._input_mask = np.zeros(self._store.size)  # 1 at the inputs' elements
-        self._output_rates = np.zeros((1, self._store.size))  # fmi2GetRealOutputDerivatives' (order 1)
+        # fmi2GetRealOutputDerivatives': one row per order the model gives
+        self._output_rates = np.zeros((max(1, self.OUTPUT_DERIVATIVE_ORDER), self._store.size))
         self._offset: dict[str, int] = {}
         first = 0
         for var in vectors:
@@ -260,10 +261,11 @@ class HsiModel(Description, ValueAccess):
             self._store[:] = saved
 
     # ---- output derivatives (maxOutputDerivativeOrder) ---------------------------------
-    def output_rate(self, name: str) -> np.ndarray:
-        """The first time derivative of the vector output ``name`` now (a view compute_output_rates fills)."""
+    def output_rate(self, name: str, order: int = 1) -> np.ndarray:
+        """The time derivative of that order of the vector output ``name`` now (a view compute_output_rates
+        fills)."""
         first = self._offset[name]
-        return self._output_rates[0, first:first + getattr(self, name).size]
+        return self._output_rates[order - 1, first:first + getattr(self, name).size]
 
     def compute_output_rates(self) -> None:
         """Hook of a model with OUTPUT_DERIVATIVE_ORDER >= 1: write d(output)/dt at the present time, for the

@@ -405,15 +405,11 @@ int hsi_output_rates(HsiInstance *in, const unsigned *vr, size_t nvr, const int 
     PyObject *result = arg ? py.Vectorcall(in->output_rates, &arg, 1, NULL) : NULL;
     if (arg) py.DecRef(arg);
     *status = finish_call(in, result, gil, ERROR);
+    if (*status == OK && (size_t)asked > in->out_orders) *status = ERROR; /* never past its buffer, whatever */
     if (*status != OK) return 1;
     const size_t size = (size_t)in->store.len / sizeof(double);
-    for (size_t i = 0; i < nvr; i++) {
-        if ((size_t)order[i] > in->out_orders) { /* the slave gives an order its buffer has no room for */
-            *status = ERROR;
-            return 1;
-        }
+    for (size_t i = 0; i < nvr; i++)
         value[i] = in->out_rates_of[(size_t)(order[i] - 1) * size + (size_t)l->positions[i]];
-    }
     return 1;
 }
 
