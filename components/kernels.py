@@ -368,8 +368,9 @@ def _gram_inverse(J, rank_tol, A_inv):
 
 
 @njit(**_OPTIONS)
-def _null_space_law(dq, th, Gamma, k, J, dJ, A_inv, e, de, G, dG, u, s, p, dtheta):
-    """The null-space law (8) with psi = -G, its exact rate, the adaptive update (13) and the torque (11)."""
+def _null_space_law(dq, th, th_base, half, Gamma, k, J, dJ, A_inv, e, de, G, dG, u, s, p, dtheta):
+    """The null-space law (8) with psi = -G, its exact rate, the adaptive update (13) and the torque (11);
+    half > 0: th = th_base + half dtheta first (the trapezoidal rule's second half, dtheta not depending on th)."""
     rn, m = dq.size, e.size
     k_t, k_s, k_p, k_d = k[K_T], k[K_S], k[K_P], k[K_D]
     rhs = np.empty(m)
@@ -403,9 +404,12 @@ def _null_space_law(dq, th, Gamma, k, J, dJ, A_inv, e, de, G, dG, u, s, p, dthet
             acc += J[a, c] * y[a]
         a_c = dJt_z[c] + acc - dG[c]
         s[c] = dq[c] - v[c]
-        u[c] = a_c * th[c] + v[c] * th[rn + c] - k_s * s[c]
         dtheta[c] = -Gamma[c] * (a_c * s[c])
         dtheta[rn + c] = -Gamma[rn + c] * (v[c] * s[c])
+        if half != 0.0:
+            th[c] = th_base[c] + half * dtheta[c]
+            th[rn + c] = th_base[rn + c] + half * dtheta[rn + c]
+        u[c] = a_c * th[c] + v[c] * th[rn + c] - k_s * s[c]
     _mv(J, s, p)
     for c in range(rn):
         acc = 0.0
@@ -442,19 +446,20 @@ def _swarm_terms(q, dq, rate_dq, tasks, r, k, centres, R_o, r_o, w_o, X_l_d, dX_
 
 @njit(**_OPTIONS)
 def swarm_law(q, dq, X_l_d, dX_l_d, th, Gamma, tasks, r, k, centres, R_o, r_o, w_o, u, X, dX, e, s, p, dtheta,
-              d_obstacle):
+              d_obstacle, th_base, half):
     """The swarm law of SwarmLaw.evaluate into the output arrays, section by section as there; returns the
     smallest robot-robot distance, or -1 (outputs incomplete: the caller evaluates SwarmLaw.evaluate) where
     J_r loses row rank or the tasks are not M_TASKS.
 
     q, dq (rn); X_l_d, dX_l_d (m); th, Gamma (2 rn); tasks (m, int); k: pack_swarm_constants(...);
     centres (n_o x r); R_o, r_o, w_o (n_o). Outputs: u, s (rn); X, dX, e, p (m); dtheta (2 rn); d_obstacle (n_o).
+    half > 0: th (an output then) = th_base + half dtheta, the estimate of a trapezoidal step of (13) that ends now.
     """
     closest, J, dJ, de, G, dG, A_inv = _swarm_terms(q, dq, dq, tasks, r, k, centres, R_o, r_o, w_o, X_l_d, dX_l_d,
                                                     X, dX, e, d_obstacle)
     if closest < 0.0:
         return -1.0
-    _null_space_law(dq, th, Gamma, k, J, dJ, A_inv, e, de, G, dG, u, s, p, dtheta)
+    _null_space_law(dq, th, th_base, half, Gamma, k, J, dJ, A_inv, e, de, G, dG, u, s, p, dtheta)
     return math.sqrt(closest)
 
 
@@ -507,8 +512,9 @@ def _regressor(q, dq, xi, dxi, Y):
 
 
 @njit(**_OPTIONS)
-def master_law(q, dq, X_r_d, dX_r_d, th, alpha, k_t, k_s, k_p, k_d, Gamma, l1, l2, u, e, s, p, dtheta):
-    """The master law of MasterLaw.evaluate into u, e, s, p, dtheta; returns det J_l (the caller refuses ~0)."""
+def master_law(q, dq, X_r_d, dX_r_d, th, alpha, k_t, k_s, k_p, k_d, Gamma, l1, l2, u, e, s, p, dtheta, th_base, half):
+    """The master law of MasterLaw.evaluate into u, e, s, p, dtheta; returns det J_l (the caller refuses ~0).
+    half > 0: th (an output then) = th_base + half dtheta, as swarm_law."""
     J = np.empty((3, 3))
     dJ = np.empty((3, 3))
     J_inv = np.empty((3, 3))
@@ -537,6 +543,10 @@ def master_law(q, dq, X_r_d, dX_r_d, th, alpha, k_t, k_s, k_p, k_d, Gamma, l1, l
     for a in range(3):
         p[a] = J[a, 0] * s[0] + J[a, 1] * s[1] + J[a, 2] * s[2]
     _regressor(q, dq, v, acc, Y)
+    for b in range(8):
+        dtheta[b] = -Gamma[b] * (Y[0, b] * s[0] + Y[1, b] * s[1] + Y[2, b] * s[2])
+        if half != 0.0:
+            th[b] = th_base[b] + half * dtheta[b]
     for a in range(3):
         y = 0.0
         for b in range(8):
@@ -545,8 +555,6 @@ def master_law(q, dq, X_r_d, dX_r_d, th, alpha, k_t, k_s, k_p, k_d, Gamma, l1, l
         for b in range(3):
             f += J[b, a] * (k_d * de[b] - k_p * p[b])
         u[a] = y - k_s * s[a] + f
-    for b in range(8):
-        dtheta[b] = -Gamma[b] * (Y[0, b] * s[0] + Y[1, b] * s[1] + Y[2, b] * s[2])
     return det
 
 

@@ -117,6 +117,38 @@ def test_the_arm_integrates_its_inputs_polynomials_at_each_stage(slave):
     assert error < 1e-3 * np.abs(held - sol.y[:, -1]).max() and math.isfinite(error)
 
 
+@pytest.mark.parametrize("interpolating", [False, True])
+def test_the_master_controller_integrates_13_by_the_trapezoidal_rule(slave, interpolating):
+    """MasterController over one step against the law of components.controllers: with the inputs held, Euler
+    (exact for them); given their derivatives, Theta_hat(t + h) = Theta_hat(t) + h/2 (rate(t) + rate(t + h)),
+    the second rate at the inputs set at t + h, and u_l there the law at that estimate."""
+    from components.controllers import MasterLaw
+
+    ctrl = slave("MasterController")
+    gains = {"alpha": 10.0, "k_t": 1.2, "k_s": 0.8, "k_p": 1.1, "k_d": 0.9, "Gamma_l": 0.5, "l1": 25.0, "l2": 24.0}
+    law = MasterLaw(10.0, 1.2, 0.8, 1.1, 0.9, np.full(8, 0.5), 25.0, 24.0)
+    th0 = np.linspace(-3.0, 4.0, 8)
+    start = {"q_l": [-0.2, 0.1, 0.2], "dq_l": [0.3, -0.1, 0.2], "X_r_delayed": [300.0, 50.0, 80.0],
+             "dX_r_delayed": [2.0, -1.0, 3.0]}
+    ctrl.init(Theta_hat_l_0=th0.tolist(), **gains, **start)
+    rates = {"q_l": [0.3, -0.1, 0.2], "dq_l": [4.0, 2.0, -3.0], "X_r_delayed": [20.0, -10.0, 30.0],
+             "dX_r_delayed": [1.0, 0.5, -2.0]}
+    if interpolating:
+        vrs = [ctrl.vr[f"{name}[{i}]"] for name in rates for i in (1, 2, 3)]
+        ctrl.fmu.setRealInputDerivatives(vrs, [1] * 12, [v for values in rates.values() for v in values])
+    h = 0.02
+    ctrl.step(h)
+    end = {name: np.array(start[name]) + h * np.array(rates[name]) for name in start}
+    ctrl.set(**end)
+
+    def rate(inputs):
+        return law.evaluate(*(np.asarray(inputs[k]) for k in start), th0).dtheta
+    expected = th0 + h / 2 * (rate(start) + rate(end)) if interpolating else th0 + h * rate(start)
+    assert np.allclose(ctrl.get("Theta_hat_l"), expected, rtol=1e-13, atol=1e-13)
+    u = law.evaluate(*(end[k] for k in start), expected).u
+    assert np.allclose(ctrl.get("u_l"), u, rtol=1e-12, atol=1e-12)
+
+
 def test_the_human_gives_dF_l_dt_for_its_inputs_derivatives(slave, tmp_path):
     """HumanOperator's output derivative (fmi2GetRealOutputDerivatives, served by the FMU's binary) against a
     forward difference of F_l over a step of 1e-7 s with the inputs moved along their derivatives: the spring,

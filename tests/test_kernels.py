@@ -71,7 +71,7 @@ def test_the_swarm_law_kernel_defers_other_than_three_tasks():
     args = [np.empty(k) for k in (rn, 2, 2, 2, rn, 2, 2 * rn, len(auto.R_o))]
     two = np.array([0, 1], dtype=np.int64)
     assert KERNELS.swarm_law(q, dq, X_l_d[:2], dX_l_d[:2], th, law.Gamma, two, law.r, constants(law), auto.centres,
-                             auto.R_o, auto.r_o, auto.w_o, *args) == -1.0
+                             auto.R_o, auto.r_o, auto.w_o, *args, th, 0.0) == -1.0
 
 
 @pytest.mark.parametrize("k", range(12))
@@ -88,13 +88,20 @@ def test_swarm_law_kernel_equals_the_numpy_law(k):
     X, dX, e, p, d_obstacle = np.empty(m), np.empty(m), np.empty(m), np.empty(m), np.empty(len(auto.R_o))
     codes = np.array([j if kind == "mean" else -1 for kind, j in law.tasks], dtype=np.int64)
     d_robot = KERNELS.swarm_law(q, dq, X_l_d, dX_l_d, th, law.Gamma, codes, law.r, constants(law), auto.centres,
-                                auto.R_o, auto.r_o, auto.w_o, u, X, dX, e, s, p, dtheta, d_obstacle)
+                                auto.R_o, auto.r_o, auto.w_o, u, X, dX, e, s, p, dtheta, d_obstacle, th, 0.0)
     for got, want in ((u, ref.u), (X, ref.X), (dX, ref.dX), (e, ref.e), (s, ref.s), (p, ref.p),
                       (dtheta, ref.dtheta)):
         close(got, want)
     want_obstacle, want_robot = distances(ref.d2_min, ref.do2)
     close(d_obstacle, want_obstacle)
     assert math.isclose(d_robot, want_robot, rel_tol=RTOL)
+    # the trapezoid's second half: the estimate th_base + half dtheta (dtheta does not depend on it), and u there
+    th_end = np.empty(2 * rn)
+    KERNELS.swarm_law(q, dq, X_l_d, dX_l_d, th_end, law.Gamma, codes, law.r, constants(law), auto.centres, auto.R_o,
+                      auto.r_o, auto.w_o, u, X, dX, e, s, p, dtheta, d_obstacle, th, 0.0025)
+    at_end = law.evaluate(q, dq, X_l_d, dX_l_d, th + 0.0025 * ref.dtheta)
+    close(th_end, th + 0.0025 * ref.dtheta)
+    close(u, at_end.u)
 
 
 def test_swarm_law_kernel_defers_a_rank_deficient_J_r_to_the_pseudo_inverse_law():
@@ -106,7 +113,7 @@ def test_swarm_law_kernel_defers_a_rank_deficient_J_r_to_the_pseudo_inverse_law(
     args = [np.empty(k) for k in (rn, 3, 3, 3, rn, 3, 2 * rn, len(auto.R_o))]
     codes = np.array([j if kind == "mean" else -1 for kind, j in law.tasks], dtype=np.int64)
     assert KERNELS.swarm_law(q, q, X_l_d, dX_l_d, th, law.Gamma, codes, law.r, constants(law), auto.centres,
-                             auto.R_o, auto.r_o, auto.w_o, *args) == -1.0
+                             auto.R_o, auto.r_o, auto.w_o, *args, th, 0.0) == -1.0
     out = law.evaluate(q, q, X_l_d, dX_l_d, th)
     J = J_r(q, law.tasks, law.r)
     assert np.linalg.matrix_rank(J) == 2 and np.all(np.isfinite(out.u))
@@ -124,10 +131,15 @@ def test_master_law_kernel_equals_the_numpy_law(seed):
     ref = law.evaluate(q, dq, X_r, dX_r, th)
     u, e, s, p, dtheta = np.empty(3), np.empty(3), np.empty(3), np.empty(3), np.empty(8)
     det = KERNELS.master_law(q, dq, X_r, dX_r, th, law.alpha, law.k_t, law.k_s, law.k_p, law.k_d, law.Gamma, law.l1,
-                             law.l2, u, e, s, p, dtheta)
+                             law.l2, u, e, s, p, dtheta, th, 0.0)
     assert math.isclose(det, omni.det_J_l(q, law.l1, law.l2), rel_tol=1e-14)
     for got, want in ((u, ref.u), (e, ref.e), (s, ref.s), (p, ref.p), (dtheta, ref.dtheta)):
         close(got, want)
+    th_end = np.empty(8)  # the trapezoid's second half, as in the swarm law's test
+    KERNELS.master_law(q, dq, X_r, dX_r, th_end, law.alpha, law.k_t, law.k_s, law.k_p, law.k_d, law.Gamma, law.l1,
+                       law.l2, u, e, s, p, dtheta, th, 0.0025)
+    close(th_end, th + 0.0025 * ref.dtheta)
+    close(u, law.evaluate(q, dq, X_r, dX_r, th + 0.0025 * ref.dtheta).u)
 
 
 def test_arm_and_swarm_step_kernels_equal_the_numpy_models():
@@ -211,7 +223,7 @@ def test_the_cell_list_and_the_pair_loop_equal_the_all_pairs_numpy_law(w_spread,
     X, dX, e, p, d_obstacle = np.empty(3), np.empty(3), np.empty(3), np.empty(3), np.empty(1)
     codes = np.array([j if kind == "mean" else -1 for kind, j in law.tasks], dtype=np.int64)
     d_robot = KERNELS.swarm_law(q, dq, X_l_d, dX_l_d, th, law.Gamma, codes, r, constants(law), auto.centres,
-                                auto.R_o, auto.r_o, auto.w_o, u, X, dX, e, s, p, dtheta, d_obstacle)
+                                auto.R_o, auto.r_o, auto.w_o, u, X, dX, e, s, p, dtheta, d_obstacle, th, 0.0)
     for got, want in ((u, ref.u), (s, ref.s), (dtheta, ref.dtheta)):
         close(got, want)
     assert math.isclose(d_robot, distances(ref.d2_min, ref.do2)[1], rel_tol=RTOL)

@@ -6,6 +6,7 @@ import numpy as np
 from components import phantom_omni as omni
 from components.compiled import KERNELS
 from components.controllers import MasterLaw, SingularJacobianError
+from components.fmus import adaptive
 from components.fmus.slave_base import HsiSlave as Fmi2Slave  # the pythonfmu loader finds "class X(Fmi2Slave):"
 from components.fmus.slave_base import Var, all_finite, positive
 
@@ -18,15 +19,17 @@ class MasterController(Fmi2Slave):
     e_l = X_r(t - T_r)/alpha - X_l (erratum 1), s_l = dq_l - J_l^-1 k_t e_l (7),
     p_l = J_l s_l. u_l at t_k is computed from the inputs at t_k (direct
     feedthrough); doStep integrates (13) exactly for inputs held over the step
-    (its right-hand side is then constant), and by the midpoint rule where the host
-    gives the inputs' derivatives (canInterpolateInputs: the law evaluated once more,
-    at the inputs' polynomial half a step on). Initial output: the law evaluated on
+    (its right-hand side is then constant), and by the trapezoidal rule where the
+    host gives the inputs' derivatives (canInterpolateInputs): half a step of the
+    rate at t_k, the other half from the law at the inputs given at t_(k+1), so
+    Theta_hat_l then depends on those inputs too (components/fmus/adaptive.py).
+    Initial output: the law evaluated on
     the inputs of Initialization Mode with Theta_hat_l = Theta_hat_l_0. A
     singular J_l (tip on the q1 axis or q3 - q2 = +-pi/2) raises an error.
     """
 
     model_description = "Master-side adaptive task-space controller (Liu, eqs. 7, 11, 13)"
-    STATE = ("law", "dtheta")
+    STATE = ("law", "dtheta", *adaptive.STATE)
     NOT_STATE = ("_kernel_args",)
     INTERPOLATES_INPUTS = True
 
@@ -43,7 +46,8 @@ class MasterController(Fmi2Slave):
                 depends=("q_l", "X_r_delayed")),
             Var("s_l", "output", "Sliding variable s_l, eq. (7)", "rad/s", 3, depends=_INPUTS),
             Var("p_l", "output", "p_l = J_l s_l = -k_t e_l + dX_l", "m/s", 3, depends=_INPUTS),
-            Var("Theta_hat_l", "output", "Adaptive estimate Theta_hat_l, eq. (13)", size=n_th),
+            Var("Theta_hat_l", "output", "Adaptive estimate Theta_hat_l, eq. (13)", size=n_th, depends=_INPUTS,
+                init_depends=()),
             Var("alpha", "parameter", "Scale between master and swarm task spaces", start=10.0),
             Var("k_t", "parameter", "Task-space gain k_t", "1/s", start=1.0),
             Var("k_s", "parameter", "Gain k_sl on s_l", start=1.0),
@@ -62,24 +66,26 @@ class MasterController(Fmi2Slave):
                              self.Gamma_l.copy(), self.l1, self.l2)
         self.Theta_hat_l[:] = self.Theta_hat_l_0
         self.dtheta = np.zeros_like(self.Theta_hat_l)
+        adaptive.start(self, self.Theta_hat_l)
 
     def bind_kernels(self) -> None:
         law = self.law
         self._kernel_args = (self.q_l, self.dq_l, self.X_r_delayed, self.dX_r_delayed, self.Theta_hat_l,
                              law.alpha, law.k_t, law.k_s, law.k_p, law.k_d, law.Gamma, law.l1, law.l2,
-                             self.u_l, self.e_l, self.s_l, self.p_l, self.dtheta)
+                             self.u_l, self.e_l, self.s_l, self.p_l, self.dtheta, self._theta_base)
 
     def compute_outputs(self) -> None:
         if KERNELS is not None:
             law = self.law
-            det = KERNELS.master_law(*self._kernel_args)
+            det = KERNELS.master_law(*self._kernel_args, self._half)
             if abs(det) < law.singular_tol * law.l1 * law.l2 * (law.l1 + law.l2):  # as MasterLaw.evaluate
                 where = np.array2string(self.q_l, precision=4)
                 raise SingularJacobianError(f"master arm Jacobian J_l is singular at q_l = {where}")
             if not all_finite(self.u_l):
                 raise FloatingPointError(f"non-finite u_l {self.u_l.tolist()} at t={self.time:.9g}")
             return
-        out = self.law.evaluate(self.q_l, self.dq_l, self.X_r_delayed, self.dX_r_delayed, self.Theta_hat_l)
+        out = adaptive.evaluate_numpy(self, self.Theta_hat_l, lambda theta: self.law.evaluate(
+            self.q_l, self.dq_l, self.X_r_delayed, self.dX_r_delayed, theta))
         if not all_finite(out.u):
             raise FloatingPointError(f"non-finite u_l {out.u.tolist()} at t={self.time:.9g}")
         self.u_l[:] = out.u
@@ -89,10 +95,4 @@ class MasterController(Fmi2Slave):
         self.dtheta[:] = out.dtheta
 
     def advance(self, t: float, h: float) -> None:
-        if self._interpolating:  # the inputs move over the step: (13) by the midpoint rule, second order
-            with self.inputs_at(0.5 * h):
-                self.compute_outputs()  # dtheta at the midpoint; the outputs at t are restored after
-        if KERNELS is not None:
-            KERNELS.add_scaled(self.Theta_hat_l, h, self.dtheta)  # (13), exact for inputs held over the step
-        else:
-            self.Theta_hat_l += h * self.dtheta
+        adaptive.advance(self, self.Theta_hat_l, h)

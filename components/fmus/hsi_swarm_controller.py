@@ -5,6 +5,7 @@ import numpy as np
 
 from components.compiled import KERNELS
 from components.controllers import SwarmLaw
+from components.fmus import adaptive
 from components.fmus.slave_base import HsiSlave as Fmi2Slave  # the pythonfmu loader finds "class X(Fmi2Slave):"
 from components.fmus.slave_base import Var, positive, robot_labels
 from components.fmus.swarm_common import (
@@ -33,16 +34,17 @@ class SwarmController(Fmi2Slave):
     of the spread (23), obstacle (24) and inter-robot collision tasks. a_r is the
     exact derivative of v_r along the motion (see components.controllers.SwarmLaw).
     Direct feedthrough from all inputs; doStep integrates (13) exactly for held
-    inputs, and by the midpoint rule where the host gives the inputs' derivatives
-    (canInterpolateInputs: the law evaluated once more, at the inputs' polynomial
-    half a step on). Initial output: the law on the inputs of Initialization Mode with
+    inputs, and by the trapezoidal rule where the host gives the inputs' derivatives
+    (canInterpolateInputs): half a step of the rate at t_k, the other half from the
+    law at the inputs given at t_(k+1), so Theta_hat_r then depends on those inputs
+    too (components/fmus/adaptive.py). Initial output: the law on the inputs of Initialization Mode with
     Theta_hat_r_0. The obstacle weights w_o = R_o^2 - r_o^2 reproduce the
     paper's printed gradient (erratum 5).
     """
 
     STRUCTURE = {"robots": 8, "dims": 2, "obstacles": 3}
     model_description = "Swarm-side adaptive task-space controller with null-space tasks (Liu, eqs. 8, 11, 13, 20-24)"
-    STATE = ("law", "dtheta", "_task_codes")
+    STATE = ("law", "dtheta", "_task_codes", *adaptive.STATE)
     NOT_STATE = ("_kernel_args",)
     INTERPOLATES_INPUTS = True
 
@@ -59,8 +61,8 @@ class SwarmController(Fmi2Slave):
                 depends=("q_r", "X_l_delayed")),
             Var("s_r", "output", "Sliding variable s_r, eq. (8)", "m/s", rn, depends=_INPUTS, labels=lab),
             Var("p_r", "output", "p_r = J_r s_r = -k_t e_r + dX_r", size=M_TASKS, depends=_INPUTS),
-            Var("Theta_hat_r", "output", "Adaptive estimate Theta_hat_r, eq. (13)", size=2 * rn,
-                init_params=("Theta_hat_r_0",)),
+            Var("Theta_hat_r", "output", "Adaptive estimate Theta_hat_r, eq. (13)", size=2 * rn, depends=_INPUTS,
+                init_depends=(), init_params=("Theta_hat_r_0",)),
             *distance_outputs(structure),
             Var("alpha", "parameter", "Scale between master and swarm task spaces", start=10.0),
             Var("k_t", "parameter", "Task-space gain k_t", "1/s", start=1.0),
@@ -81,6 +83,7 @@ class SwarmController(Fmi2Slave):
                             tasks, r, autonomous)
         self.Theta_hat_r[:] = self.Theta_hat_r_0
         self.dtheta = np.zeros_like(self.Theta_hat_r)
+        adaptive.start(self, self.Theta_hat_r)
         self._task_codes = np.array([j if kind == "mean" else -1 for kind, j in tasks], dtype=np.int64)
 
     def bind_kernels(self) -> None:
@@ -93,12 +96,13 @@ class SwarmController(Fmi2Slave):
         self._kernel_args = (
             self.q_r, self.dq_r, self.X_l_delayed, self.dX_l_delayed, self.Theta_hat_r, law.Gamma, self._task_codes,
             law.r, constants, auto.centres, auto.R_o, auto.r_o, auto.w_o, self.u_r, self.X_r, self.dX_r, self.e_r,
-            self.s_r, self.p_r, self.dtheta, self.d_obstacle_min)
+            self.s_r, self.p_r, self.dtheta, self.d_obstacle_min, self._theta_base)
 
     def compute_outputs(self) -> None:
-        if compiled_law(self, KERNELS and KERNELS.swarm_law):
+        if compiled_law(self, KERNELS and KERNELS.swarm_law, self._half):
             return
-        out = self.law.evaluate(self.q_r, self.dq_r, self.X_l_delayed, self.dX_l_delayed, self.Theta_hat_r)
+        out = adaptive.evaluate_numpy(self, self.Theta_hat_r, lambda theta: self.law.evaluate(
+            self.q_r, self.dq_r, self.X_l_delayed, self.dX_l_delayed, theta))
         self.u_r[:] = out.u
         check_forces(self)
         self.X_r[:] = out.X
@@ -110,10 +114,4 @@ class SwarmController(Fmi2Slave):
         set_distances(self, out.d2_min, out.do2)
 
     def advance(self, t: float, h: float) -> None:
-        if self._interpolating:  # the inputs move over the step: (13) by the midpoint rule, second order
-            with self.inputs_at(0.5 * h):
-                self.compute_outputs()  # dtheta at the midpoint; the outputs at t are restored after
-        if KERNELS is not None:
-            KERNELS.add_scaled(self.Theta_hat_r, h, self.dtheta)  # (13), exact for inputs held over the step
-        else:
-            self.Theta_hat_r += h * self.dtheta
+        adaptive.advance(self, self.Theta_hat_r, h)

@@ -115,12 +115,12 @@ def configure_tasks(slave: Any) -> tuple[list[tuple[str, int]], AutonomousTasks]
     return tasks, autonomous
 
 
-def compiled_law(slave: Any, kernel: Any) -> bool:
-    """Run a compiled swarm law on the slave's bound ``_kernel_args``; True when it set the outputs, False where
-    the numpy law must (no kernels, or the kernel declined: it returns a negative distance)."""
+def compiled_law(slave: Any, kernel: Any, *more: Any) -> bool:
+    """Run a compiled swarm law on the slave's bound ``_kernel_args`` and ``more``; True when it set the outputs,
+    False where the numpy law must (no kernels, or the kernel declined: it returns a negative distance)."""
     if kernel is None:
         return False
-    slave.d_robot_min = kernel(*slave._kernel_args)
+    slave.d_robot_min = kernel(*slave._kernel_args, *more)
     if slave.d_robot_min < 0.0:
         return False
     check_forces(slave)
