@@ -62,14 +62,20 @@ def test_model_descriptions_say_what_the_blocks_are(fmu_dir):
             assert deps["X_r[1]"] == [f"q_r[{i}]" for i in range(1, 17)]
             assert "X_l_delayed[1]" in deps["u_r[1]"] and "dq_r[1]" in deps["dX_r[3]"]
         if md.modelName == "MasterController":
-            assert set(deps["u_l[1]"]) == {f"{b}[{i}]" for b in ("q_l", "dq_l", "X_r_delayed", "dX_r_delayed")
-                                             for i in (1, 2, 3)}
-            assert deps["Theta_hat_l[1]"] == []
+            every_input = {f"{b}[{i}]" for b in ("q_l", "dq_l", "X_r_delayed", "dX_r_delayed") for i in (1, 2, 3)}
+            assert set(deps["u_l[1]"]) == every_input
+            # the trapezoidal rule's second half is the law's at the inputs of the step's end (adaptive.py)
+            assert set(deps["Theta_hat_l[1]"]) == every_input
+            assert not every_input & set(init["Theta_hat_l[1]"])  # Theta_hat_l_0 at initialization
 
 
 def test_docstrings_list_the_interface():
+    from components.fmus.hsi_swarm_plant import SwarmPlant
+
     doc = SwarmController.__doc__
-    assert "input q_r[16] [m]" in doc and "no direct feedthrough" in doc and "feedthrough from q_r" in doc
+    assert "input q_r[16] [m]" in doc and "feedthrough from q_r" in doc
+    assert "Theta_hat_r[32]: Adaptive estimate Theta_hat_r, eq. (13); feedthrough from q_r" in doc
+    assert "output q_r[16] [m]: Robot positions q_r; no direct feedthrough" in SwarmPlant.__doc__
 
 
 def test_human_operator_against_model(any_slave):
