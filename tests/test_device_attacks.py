@@ -177,7 +177,9 @@ def test_a_silent_device_gets_zero_torque_within_link_timeout_and_the_link_comes
     assert zero and 5 < zero[0] <= 5 + math.ceil(link_timeout / timeout) and np.all(seqs[4][1] == [0.3, 0.2, 0.1])
     assert zero == list(range(zero[0], zero[-1] + 1)) and 35 <= zero[-1] <= 37  # until the states are back
     lost_steps = [seqs[k + 1][0] - seqs[k][0] for k in range(zero[0], 34)]
-    assert max(lost_steps) < timeout  # polled, not waited: the loop keeps its rate (a bound, not a timing)
+    # polled, not waited: a loop that waited would take at least `timeout` every lost step; one step of a
+    # busy machine may (CI once saw 10.3 ms among steps of 0.5-4 ms), so the median tells, not the maximum
+    assert np.median(lost_steps) < timeout / 2 and max(lost_steps) < link_timeout
     print(f"zero torque {1e3 * (seqs[zero[0]][0] - seqs[4][0]):.1f} ms after the last state's TORQUE "
           f"(link_timeout {1e3 * link_timeout:.0f} ms)")
     assert np.all(seqs[49][1] == [0.3, 0.2, 0.1])  # torques resume once states come back
