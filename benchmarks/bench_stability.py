@@ -113,10 +113,10 @@ def main() -> None:
     t0, t1 = (float(t) for t in args.window.split(","))
     print(f"load average {os.getloadavg()[0]:.2f} at the start", flush=True)
     others = ("human", "master_arm", "master_ctrl", "delay_l2r", "delay_r2l")
-    for h in (0.01,):
-        print(f"base step {h:g} s: swarm loop at {h:g} s, the rest at {2 * h:g} s: "
-              f"{'bounded' if bounded_split(h, others) else 'diverges'}; swarm loop at {2 * h:g} s, the rest at "
-              f"{h:g} s: {'bounded' if bounded_split(h, SWARM_LOOP) else 'diverges'}", flush=True)
+    h = 0.01
+    print(f"base step {h:g} s: swarm loop at {h:g} s, the rest at {2 * h:g} s: "
+          f"{'bounded' if bounded_split(h, others) else 'diverges'}; swarm loop at {2 * h:g} s, the rest at "
+          f"{h:g} s: {'bounded' if bounded_split(h, SWARM_LOOP) else 'diverges'}", flush=True)
     for h in steps:
         loop = SampledSwarmLoop(h)
         times = loop.run.times

@@ -5,7 +5,7 @@ the host gives the inputs' derivatives (canInterpolateInputs) it is the trapezoi
 step of the rate at t now, the other half when the law next runs, at the inputs given for t + h. dtheta does
 not depend on Theta_hat, so that second half is explicit (the law computes dtheta, then Theta_hat, then u), and
 it costs no evaluation beyond the one every communication point makes: the midpoint rule evaluated the law once
-more, at the inputs' polynomial half a step on (16-22 us a step), and was no more accurate (docs/master.md).
+more, at the inputs' polynomial half a step on, for a somewhat smaller error at 17 % more time (docs/master.md).
 Until that next evaluation the pending half is state: ``_theta_base`` (Theta_hat at t plus the first half) and
 ``_half`` (h/2; 0 when nothing is pending).
 """
@@ -37,11 +37,10 @@ def evaluate_numpy(slave: Any, theta: np.ndarray, law: Callable[[np.ndarray], Co
 
 def advance(slave: Any, theta: np.ndarray, h: float) -> None:
     """(13) over [t, t + h] from slave.dtheta, the rate at t (the outputs are fresh when doStep advances)."""
-    if slave._interpolating:
+    if slave._interpolating:  # the first half now, into the base; the law adds the second (evaluate_numpy)
         slave._half = 0.5 * h
         slave._theta_base[:] = theta
-        theta = slave._theta_base
-        h = slave._half
+        theta, h = slave._theta_base, slave._half
     else:
         slave._half = 0.0
     if KERNELS is not None:

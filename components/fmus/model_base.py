@@ -14,9 +14,9 @@ copy at ``slave_base3``.
 
 Input derivatives (FMI 2.0's canInterpolateInputs): a model with INTERPOLATES_INPUTS = True takes the time
 derivatives of its Real vector inputs at the start of a step (fmi2SetRealInputDerivatives, served by the
-FMU's binary), valid for that step: ``input_rates(name)`` gives them, and ``inputs_at(tau)`` sets the inputs
-to their polynomial u + du tau + d2u tau^2/2 for a while, so that a model can integrate with the input as it
-moves over the step instead of held (docs/master.md, "Coupling"). Output derivatives
+FMU's binary), valid for that step: ``input_rates(name)`` gives them, so that a model can integrate with
+the input's polynomial u + du tau + d2u tau^2/2 as it moves over the step instead of held (docs/master.md,
+"Coupling"). Output derivatives
 (maxOutputDerivativeOrder): a model with OUTPUT_DERIVATIVE_ORDER = 1 fills ``output_rate(name)`` in
 ``compute_output_rates()`` (fmi2GetRealOutputDerivatives, served by the binary too).
 
@@ -44,11 +44,9 @@ they are.
 """
 from __future__ import annotations
 
-import contextlib
 import copy
 import json
 import pickle
-from collections.abc import Iterator
 from pathlib import Path
 from typing import Any, ClassVar
 
@@ -244,21 +242,6 @@ class HsiModel(Description, ValueAccess):
         first = self._offset[name]
         end = first + getattr(self, name).size
         return self._rates[0, first:end], self._rates[1, first:end]
-
-    @contextlib.contextmanager
-    def inputs_at(self, tau: float) -> Iterator[None]:
-        """Every vector input at its polynomial value u + du tau + d2u tau^2/2 while the block runs, then as given
-        (only where input derivatives were given; the outputs the block computes are restored too)."""
-        if not self._interpolating:
-            yield
-            return
-        saved = self._store.copy()
-        # the rates are zero but at inputs (only inputs take derivatives): one pass over the store
-        self._store += tau * self._rates[0] + (0.5 * tau * tau) * self._rates[1]
-        try:
-            yield
-        finally:
-            self._store[:] = saved
 
     # ---- output derivatives (maxOutputDerivativeOrder) ---------------------------------
     def output_rate(self, name: str, order: int = 1) -> np.ndarray:
