@@ -140,7 +140,7 @@ def test_ros_device_against_a_driver_on_fast_dds_holds_its_joint_states_and_it_d
     domain, h = 226, 0.002
     log = tmp_path / "driver.txt"  # a file, not a pipe: a full pipe would stall the driver
     with open(log, "w") as out:
-        driver = subprocess.Popen([str(fastdds_driver), str(domain), "500", "60"], stdout=out,
+        driver = subprocess.Popen([str(fastdds_driver), str(domain), "500", "120"], stdout=out,
                                   stderr=subprocess.PIPE, text=True)
     device = slave("RosDevice")
     held, sent = [], []
@@ -156,7 +156,9 @@ def test_ros_device_against_a_driver_on_fast_dds_holds_its_joint_states_and_it_d
             device.step(h)  # its states have come, and it has decoded a force
             sent.append(device.get("F").tolist())
             time.sleep(h)
-        for _ in range(200):
+        steps, deadline = 0, time.monotonic() + 20  # 200 steps, and (a loaded machine) more states than a history
+        while steps < 200 or (device.get("received")[0] <= 10 and time.monotonic() < deadline):
+            steps += 1
             device.set(u_l=u)
             device.step(h)
             held.append(device.get("q_l").tolist())
@@ -166,7 +168,7 @@ def test_ros_device_against_a_driver_on_fast_dds_holds_its_joint_states_and_it_d
         time.sleep(0.1)  # the last forces' way to the driver
     finally:
         driver.kill()
-        driver.communicate(timeout=30)
+        _, err = driver.communicate(timeout=30)
     states, forces = set(), []
     for line in log.read_text().splitlines()[1:]:
         kind, *values = line.split()
@@ -175,7 +177,8 @@ def test_ros_device_against_a_driver_on_fast_dds_holds_its_joint_states_and_it_d
             states.add((waist / -1.0, shoulder, shoulder + elbow))  # omni_common's mapping, undone
         elif kind == "force":
             forces.append(tuple(map(float, values[:3])))
-    assert received > 10 and device.get("invalid")[0] == 0.0
+    counts = {name: device.get(name)[0] for name in ("received", "stale", "invalid", "malformed", "link_lost")}
+    assert received > 10 and counts["invalid"] == 0.0, (counts, len(states), len(forces), driver.returncode, err)
     assert not [q for q in held if tuple(q) not in states]  # what Fast CDR encoded, we hold
     # forces decoded (one per step; a step holding its state repeats its force), each one that we sent
     assert len(forces) > 10 and set(forces) <= {tuple(F) for F in sent} | {(0.0, 0.0, 0.0)}

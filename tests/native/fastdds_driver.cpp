@@ -61,8 +61,11 @@ int main(int argc, char** argv) {
     const auto period = std::chrono::duration<double>(1.0 / rate);
     SampleInfo info;
     for (long k = 0; std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count() < seconds; ++k) {
-        const double t = k / rate;
-        const double turret = 0.2 * std::sin(2.0 * M_PI * 0.5 * t), thigh = 0.1 + 0.1 * t, shin = 0.2 - 0.05 * t;
+        // At the time it is stamped (as a device is read), and bounded: a state is never out of range however
+        // long discovery takes, and a burst after a stall keeps the speeds that the stamps give
+        const double t = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+        const double s = std::sin(2.0 * M_PI * 0.5 * t);
+        const double turret = 0.2 * s, thigh = 0.1 + 0.1 * s, shin = 0.2 - 0.05 * s;
         j.position = {-turret, thigh, shin - thigh, M_PI, -3.0 * M_PI / 4.0, -M_PI};
         const int64_t now = std::chrono::duration_cast<std::chrono::nanoseconds>(
             std::chrono::system_clock::now().time_since_epoch()).count();
