@@ -125,6 +125,22 @@ def test_every_type_at_once_from_threads_of_a_native_process(hosts, cases):
         assert np.array_equal(got[case.id, 0], case.reference()), case.id
 
 
+def test_a_host_that_forks_while_its_threads_step_leaves_a_child_that_runs_the_fmus(hosts, cases):
+    """A multithreaded native host forks five times while two threads are inside FMUs (one of them holds the
+    GIL at almost any moment): each child, with one thread, instantiates, steps and frees an FMU and exits 0
+    (by exit or _exit) with the values of ten steps. Before the loader's fork handlers the child's first call
+    waited forever for a GIL held by a thread it does not have (a hang in most runs of five forks)."""
+    first, second = (next(c for c in cases if c.id == ident) for ident in ("SwarmController", "HumanOperator"))
+    args = [*first.args(), *second.args()]
+    args[3] = args[9] = "20000"  # the threads step for about a second; the children step STEPS times
+    done = run_host(hosts[3 if first.fmi3 else 2], ["--threads", "--fork", str(STEPS), *args])
+    assert done.returncode == 0, done.stderr[-3000:]
+    children = [np.array([float(v) for v in line.split()[2:]]) for line in done.stdout.splitlines()
+                if line.startswith("SwarmController -1 ")]
+    expected = first.reference()
+    assert len(children) == 5 and all(np.array_equal(v, expected) for v in children)
+
+
 def test_a_native_host_reads_the_output_derivatives_the_master_reads(hosts, test_fmus, tmp_path):
     """fmi2GetRealOutputDerivatives in a C host (served by the loader, no Python in the host): the switched
     ramp's y = 1 + 0.5 t and dy/dt = 0.5 after ten steps, as our master reads them through FMPy."""

@@ -9,6 +9,7 @@
 #include <dlfcn.h>
 #include <errno.h>
 #include <link.h>
+#include <pthread.h>
 #include <stdarg.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -209,6 +210,11 @@ typedef struct {
     __typeof__(PyObject_Str) *Str;
     __typeof__(PyUnicode_AsUTF8) *AsUTF8;
     __typeof__(Py_DecRef) *DecRef;
+    __typeof__(PyGILState_Ensure) *GILStateEnsure;
+    __typeof__(PyGILState_Release) *GILStateRelease;
+    __typeof__(PyOS_BeforeFork) *BeforeFork;
+    __typeof__(PyOS_AfterFork_Parent) *AfterForkParent;
+    __typeof__(PyOS_AfterFork_Child) *AfterForkChild;
 } Python;
 
 static int bind(Python *py)
@@ -220,6 +226,9 @@ static int bind(Python *py)
     BIND(Exception, PyStatus_Exception) BIND(SaveThread, PyEval_SaveThread)
     BIND(ImportModule, PyImport_ImportModule) BIND(CallMethod, PyObject_CallMethod) BIND(ErrFetch, PyErr_Fetch)
     BIND(Str, PyObject_Str) BIND(AsUTF8, PyUnicode_AsUTF8) BIND(DecRef, Py_DecRef)
+    BIND(GILStateEnsure, PyGILState_Ensure) BIND(GILStateRelease, PyGILState_Release)
+    BIND(BeforeFork, PyOS_BeforeFork) BIND(AfterForkParent, PyOS_AfterFork_Parent)
+    BIND(AfterForkChild, PyOS_AfterFork_Child)
 #undef BIND
     return 1;
 }
@@ -268,6 +277,38 @@ static int prepare(Python *py, Environment *env)
     return 1;
 }
 
+/* ---- fork ------------------------------------------------------------------------------------------ */
+
+/* A native host's fork() while another of its threads is inside an FMU would leave the child a GIL held by a
+ * thread the child does not have: its next FMI call waits forever. For the interpreter started here (a Python
+ * host forks through os.fork, which does the same itself), the host's fork takes the GIL first and does what
+ * os.fork does around it: the child gets the interpreter in a consistent state, its other threads gone. */
+static Python forking; /* the started interpreter's functions */
+static PyGILState_STATE fork_gil;
+
+static void before_fork(void)
+{
+    if (!forking.IsInitialized()) return; /* finalized at exit */
+    fork_gil = forking.GILStateEnsure(); /* waits for another thread's Python call to yield */
+    forking.BeforeFork();
+}
+
+static void after_fork_parent(void)
+{
+    if (!forking.IsInitialized()) return;
+    forking.AfterForkParent();
+    forking.GILStateRelease(fork_gil);
+}
+
+static void after_fork_child(void)
+{
+    if (!forking.IsInitialized()) return;
+    forking.AfterForkChild(); /* a new GIL, held by this thread, the only one */
+    /* The GIL released but this thread's state kept: the others are gone, and Python 3.11 aborts on a new
+     * thread state made where none is left ("init_threadstate: thread state already initialized"). */
+    forking.SaveThread();
+}
+
 /* Start Python on the environment: isolated from the host's PYTHON* variables, no signal handlers. */
 static int start(Python *py, Environment *env)
 {
@@ -283,6 +324,8 @@ static int start(Python *py, Environment *env)
     }
     int ready = prepare(py, env);
     py->SaveThread(); /* pythonfmu takes the GIL in every call, from any thread */
+    forking = *py;
+    pthread_atfork(before_fork, after_fork_parent, after_fork_child);
     return ready;
 }
 

@@ -1,8 +1,8 @@
 /* A minimal native FMI co-simulation host with no Python in it (tests/test_native.py), compiled as an
  * FMI 2.0 host (-DHOST_FMI_VERSION=2) or an FMI 3.0 one (-DHOST_FMI_VERSION=3).
  *
- * usage: fmi_host [--runs K] [--rss] [--quiet] [--threads] [--rates] [--preload LIB MODE] FMU_DIR MODEL_ID GUID STEPS H
- *        VR[:N][,VR[:N]...] [FMU_DIR ...]
+ * usage: fmi_host [--runs K] [--rss] [--quiet] [--threads] [--rates] [--preload LIB MODE] [--fork K] FMU_DIR MODEL_ID
+ *        GUID STEPS H VR[:N][,VR[:N]...] [FMU_DIR ...]
  *
  * --preload loads the library LIB before any FMU, as a host that embeds a Python of its own does: MODE is
  * local or global (RTLD_LOCAL or RTLD_GLOBAL), with "-started" (local-started, global-started) its Python
@@ -18,13 +18,23 @@
  * (FMI 2.0) reads the variables' first derivatives too (fmi2GetRealOutputDerivatives), printed after the
  * values. Exit status 0, or 1 when an FMI call failed; an instantiation that returns NULL is
  * reported on stderr and the host goes on with the next run.
+ *
+ * --fork K (with --threads) forks the host once every FMU has made K steps, and again four times, while the
+ * threads go on stepping, as a multithreaded host that spawns workers does: each child (one thread) runs the
+ * first FMU once for K steps, prints its values as run -1, and exits with its status (by _exit, and every other
+ * child by exit, which runs the atexit handlers the FMUs registered); the parent waits for it
+ * at most 60 s (then kills it and fails: "fork child hung").
  */
 #include <dlfcn.h>
 #include <pthread.h>
+#include <signal.h>
 #include <stdarg.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <sys/wait.h>
+#include <time.h>
+#include <unistd.h>
 
 #define MAX_VALUES 256
 #define WARM_RUNS 100 /* runs before the resident set is first read (allocator arenas, caches) */
@@ -35,6 +45,8 @@ typedef struct {
     long rss[2]; /* kB after the warm-up and after the last run */
     int logging; /* loggingOn of the instantiation */
     int rates; /* read the first derivatives too (FMI 2.0) */
+    int forked; /* the --fork child's run */
+    int stepped; /* steps made in the run under way (atomic: --fork reads it) */
     double h;
     unsigned vr[MAX_VALUES];
     size_t count[MAX_VALUES];
@@ -72,6 +84,7 @@ static long resident_kb(void)
 /* After run r of the job: its values (the first and last run only, past WARM_RUNS runs), its resident set. */
 static void print_values(Job *job, int run, const double *values)
 {
+    if (job->forked) run = -1;
     const int warm = job->runs > 2 * WARM_RUNS ? WARM_RUNS - 1 : 0;
     if (run == warm) job->rss[0] = resident_kb();
     if (run == job->runs - 1) job->rss[1] = resident_kb();
@@ -125,7 +138,10 @@ static void run(Job *job)
         CHECK(fmi2SetupExperiment(c, 0, 0.0, 0.0, 0, 0.0));
         CHECK(fmi2EnterInitializationMode(c));
         CHECK(fmi2ExitInitializationMode(c));
-        for (int k = 0; k < job->steps; k++) CHECK(fmi2DoStep(c, k * job->h, job->h, 1));
+        for (int k = 0; k < job->steps; k++) {
+            CHECK(fmi2DoStep(c, k * job->h, job->h, 1));
+            __atomic_store_n(&job->stepped, k + 1, __ATOMIC_RELEASE);
+        }
         double values[2 * MAX_VALUES];
         CHECK(fmi2GetReal(c, job->vr, (size_t)job->nvr, values));
         if (job->rates) {
@@ -173,6 +189,7 @@ static void run(Job *job)
             int event = 0, stop = 0, early = 0;
             double last = 0.0;
             CHECK(fmi3DoStep(c, k * job->h, job->h, 1, &event, &stop, &early, &last));
+            __atomic_store_n(&job->stepped, k + 1, __ATOMIC_RELEASE);
         }
         double values[MAX_VALUES];
         CHECK(fmi3GetFloat64(c, job->vr, (size_t)job->nvr, values, (size_t)job->nvalues));
@@ -186,6 +203,37 @@ static void run(Job *job)
 #endif
 
 static void *thread_main(void *job) { run(job); return NULL; }
+
+/* --fork: fork now; the child runs a copy of job once for steps and exits (by exit where clean_exit, else
+ * _exit); 0 when it exited 0 within 60 s. */
+static int fork_and_run(const Job *job, int steps, int clean_exit)
+{
+    fflush(stdout);
+    fflush(stderr);
+    pid_t pid = fork();
+    if (pid < 0) { perror("fork"); return 1; }
+    if (pid == 0) {
+        Job *copy = calloc(1, sizeof *copy);
+        *copy = *job;
+        copy->runs = 1, copy->steps = steps, copy->forked = 1, copy->used = 0, copy->failed = 0;
+        run(copy);
+        fputs(copy->out, stdout);
+        fflush(stdout);
+        if (clean_exit) exit(copy->failed);
+        _exit(copy->failed);
+    }
+    int status = 0;
+    for (int waited = 0; waited < 6000; waited++) {
+        if (waitpid(pid, &status, WNOHANG) == pid)
+            return WIFEXITED(status) ? WEXITSTATUS(status) : (fprintf(stderr, "fork child: signal %d\n",
+                                                                       WTERMSIG(status)), 1);
+        nanosleep(&(struct timespec){0, 10000000}, NULL);
+    }
+    kill(pid, SIGKILL);
+    waitpid(pid, &status, 0);
+    fprintf(stderr, "fork child hung\n");
+    return 1;
+}
 
 /* --preload LIB MODE (see the usage above); 0 when done. */
 static int preload(const char *lib, const char *mode)
@@ -205,13 +253,14 @@ static int preload(const char *lib, const char *mode)
 
 int main(int argc, char **argv)
 {
-    int runs = 1, threads = 0, rss = 0, logging = 1, rates = 0, a = 1;
+    int runs = 1, threads = 0, rss = 0, logging = 1, rates = 0, fork_after = -1, a = 1;
     for (; a < argc && strncmp(argv[a], "--", 2) == 0; a++) {
         if (strcmp(argv[a], "--threads") == 0) threads = 1;
         else if (strcmp(argv[a], "--rss") == 0) rss = 1;
         else if (strcmp(argv[a], "--quiet") == 0) logging = 0;
         else if (strcmp(argv[a], "--rates") == 0) rates = 1;
         else if (strcmp(argv[a], "--runs") == 0 && a + 1 < argc) runs = atoi(argv[++a]);
+        else if (strcmp(argv[a], "--fork") == 0 && a + 1 < argc) fork_after = atoi(argv[++a]);
         else if (strcmp(argv[a], "--preload") == 0 && a + 2 < argc) {
             if (preload(argv[a + 1], argv[a + 2])) return 2;
             a += 2;
@@ -220,7 +269,7 @@ int main(int argc, char **argv)
     }
     int n = (argc - a) / 6;
     if (n < 1 || n > 64 || (argc - a) % 6) {
-        fprintf(stderr, "usage: fmi_host [--runs K] [--rss] [--quiet] [--threads] [--rates] [--preload LIB MODE] DIR ID GUID STEPS "
+        fprintf(stderr, "usage: fmi_host [--runs K] [--rss] [--quiet] [--threads] [--rates] [--preload LIB MODE] [--fork K] DIR ID GUID STEPS "
                 "H VR,..."
                 " [DIR ...]\n");
         return 2;
@@ -246,6 +295,13 @@ int main(int argc, char **argv)
         else run(&jobs[j]);
     }
     int failed = 0;
+    if (fork_after >= 0) {
+        for (int j = 0, waited = 0; j < n && waited < 60000; waited++) {
+            if (__atomic_load_n(&jobs[j].stepped, __ATOMIC_ACQUIRE) >= fork_after) j++;
+            else nanosleep(&(struct timespec){0, 1000000}, NULL);
+        }
+        for (int f = 0; f < 5; f++) failed |= fork_and_run(&jobs[0], fork_after, f % 2);
+    }
     for (int j = 0; j < n; j++) {
         if (threads) pthread_join(tid[j], NULL);
         fputs(jobs[j].out, stdout);
