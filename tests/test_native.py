@@ -242,6 +242,24 @@ def test_a_model_that_cannot_be_made_is_named_in_one_line_with_logging_off(hosts
         assert "status 3 logError: " in logged[0] and "RuntimeError('a broken model')" in logged[0]
 
 
+@pytest.mark.parametrize("version", [2, 3])
+@pytest.mark.parametrize("tail, error", [("raise RuntimeError('a script that raises')", "RuntimeError"),
+                                         ("def (:", "SyntaxError")], ids=["raises", "syntax"])
+def test_a_model_script_that_does_not_import_is_refused_in_one_line(hosts, fmu_dir, tmp_path, version, tail, error):
+    """A model script that raises on import, or does not parse: pythonfmu3 0.3.4 crashed the host (SIGSEGV), so
+    the FMI 3.0 loader imports it first; pythonfmu (FMI 2.0) reports it itself. Either way one line per
+    instantiation with logging off or on, and the host goes on."""
+    case = Case(build_fmu("DelayLine", fmu_dir, fmi_version=version), tmp_path)
+    module = (case.dir / "resources" / "slavemodule.txt").read_text().strip()
+    script = case.dir / "resources" / f"{module}.py"
+    script.write_text(f"{script.read_text()}\n{tail}\n")
+    for logging in ([], ["--quiet"]) if version == 3 else (["--quiet"],):
+        done = run_host(hosts[version], ["--runs", "2", *logging, *case.args()])
+        assert done.returncode == 0 and done.stdout == "", done.stderr[-2000:]
+        logged = [line for line in done.stderr.splitlines() if line.startswith("[DelayLine] status 3 logError:")]
+        assert len(logged) == 2 and error in logged[0], done.stderr[-2000:]
+
+
 def test_hsi_cosim_python_naming_another_version_or_nothing_is_refused(hosts, fmu_dir, tmp_path):
     case = delay_line(fmu_dir, tmp_path)
     other = tmp_path / "py312"

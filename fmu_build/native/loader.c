@@ -150,7 +150,8 @@ static _Thread_local char refusal[MESSAGE];
 
 /* pythonfmu reads the model's module name from resources/slavemodule.txt and runs resources/<module>.py; where
  * that script is missing its findClass returns no class with no Python exception set, and the host dies
- * (SIGSEGV). 1 when it is there, else 0 with refusal naming what is missing. */
+ * (SIGSEGV); pythonfmu3 0.3.4 dies too where the script raises on import, so an FMI 3.0 build's loader imports
+ * it first. 1 when it is there (and imports), else 0 with refusal naming what is missing or what it raised. */
 static int script_present(void)
 {
     char folder[PATHLEN], path[PATHLEN + 300], module[256] = "";
@@ -164,10 +165,20 @@ static int script_present(void)
     module[strcspn(module, "\r\n")] = '\0';
     if (module[0]) snprintf(path, sizeof path, "%s/../../resources/%s.py", folder, module);
     struct stat st;
-    if (module[0] && stat(path, &st) == 0 && S_ISREG(st.st_mode)) return 1;
-    snprintf(refusal, sizeof refusal, "the FMU's resources are incomplete: %s is missing%s", path,
-             module[0] ? " (the model's script)" : " or empty");
-    return 0;
+    if (!module[0] || stat(path, &st) != 0 || !S_ISREG(st.st_mode)) {
+        snprintf(refusal, sizeof refusal, "the FMU's resources are incomplete: %s is missing%s", path,
+                 module[0] ? " (the model's script)" : " or empty");
+        return 0;
+    }
+#if HSI_FMI_VERSION == 3
+    char why[MESSAGE - 100];
+    *strrchr(path, '/') = '\0'; /* the resources folder */
+    if (!hsi_import_model(path, module, why, sizeof why)) {
+        snprintf(refusal, sizeof refusal, "the model's script %s.py does not import: %s", module, why);
+        return 0;
+    }
+#endif
+    return 1;
 }
 
 /* pythonfmu's own instantiate function, once its library is loaded (else NULL, refusal says why). */

@@ -206,6 +206,7 @@ typedef struct {
     __typeof__(PyEval_SaveThread) *SaveThread;
     __typeof__(PyImport_ImportModule) *ImportModule;
     __typeof__(PyObject_CallMethod) *CallMethod;
+    __typeof__(PyObject_GetAttrString) *GetAttrString;
     __typeof__(PyErr_Fetch) *ErrFetch;
     __typeof__(PyObject_Str) *Str;
     __typeof__(PyUnicode_AsUTF8) *AsUTF8;
@@ -225,6 +226,7 @@ static int bind(Python *py)
     BIND(Clear, PyConfig_Clear) BIND(InitializeFromConfig, Py_InitializeFromConfig)
     BIND(Exception, PyStatus_Exception) BIND(SaveThread, PyEval_SaveThread)
     BIND(ImportModule, PyImport_ImportModule) BIND(CallMethod, PyObject_CallMethod) BIND(ErrFetch, PyErr_Fetch)
+    BIND(GetAttrString, PyObject_GetAttrString)
     BIND(Str, PyObject_Str) BIND(AsUTF8, PyUnicode_AsUTF8) BIND(DecRef, Py_DecRef)
     BIND(GILStateEnsure, PyGILState_Ensure) BIND(GILStateRelease, PyGILState_Release)
     BIND(BeforeFork, PyOS_BeforeFork) BIND(AfterForkParent, PyOS_AfterFork_Parent)
@@ -233,14 +235,16 @@ static int bind(Python *py)
     return 1;
 }
 
-/* The text of the pending Python exception (cleared). */
+/* The pending Python exception as "Type: text" (cleared). */
 static const char *exception_text(Python *py, char *out, size_t size)
 {
     PyObject *type, *value, *traceback;
     py->ErrFetch(&type, &value, &traceback);
     PyObject *text = value ? py->Str(value) : NULL;
-    const char *utf8 = text ? py->AsUTF8(text) : NULL;
-    snprintf(out, size, "%s", utf8 ? utf8 : "unknown error");
+    PyObject *kind = type ? py->GetAttrString(type, "__name__") : NULL;
+    const char *utf8 = text ? py->AsUTF8(text) : NULL, *name = kind ? py->AsUTF8(kind) : NULL;
+    snprintf(out, size, "%s%s%s", name ? name : "", name ? ": " : "", utf8 ? utf8 : "unknown error");
+    if (kind) py->DecRef(kind);
     if (text) py->DecRef(text);
     if (type) py->DecRef(type);
     if (value) py->DecRef(value);
@@ -285,6 +289,7 @@ static int prepare(Python *py, Environment *env)
  * os.fork does around it: the child gets the interpreter in a consistent state, its other threads gone. */
 static Python forking; /* the started interpreter's functions */
 static PyGILState_STATE fork_gil;
+static Python running; /* the functions of the interpreter in use (the host's or the started one) */
 
 static void before_fork(void)
 {
@@ -390,12 +395,12 @@ int hsi_ensure_python(void)
     Environment env = {0};
     if (!read_own_record(&env)) return 0;
     Python py = {RTLD_DEFAULT};
-    if (bind(&py)) return global_usable(&py, &env);
+    if (bind(&py)) return global_usable(&py, &env) && (running = py, 1);
     char loaded[PATHLEN] = "";
     dl_iterate_phdr(find_loaded, loaded); /* dlopen only after the iteration, which holds the loader's lock */
     py.lib = loaded[0] ? dlopen(loaded, RTLD_NOW | RTLD_LOCAL | RTLD_NOLOAD) : NULL;
     if (py.lib && bind(&py) && py.IsInitialized() && same_version(&py, &env)) /* a host's own, local and running */
-        return dlopen(loaded, RTLD_NOW | RTLD_GLOBAL | RTLD_NOLOAD) != NULL;
+        return dlopen(loaded, RTLD_NOW | RTLD_GLOBAL | RTLD_NOLOAD) != NULL && (running = py, 1);
     if (py.lib) dlclose(py.lib); /* any other local libpython stays the host's, out of the global scope: */
     if (!find_environment(&env)) return 0; /* ours loads beside it, isolated */
     py.lib = dlopen(env.libpython, RTLD_NOW | RTLD_GLOBAL);
@@ -414,5 +419,32 @@ int hsi_ensure_python(void)
                  env.version);
         return 0;
     }
+    running = py;
     return py.IsInitialized() || start(&py, &env);
+}
+
+/* Import the model's module from the resources folder (kept in sys.modules, sys.path as it was), with the GIL
+ * taken here: 1 when it imports, else 0 with why "Type: text". */
+int hsi_import_model(const char *folder, const char *module, char *why, size_t size)
+{
+    Python *py = &running;
+    PyGILState_STATE gil = py->GILStateEnsure();
+    int imports = 0;
+    PyObject *sys = py->ImportModule("sys"), *path = sys ? py->GetAttrString(sys, "path") : NULL;
+    PyObject *done = path ? py->CallMethod(path, "insert", "is", 0, folder) : NULL;
+    if (!done) {
+        exception_text(py, why, size);
+    } else {
+        py->DecRef(done);
+        PyObject *imported = py->ImportModule(module);
+        if (imported) py->DecRef(imported), imports = 1;
+        else exception_text(py, why, size);
+        done = py->CallMethod(path, "remove", "s", folder); /* pythonfmu3 puts it first itself */
+        if (done) py->DecRef(done);
+        else imports = 0, exception_text(py, why, size);
+    }
+    if (path) py->DecRef(path);
+    if (sys) py->DecRef(sys);
+    py->GILStateRelease(gil);
+    return imports;
 }

@@ -18,4 +18,8 @@ int hsi_own_folder(char *out, size_t size);
  * Called with the loader's lock held. */
 int hsi_ensure_python(void);
 
+/* After hsi_ensure_python: import the module named from folder (sys.path as it was after): 1 when it imports,
+ * else 0 with why ("Type: text"). Takes the GIL. */
+int hsi_import_model(const char *folder, const char *module, char *why, size_t size);
+
 #endif
