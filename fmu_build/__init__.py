@@ -10,6 +10,7 @@ from fmu_build.build import (
     FMU_DIR_VARIABLE,
     FMU_TYPES,
     STRUCTURE_KEYS,
+    UnsupportedLibrary,
     available_memory,
     build_all,
     build_fmu,
@@ -20,5 +21,5 @@ from fmu_build.build import (
     resolve_structure,
 )
 
-__all__ = ["FMU_DIR_VARIABLE", "FMU_TYPES", "STRUCTURE_KEYS", "available_memory", "build_all", "build_fmu",
-           "build_script", "default_fmu_dir", "estimated_memory", "fmu_filename", "resolve_structure"]
+__all__ = ["FMU_DIR_VARIABLE", "FMU_TYPES", "STRUCTURE_KEYS", "UnsupportedLibrary", "available_memory", "build_all",
+           "build_fmu", "build_script", "default_fmu_dir", "estimated_memory", "fmu_filename", "resolve_structure"]

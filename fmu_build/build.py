@@ -57,6 +57,25 @@ def default_fmu_dir() -> Path:
 STRUCTURE_KEYS = {"robots": "n", "dims": "r", "obstacles": "o", "width": "w"}
 _IMPORT = re.compile(r"^(\s*(?:from|import)\s+)components\b", re.MULTILINE)
 FMI_VERSIONS = (2, 3)
+# The one release of each library whose internals the FMUs rely on (components/fmus/slave_base*.py, guard.py,
+# access.py and fmu_build/native: docs/fmus.md, "pythonfmu's faults, worked around"); pyproject.toml pins them.
+LIBRARIES = {2: ("pythonfmu", "0.7.0"), 3: ("pythonfmu3", "0.3.4")}
+
+
+class UnsupportedLibrary(ValueError):
+    """The installed pythonfmu (or pythonfmu3) is not the release the FMUs are built for."""
+
+
+def check_library(fmi_version: int) -> None:
+    """Raise UnsupportedLibrary, in one line, where the installed library is not the supported release."""
+    name, supported = LIBRARIES[fmi_version]
+    installed = importlib.import_module(name).__version__
+    if installed != supported:
+        raise UnsupportedLibrary(f"{name} {installed} is installed; hsi-cosim's FMI {fmi_version}.0 FMUs are built "
+                                 f"on {name} {supported}, whose internals they rely on: pip install "
+                                 f"{name}=={supported}")
+
+
 MAX_STRUCTURE = 100_000  # robots, coordinates, obstacles or channel width: what an interface is built for at all
 
 
@@ -257,6 +276,7 @@ def fmi3_script(text: str, script: Path | str = "script") -> str:
 
 def _build(script: Path, target: Path, info: dict, force: bool, components_dir: Path) -> Path:
     fmi3 = info.get("fmi_version", 2) == 3
+    check_library(3 if fmi3 else 2)
     if fmi3:
         from pythonfmu3 import FmuBuilder
     else:

@@ -1,5 +1,6 @@
 """Bad input: one line naming the file, the path inside it and what was expected; exit 2; nothing written."""
 import copy
+import importlib
 import json
 
 import pytest
@@ -98,3 +99,16 @@ def test_failed_run_exits_1_and_writes_partial_results(tmp_path, fmu_dir, capsys
     assert summary["partial"] is True and "non-finite" in summary["error"] and "paper_checks" not in summary
     assert summary["time_reached"] == pytest.approx(0.045)
     assert (out / "fig3_task_functions.png").stat().st_size > 5000  # the figures of a partial run are drawn
+
+
+@pytest.mark.parametrize("version, library", [(2, "pythonfmu"), (3, "pythonfmu3")])
+def test_a_build_on_another_pythonfmu_release_is_refused_in_one_line(tmp_path, capsys, monkeypatch, version, library):
+    """The FMUs rely on the internals of one release of each library (docs/fmus.md): another one installed
+    stops the build with exit 2, one line saying which to install, and nothing written."""
+    monkeypatch.setattr(importlib.import_module(library), "__version__", "9.9.9")
+    out = tmp_path / "fmus"
+    assert main(["build", "--out", str(out), "--fmi-version", str(version)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and f"{library} 9.9.9 is installed" in err, err
+    assert f"pip install {library}==" in err
+    assert not out.exists() or not any(out.iterdir())

@@ -17,6 +17,7 @@ import os
 import sys
 from pathlib import Path
 
+from fmu_build import UnsupportedLibrary
 from hsi_cosim.cli.commands import output_folder
 from hsi_cosim.cli.options import UsageError
 from hsi_cosim.cli.parser import parser
@@ -40,7 +41,7 @@ def main(argv: list[str] | None = None) -> int:
                       file=sys.stderr)
                 return late.exit_status
             return code
-        except InputError as exc:
+        except (InputError, UnsupportedLibrary) as exc:
             print(f"hsi-cosim: error: {exc}", file=sys.stderr)
             return 2
         except Interrupted as exc:
