@@ -125,6 +125,22 @@ def test_every_type_at_once_from_threads_of_a_native_process(hosts, cases):
         assert np.array_equal(got[case.id, 0], case.reference()), case.id
 
 
+def test_each_instance_says_which_path_serves_it_once_where_logging_is_on(hosts, cases):
+    """One line at instantiation (logAll, status OK): direct access, or pythonfmu's path and why; none with
+    logging off."""
+    case = next(c for c in cases if c.id == "DelayLine")
+    host = hosts[3 if case.fmi3 else 2]
+    for env, expected in ((CLEAN, "direct access: getReal/setReal of vector elements"),
+                          ({**CLEAN, "HSI_COSIM_DIRECT": "0"}, "pythonfmu's path: HSI_COSIM_DIRECT=0")):
+        done = run_host(host, ["--runs", "2", *case.args()], env=env)
+        assert done.returncode == 0, done.stderr[-2000:]
+        said = [line for line in done.stderr.splitlines() if "path" in line or "direct access" in line]
+        assert len(said) == 2 and all(line.startswith(f"[{case.id}] status 0 logAll: {expected}") for line in said), \
+            done.stderr[-2000:]
+    quiet = run_host(host, ["--quiet", *case.args()])
+    assert quiet.returncode == 0 and "direct access" not in quiet.stderr
+
+
 def test_a_host_that_forks_while_its_threads_step_leaves_a_child_that_runs_the_fmus(hosts, cases):
     """A multithreaded native host forks five times while two threads are inside FMUs (one of them holds the
     GIL at almost any moment): each child, with one thread, instantiates, steps and frees an FMU and exits 0

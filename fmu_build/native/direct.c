@@ -172,7 +172,11 @@ static void take_offer(HsiInstance *in)
     if (waiting && key && py.DictDel(waiting, key) < 0) py.ErrClear();
     if (key) py.DecRef(key);
     PyObject *access = py.ListSize(in->slot) == 1 ? py.ListGet(in->slot, 0) : NULL;
-    if (access && py.TupleSize(access) == 10 && py.AsLong(py.TupleGet(access, 0)) == PROTOCOL) {
+    in->path = "pythonfmu's path: the slave offered no direct access (not an hsi-cosim model)";
+    if (access && !(py.TupleSize(access) == 10 && py.AsLong(py.TupleGet(access, 0)) == PROTOCOL))
+        in->path = "pythonfmu's path: the slave offered direct access of another protocol (this loader's: 3)";
+    else if (access) {
+        in->path = "pythonfmu's path: the slave's buffers are not laid out as this loader reads them";
         Py_buffer *store = &in->store, *flags = &in->flags, *rates = &in->rates, *out = &in->out_rates;
         int taken = 0; /* buffers taken: store, flags, rates, output rates */
         const int writable = PyBUF_WRITABLE | PyBUF_FORMAT | PyBUF_C_CONTIGUOUS;
@@ -199,6 +203,8 @@ static void take_offer(HsiInstance *in)
                             in->plan = py.TupleGet(access, 5);
                             in->log_queue = py.TupleGet(access, 6);
                             in->output_rates = py.TupleGet(access, 8);
+                            in->path = "direct access: getReal/setReal of vector elements, doStep and the input "
+                                       "and output derivatives served by the FMU's binary (protocol 3)";
                         }
                     }
                 }
@@ -240,6 +246,8 @@ static int wanted(void)
 /* The slot opened before pythonfmu makes a slave (at instantiation or reset), where direct access is wanted. */
 static void open_offer(HsiInstance *in)
 {
+    in->path = !py.bound ? "pythonfmu's path: the loader found no Python functions to bind"
+               : !wanted() ? "pythonfmu's path: HSI_COSIM_DIRECT=0" : "pythonfmu's path: no slot for the offer";
     if (py.bound && wanted()) {
         PyGILState_STATE gil = py.Ensure();
         open_slot(in);

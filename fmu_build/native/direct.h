@@ -46,13 +46,15 @@ typedef struct HsiInstance {
     double start_time; /* of fmi2SetupExperiment (FMI 2.0) */
     double last_successful_time; /* of the last direct doStep, the start time before the first */
     int terminated;
+    const char *path; /* which path serves getReal/setReal and doStep, and why (hsi_end logs it) */
 } HsiInstance;
 
 /* Before pythonfmu instantiates: a new record, and the slot in which the slave offers its direct access
  * (NULL when out of memory). */
 HsiInstance *hsi_begin(void);
 
-/* After: the record, now the host's component, or NULL (the record freed) when pythonfmu's is NULL. */
+/* After: the record, now the host's component, or NULL (the record freed) when pythonfmu's is NULL. Its path
+ * says which path serves it and why (the loader logs it once, where logging is on). */
 void *hsi_end(HsiInstance *in, void *component);
 
 /* A set, a get (its status in *status) or a doStep served directly: 1 when served, 0 for pythonfmu's path. */

@@ -255,6 +255,9 @@ EXPORT void *fmi2Instantiate(const char *name, int type, const char *guid, const
     if (forward) {
         HsiInstance *in = hsi_begin();
         void *made = in ? hsi_end(in, forward(name, type, guid, resources, callbacks, visible, logging)) : NULL;
+        if (made && logging && callbacks && callbacks->logger) /* which path serves it, once (logAll) */
+            callbacks->logger(callbacks->componentEnvironment, name, 0 /* fmi2OK */, "logAll",
+                              ((HsiInstance *)made)->path);
         if (made || logging || !in) return made;
         Captured captured = {.used = 0};
         Fmi2Callbacks mine = callbacks ? *callbacks : (Fmi2Callbacks){0};
@@ -296,14 +299,22 @@ static void *refuse(const char *name, void *environment, Fmi3Log log)
     return NULL;
 }
 
+/* An instance made (or NULL): where logging is on, which path serves it, once (logAll). */
+static void *made(void *instance, int logging, void *environment, Fmi3Log log)
+{
+    if (instance && logging && log) log(environment, 0 /* fmi3OK */, "logAll", ((HsiInstance *)instance)->path);
+    return instance;
+}
+
 EXPORT void *fmi3InstantiateCoSimulation(const char *name, const char *token, const char *resources, int visible,
                                          int logging, int event_mode, int early_return, const unsigned *required,
                                          size_t nrequired, void *environment, Fmi3Log log, void *intermediate)
 {
     Fmi3InstantiateCS forward = (Fmi3InstantiateCS)instantiate_function("fmi3InstantiateCoSimulation");
     HsiInstance *in = forward ? hsi_begin() : NULL;
-    return in ? hsi_end(in, forward(name, token, resources, visible, logging, event_mode, early_return, required,
-                                    nrequired, environment, log, intermediate))
+    return in ? made(hsi_end(in, forward(name, token, resources, visible, logging, event_mode, early_return,
+                                         required, nrequired, environment, log, intermediate)), logging, environment,
+                     log)
               : refuse(name, environment, log);
 }
 
@@ -312,7 +323,8 @@ EXPORT void *fmi3InstantiateModelExchange(const char *name, const char *token, c
 {
     Fmi3InstantiateME forward = (Fmi3InstantiateME)instantiate_function("fmi3InstantiateModelExchange");
     HsiInstance *in = forward ? hsi_begin() : NULL;
-    return in ? hsi_end(in, forward(name, token, resources, visible, logging, environment, log))
+    return in ? made(hsi_end(in, forward(name, token, resources, visible, logging, environment, log)), logging,
+                     environment, log)
               : refuse(name, environment, log);
 }
 
@@ -322,8 +334,8 @@ EXPORT void *fmi3InstantiateScheduledExecution(const char *name, const char *tok
 {
     Fmi3InstantiateSE forward = (Fmi3InstantiateSE)instantiate_function("fmi3InstantiateScheduledExecution");
     HsiInstance *in = forward ? hsi_begin() : NULL;
-    return in ? hsi_end(in, forward(name, token, resources, visible, logging, environment, log, clock_update,
-                                    lock_preemption, unlock_preemption))
+    return in ? made(hsi_end(in, forward(name, token, resources, visible, logging, environment, log, clock_update,
+                                         lock_preemption, unlock_preemption)), logging, environment, log)
               : refuse(name, environment, log);
 }
 #endif

@@ -57,8 +57,9 @@ class FmuBase:
             cause += f" returned {STATUS.get(exc.status, exc.status)}"
         elif exc is not None:
             cause += f": {exc}"
-        if self.messages:
-            cause += " -- " + " | ".join(m.replace("\n", " ") for m in self.messages[-3:])
+        said = [m for m in self.messages if not m.startswith("[ok] ")]  # (e.g. which path serves the instance)
+        if said:
+            cause += " -- " + " | ".join(m.replace("\n", " ") for m in said[-3:])
         return SimulationError(self.name, self.time, cause)
 
     def call(self, what: str, fn, *args):
