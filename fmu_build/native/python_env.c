@@ -235,6 +235,8 @@ static int bind(Python *py)
     return 1;
 }
 
+static Python running; /* the functions of the interpreter in use (the host's or the one started here) */
+
 /* The pending Python exception as "Type: text" (cleared). */
 static const char *exception_text(Python *py, char *out, size_t size)
 {
@@ -287,31 +289,29 @@ static int prepare(Python *py, Environment *env)
  * thread the child does not have: its next FMI call waits forever. For the interpreter started here (a Python
  * host forks through os.fork, which does the same itself), the host's fork takes the GIL first and does what
  * os.fork does around it: the child gets the interpreter in a consistent state, its other threads gone. */
-static Python forking; /* the started interpreter's functions */
 static PyGILState_STATE fork_gil;
-static Python running; /* the functions of the interpreter in use (the host's or the started one) */
 
 static void before_fork(void)
 {
-    if (!forking.IsInitialized()) return; /* finalized at exit */
-    fork_gil = forking.GILStateEnsure(); /* waits for another thread's Python call to yield */
-    forking.BeforeFork();
+    if (!running.IsInitialized()) return; /* finalized at exit */
+    fork_gil = running.GILStateEnsure(); /* waits for another thread's Python call to yield */
+    running.BeforeFork();
 }
 
 static void after_fork_parent(void)
 {
-    if (!forking.IsInitialized()) return;
-    forking.AfterForkParent();
-    forking.GILStateRelease(fork_gil);
+    if (!running.IsInitialized()) return;
+    running.AfterForkParent();
+    running.GILStateRelease(fork_gil);
 }
 
 static void after_fork_child(void)
 {
-    if (!forking.IsInitialized()) return;
-    forking.AfterForkChild(); /* a new GIL, held by this thread, the only one */
+    if (!running.IsInitialized()) return;
+    running.AfterForkChild(); /* a new GIL, held by this thread, the only one */
     /* The GIL released but this thread's state kept: the others are gone, and Python 3.11 aborts on a new
      * thread state made where none is left ("init_threadstate: thread state already initialized"). */
-    forking.SaveThread();
+    running.SaveThread();
 }
 
 /* Start Python on the environment: isolated from the host's PYTHON* variables, no signal handlers. */
@@ -329,8 +329,7 @@ static int start(Python *py, Environment *env)
     }
     int ready = prepare(py, env);
     py->SaveThread(); /* pythonfmu takes the GIL in every call, from any thread */
-    forking = *py;
-    pthread_atfork(before_fork, after_fork_parent, after_fork_child);
+    pthread_atfork(before_fork, after_fork_parent, after_fork_child); /* (running is py) */
     return ready;
 }
 
