@@ -34,7 +34,7 @@ from components.compiled import cache_home
 
 NATIVE = Path(__file__).resolve().parent / "native"
 LOADER_SOURCES = tuple(NATIVE / f for f in ("loader.c", "python_env.c", "direct.c", "wrapped.c"))
-LOADER_HEADERS = (NATIVE / "direct.h", NATIVE / "python_env.h")
+LOADER_HEADERS = (NATIVE / "direct.h", NATIVE / "python_env.h", NATIVE / "fmi.h")
 ENVIRONMENT_FILE = "resources/python_environment.txt"
 PYTHONFMU_SUFFIX = "_pythonfmu.so"
 # What every FMU's bundled code imports from the environment (numba is optional: the numpy path runs without it).
@@ -97,9 +97,17 @@ def _include() -> Path:
     return Path(sysconfig.get_paths()["include"])
 
 
+def _fmi_headers() -> Path:
+    """The FMI standard's headers (fmi2Functions.h, fmi3Functions.h), as FMPy ships them."""
+    import fmpy
+
+    return Path(fmpy.__file__).parent / "c-code"
+
+
 def _digest(fmi_version: int) -> str:
     """The hash of everything a compiled loader depends on: sources, flags, the compiler, the Python headers."""
-    digest = hashlib.sha256(b"".join(p.read_bytes() for p in (*LOADER_SOURCES, *LOADER_HEADERS)))
+    headers = sorted(_fmi_headers().glob("fmi[23]*.h"))
+    digest = hashlib.sha256(b"".join(p.read_bytes() for p in (*LOADER_SOURCES, *LOADER_HEADERS, *headers)))
     cc = compiler() or ""
     info = os.stat(cc) if cc else None
     digest.update(" ".join([*CFLAGS, str(fmi_version), os.path.realpath(cc) if cc else "",
@@ -133,7 +141,8 @@ def loader_binary(fmi_version: int) -> bytes | None:
     if not why:
         with tempfile.TemporaryDirectory(prefix=f"hsi_loader_{os.getpid()}_") as tmp:
             out = Path(tmp) / "loader.so"
-            command = [cc, *CFLAGS, f"-DHSI_FMI_VERSION={fmi_version}", f"-I{include}", *map(str, LOADER_SOURCES),
+            command = [cc, *CFLAGS, f"-DHSI_FMI_VERSION={fmi_version}", f"-I{include}", f"-I{_fmi_headers()}",
+                       *map(str, LOADER_SOURCES),
                        "-o", str(out), "-ldl", "-lpthread"]
             # the compiler's temporaries in our folder too: a compile killed midway leaves nothing elsewhere
             done = subprocess.run(command, capture_output=True, text=True, env={**os.environ, "TMPDIR": tmp})

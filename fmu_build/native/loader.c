@@ -30,6 +30,7 @@
 #include <sys/stat.h>
 
 #include "direct.h"
+#include "fmi.h"
 #include "python_env.h"
 
 #define EXPORT __attribute__((visibility("default")))
@@ -225,18 +226,13 @@ static void reason_of(Captured *c)
     snprintf(refusal, sizeof refusal, "%s", c->used ? c->text : "pythonfmu gave no instance and no reason");
 }
 
-typedef void (*Fmi2Logger)(void *, const char *, int, const char *, const char *, ...);
-typedef struct {
-    Fmi2Logger logger;
-    void *allocateMemory, *freeMemory, *stepFinished;
-    void *componentEnvironment;
-} Fmi2Callbacks;
-typedef void *(*Fmi2Instantiate)(const char *, int, const char *, const char *, const Fmi2Callbacks *, int, int);
+typedef fmi2InstantiateTYPE *Fmi2Instantiate;
 
 EXPORT const char *fmi2GetTypesPlatform(void) { return "default"; }
 EXPORT const char *fmi2GetVersion(void) { return "2.0"; }
 
-static void capture2(void *env, const char *name, int status, const char *category, const char *message, ...)
+static void capture2(fmi2ComponentEnvironment env, fmi2String name, fmi2Status status, fmi2String category,
+                     fmi2String message, ...)
 {
     (void)name;
     (void)category;
@@ -248,19 +244,19 @@ static void capture2(void *env, const char *name, int status, const char *catego
     keep(env, status, text);
 }
 
-EXPORT void *fmi2Instantiate(const char *name, int type, const char *guid, const char *resources,
-                             const Fmi2Callbacks *callbacks, int visible, int logging)
+EXPORT fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid, fmi2String resources,
+                                     const fmi2CallbackFunctions *callbacks, fmi2Boolean visible, fmi2Boolean logging)
 {
     Fmi2Instantiate forward = (Fmi2Instantiate)instantiate_function("fmi2Instantiate");
     if (forward) {
         HsiInstance *in = hsi_begin();
         void *made = in ? hsi_end(in, forward(name, type, guid, resources, callbacks, visible, logging)) : NULL;
         if (made && logging && callbacks && callbacks->logger) /* which path serves it, once (logAll) */
-            callbacks->logger(callbacks->componentEnvironment, name, 0 /* fmi2OK */, "logAll",
+            callbacks->logger(callbacks->componentEnvironment, name, fmi2OK, "logAll",
                               ((HsiInstance *)made)->path);
         if (made || logging || !in) return made;
         Captured captured = {.used = 0};
-        Fmi2Callbacks mine = callbacks ? *callbacks : (Fmi2Callbacks){0};
+        fmi2CallbackFunctions mine = callbacks ? *callbacks : (fmi2CallbackFunctions){0};
         mine.logger = capture2;
         mine.componentEnvironment = &captured;
         in = hsi_begin();
@@ -277,38 +273,38 @@ EXPORT void *fmi2Instantiate(const char *name, int type, const char *guid, const
     }
     text[j] = '\0';
     if (callbacks && callbacks->logger)
-        callbacks->logger(callbacks->componentEnvironment, name, 3 /* fmi2Error */, "logError", text);
+        callbacks->logger(callbacks->componentEnvironment, name, fmi2Error, "logError", text);
     else
         fprintf(stderr, "%s: %s\n", name ? name : "FMU", refusal);
     return NULL;
 }
 #else
-typedef void (*Fmi3Log)(void *, int, const char *, const char *);
-typedef void *(*Fmi3InstantiateCS)(const char *, const char *, const char *, int, int, int, int, const unsigned *,
-                                   size_t, void *, Fmi3Log, void *);
-typedef void *(*Fmi3InstantiateME)(const char *, const char *, const char *, int, int, void *, Fmi3Log);
-typedef void *(*Fmi3InstantiateSE)(const char *, const char *, const char *, int, int, void *, Fmi3Log, void *,
-                                   void *, void *);
+typedef fmi3LogMessageCallback Fmi3Log;
+typedef fmi3InstantiateCoSimulationTYPE *Fmi3InstantiateCS;
+typedef fmi3InstantiateModelExchangeTYPE *Fmi3InstantiateME;
+typedef fmi3InstantiateScheduledExecutionTYPE *Fmi3InstantiateSE;
 
 EXPORT const char *fmi3GetVersion(void) { return "3.0"; }
 
-static void *refuse(const char *name, void *environment, Fmi3Log log)
+static fmi3Instance refuse(fmi3String name, fmi3InstanceEnvironment environment, Fmi3Log log)
 {
-    if (log) log(environment, 3 /* fmi3Error */, "logError", refusal);
+    if (log) log(environment, fmi3Error, "logError", refusal);
     else fprintf(stderr, "%s: %s\n", name ? name : "FMU", refusal);
     return NULL;
 }
 
 /* An instance made (or NULL): where logging is on, which path serves it, once (logAll). */
-static void *made(void *instance, int logging, void *environment, Fmi3Log log)
+static fmi3Instance made(fmi3Instance instance, fmi3Boolean logging, fmi3InstanceEnvironment environment, Fmi3Log log)
 {
-    if (instance && logging && log) log(environment, 0 /* fmi3OK */, "logAll", ((HsiInstance *)instance)->path);
+    if (instance && logging && log) log(environment, fmi3OK, "logAll", ((HsiInstance *)instance)->path);
     return instance;
 }
 
-EXPORT void *fmi3InstantiateCoSimulation(const char *name, const char *token, const char *resources, int visible,
-                                         int logging, int event_mode, int early_return, const unsigned *required,
-                                         size_t nrequired, void *environment, Fmi3Log log, void *intermediate)
+EXPORT fmi3Instance fmi3InstantiateCoSimulation(fmi3String name, fmi3String token, fmi3String resources,
+                                                 fmi3Boolean visible, fmi3Boolean logging, fmi3Boolean event_mode,
+                                                 fmi3Boolean early_return, const fmi3ValueReference required[],
+                                                 size_t nrequired, fmi3InstanceEnvironment environment, Fmi3Log log,
+                                                 fmi3IntermediateUpdateCallback intermediate)
 {
     Fmi3InstantiateCS forward = (Fmi3InstantiateCS)instantiate_function("fmi3InstantiateCoSimulation");
     HsiInstance *in = forward ? hsi_begin() : NULL;
@@ -318,8 +314,9 @@ EXPORT void *fmi3InstantiateCoSimulation(const char *name, const char *token, co
               : refuse(name, environment, log);
 }
 
-EXPORT void *fmi3InstantiateModelExchange(const char *name, const char *token, const char *resources, int visible,
-                                          int logging, void *environment, Fmi3Log log)
+EXPORT fmi3Instance fmi3InstantiateModelExchange(fmi3String name, fmi3String token, fmi3String resources,
+                                                  fmi3Boolean visible, fmi3Boolean logging,
+                                                  fmi3InstanceEnvironment environment, Fmi3Log log)
 {
     Fmi3InstantiateME forward = (Fmi3InstantiateME)instantiate_function("fmi3InstantiateModelExchange");
     HsiInstance *in = forward ? hsi_begin() : NULL;
@@ -328,9 +325,12 @@ EXPORT void *fmi3InstantiateModelExchange(const char *name, const char *token, c
               : refuse(name, environment, log);
 }
 
-EXPORT void *fmi3InstantiateScheduledExecution(const char *name, const char *token, const char *resources,
-                                               int visible, int logging, void *environment, Fmi3Log log,
-                                               void *clock_update, void *lock_preemption, void *unlock_preemption)
+EXPORT fmi3Instance fmi3InstantiateScheduledExecution(fmi3String name, fmi3String token, fmi3String resources,
+                                                       fmi3Boolean visible, fmi3Boolean logging,
+                                                       fmi3InstanceEnvironment environment, Fmi3Log log,
+                                                       fmi3ClockUpdateCallback clock_update,
+                                                       fmi3LockPreemptionCallback lock_preemption,
+                                                       fmi3UnlockPreemptionCallback unlock_preemption)
 {
     Fmi3InstantiateSE forward = (Fmi3InstantiateSE)instantiate_function("fmi3InstantiateScheduledExecution");
     HsiInstance *in = forward ? hsi_begin() : NULL;

@@ -5,136 +5,145 @@
  * first step: the start time); the input and output derivatives; reset and free, which take the record along.
  */
 #include "direct.h"
+#include "fmi.h"
 
 #include <stdbool.h>
 
 #define EXPORT __attribute__((visibility("default")))
 
 #if HSI_FMI_VERSION == 2
-typedef int (*SetReal)(void *, const unsigned *, size_t, const double *);
-typedef int (*GetReal)(void *, const unsigned *, size_t, double *);
+typedef fmi2SetRealTYPE *SetReal;
+typedef fmi2GetRealTYPE *GetReal;
 extern void *hsi_fwd_fmi2SetReal, *hsi_fwd_fmi2GetReal, *hsi_fwd_fmi2DoStep, *hsi_fwd_fmi2GetRealStatus,
     *hsi_fwd_fmi2GetBooleanStatus, *hsi_fwd_fmi2Reset, *hsi_fwd_fmi2FreeInstance, *hsi_fwd_fmi2SetRealInputDerivatives,
     *hsi_fwd_fmi2SetupExperiment, *hsi_fwd_fmi2GetRealOutputDerivatives;
 
 void hsi_flush_log(HsiInstance *in) { ((SetReal)hsi_fwd_fmi2SetReal)(in->component, NULL, 0, NULL); }
 
-EXPORT int fmi2SetReal(void *c, const unsigned *vr, size_t nvr, const double *value)
+EXPORT fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2Real value[])
 {
     HsiInstance *in = c;
-    if (!in) return ERROR;
-    return hsi_set(in, vr, nvr, value, nvr) ? OK : ((SetReal)hsi_fwd_fmi2SetReal)(in->component, vr, nvr, value);
+    if (!in) return fmi2Error;
+    return hsi_set(in, vr, nvr, value, nvr) ? fmi2OK : ((SetReal)hsi_fwd_fmi2SetReal)(in->component, vr, nvr, value);
 }
 
-EXPORT int fmi2GetReal(void *c, const unsigned *vr, size_t nvr, double *value)
+EXPORT fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Real value[])
 {
     HsiInstance *in = c;
     int status;
-    if (!in) return ERROR;
+    if (!in) return fmi2Error;
     return hsi_get(in, vr, nvr, value, nvr, &status)
-               ? status : ((GetReal)hsi_fwd_fmi2GetReal)(in->component, vr, nvr, value);
+               ? (fmi2Status)status : ((GetReal)hsi_fwd_fmi2GetReal)(in->component, vr, nvr, value);
 }
 
-EXPORT int fmi2SetRealInputDerivatives(void *c, const unsigned *vr, size_t nvr, const int *order, const double *value)
+EXPORT fmi2Status fmi2SetRealInputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
+                                              const fmi2Integer order[], const fmi2Real value[])
 {
     HsiInstance *in = c;
     int status;
-    if (!in) return ERROR;
+    if (!in) return fmi2Error;
     return hsi_rates(in, vr, nvr, order, value, &status)
-               ? status
-               : ((int (*)(void *, const unsigned *, size_t, const int *, const double *))
-                      hsi_fwd_fmi2SetRealInputDerivatives)(in->component, vr, nvr, order, value);
+               ? (fmi2Status)status
+               : ((fmi2SetRealInputDerivativesTYPE *)hsi_fwd_fmi2SetRealInputDerivatives)(in->component, vr, nvr,
+                                                                                         order, value);
 }
 
-EXPORT int fmi2GetRealOutputDerivatives(void *c, const unsigned *vr, size_t nvr, const int *order, double *value)
+EXPORT fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
+                                               const fmi2Integer order[], fmi2Real value[])
 {
     HsiInstance *in = c;
     int status;
-    if (!in) return ERROR;
+    if (!in) return fmi2Error;
     return hsi_output_rates(in, vr, nvr, order, value, &status)
-               ? status
-               : ((int (*)(void *, const unsigned *, size_t, const int *, double *))
-                      hsi_fwd_fmi2GetRealOutputDerivatives)(in->component, vr, nvr, order, value);
+               ? (fmi2Status)status
+               : ((fmi2GetRealOutputDerivativesTYPE *)hsi_fwd_fmi2GetRealOutputDerivatives)(in->component, vr, nvr,
+                                                                                           order, value);
 }
 
-EXPORT int fmi2SetupExperiment(void *c, int tolerance_defined, double tolerance, double start, int stop_defined,
-                               double stop)
+EXPORT fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean tolerance_defined, fmi2Real tolerance,
+                                      fmi2Real start, fmi2Boolean stop_defined, fmi2Real stop)
 {
     HsiInstance *in = c;
-    if (!in) return ERROR;
+    if (!in) return fmi2Error;
     in->start_time = in->last_successful_time = start;
-    return ((int (*)(void *, int, double, double, int, double))hsi_fwd_fmi2SetupExperiment)(
-        in->component, tolerance_defined, tolerance, start, stop_defined, stop);
+    return ((fmi2SetupExperimentTYPE *)hsi_fwd_fmi2SetupExperiment)(in->component, tolerance_defined, tolerance,
+                                                                    start, stop_defined, stop);
 }
 
-EXPORT int fmi2DoStep(void *c, double t, double h, int no_set_state)
+EXPORT fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean no_set_state)
 {
     HsiInstance *in = c;
-    if (!in) return ERROR;
-    if (in->access) return hsi_step(in, t, h);
-    return ((int (*)(void *, double, double, int))hsi_fwd_fmi2DoStep)(in->component, t, h, no_set_state);
+    if (!in) return fmi2Error;
+    if (in->access) return (fmi2Status)hsi_step(in, t, h);
+    return ((fmi2DoStepTYPE *)hsi_fwd_fmi2DoStep)(in->component, t, h, no_set_state);
 }
 
-EXPORT int fmi2GetRealStatus(void *c, int kind, double *value)
+EXPORT fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind kind, fmi2Real *value)
 {
     HsiInstance *in = c;
-    if (!in) return ERROR;
-    if (in->access && kind == 2 /* fmi2LastSuccessfulTime */) {
+    if (!in) return fmi2Error;
+    if (in->access && kind == fmi2LastSuccessfulTime) {
         *value = in->last_successful_time;
-        return OK;
+        return fmi2OK;
     }
-    return ((int (*)(void *, int, double *))hsi_fwd_fmi2GetRealStatus)(in->component, kind, value);
+    return ((fmi2GetRealStatusTYPE *)hsi_fwd_fmi2GetRealStatus)(in->component, kind, value);
 }
 
-EXPORT int fmi2GetBooleanStatus(void *c, int kind, int *value)
+EXPORT fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind kind, fmi2Boolean *value)
 {
     HsiInstance *in = c;
-    if (!in) return ERROR;
-    if (in->access && kind == 3 /* fmi2Terminated */) {
+    if (!in) return fmi2Error;
+    if (in->access && kind == fmi2Terminated) {
         *value = in->terminated;
-        return OK;
+        return fmi2OK;
     }
-    return ((int (*)(void *, int, int *))hsi_fwd_fmi2GetBooleanStatus)(in->component, kind, value);
+    return ((fmi2GetBooleanStatusTYPE *)hsi_fwd_fmi2GetBooleanStatus)(in->component, kind, value);
 }
 
-EXPORT int fmi2Reset(void *c) { return c ? hsi_reset(c, (int (*)(void *))hsi_fwd_fmi2Reset) : ERROR; }
+EXPORT fmi2Status fmi2Reset(fmi2Component c)
+{
+    return c ? (fmi2Status)hsi_reset(c, (int (*)(void *))hsi_fwd_fmi2Reset) : fmi2Error;
+}
 
-EXPORT void fmi2FreeInstance(void *c) { hsi_free(c, (void (*)(void *))hsi_fwd_fmi2FreeInstance); }
+EXPORT void fmi2FreeInstance(fmi2Component c) { hsi_free(c, (void (*)(void *))hsi_fwd_fmi2FreeInstance); }
 #else
-typedef int (*SetFloat64)(void *, const unsigned *, size_t, const double *, size_t);
-typedef int (*GetFloat64)(void *, const unsigned *, size_t, double *, size_t);
-typedef int (*DoStep3)(void *, double, double, bool, bool *, bool *, bool *, double *);
+typedef fmi3SetFloat64TYPE *SetFloat64;
+typedef fmi3GetFloat64TYPE *GetFloat64;
+typedef fmi3DoStepTYPE *DoStep3;
 extern void *hsi_fwd_fmi3SetFloat64, *hsi_fwd_fmi3GetFloat64, *hsi_fwd_fmi3DoStep, *hsi_fwd_fmi3Reset,
     *hsi_fwd_fmi3FreeInstance;
 
 void hsi_flush_log(HsiInstance *in) { ((SetFloat64)hsi_fwd_fmi3SetFloat64)(in->component, NULL, 0, NULL, 0); }
 
-EXPORT int fmi3SetFloat64(void *c, const unsigned *vr, size_t nvr, const double *value, size_t nvalue)
+EXPORT fmi3Status fmi3SetFloat64(fmi3Instance c, const fmi3ValueReference vr[], size_t nvr, const fmi3Float64 value[],
+                                 size_t nvalue)
 {
     HsiInstance *in = c;
-    if (!in) return ERROR;
+    if (!in) return fmi3Error;
     return hsi_set(in, vr, nvr, value, nvalue)
-               ? OK : ((SetFloat64)hsi_fwd_fmi3SetFloat64)(in->component, vr, nvr, value, nvalue);
+               ? fmi3OK : ((SetFloat64)hsi_fwd_fmi3SetFloat64)(in->component, vr, nvr, value, nvalue);
 }
 
-EXPORT int fmi3GetFloat64(void *c, const unsigned *vr, size_t nvr, double *value, size_t nvalue)
+EXPORT fmi3Status fmi3GetFloat64(fmi3Instance c, const fmi3ValueReference vr[], size_t nvr, fmi3Float64 value[],
+                                 size_t nvalue)
 {
     HsiInstance *in = c;
     int status;
-    if (!in) return ERROR;
+    if (!in) return fmi3Error;
     return hsi_get(in, vr, nvr, value, nvalue, &status)
-               ? status : ((GetFloat64)hsi_fwd_fmi3GetFloat64)(in->component, vr, nvr, value, nvalue);
+               ? (fmi3Status)status : ((GetFloat64)hsi_fwd_fmi3GetFloat64)(in->component, vr, nvr, value, nvalue);
 }
 
-EXPORT int fmi3DoStep(void *c, double t, double h, bool no_set_state, bool *event_handling_needed,
-                      bool *terminate, bool *early_return, double *last_successful_time)
+EXPORT fmi3Status fmi3DoStep(fmi3Instance c, fmi3Float64 t, fmi3Float64 h, fmi3Boolean no_set_state,
+                             fmi3Boolean *event_handling_needed, fmi3Boolean *terminate, fmi3Boolean *early_return,
+                             fmi3Float64 *last_successful_time)
 {
     HsiInstance *in = c;
-    if (!in) return ERROR;
+    if (!in) return fmi3Error;
     if (!in->access)
         return ((DoStep3)hsi_fwd_fmi3DoStep)(in->component, t, h, no_set_state, event_handling_needed, terminate,
                                              early_return, last_successful_time);
-    int status = hsi_step(in, t, h);
+    fmi3Status status = (fmi3Status)hsi_step(in, t, h);
     if (event_handling_needed) *event_handling_needed = false;
     if (terminate) *terminate = false;
     if (early_return) *early_return = false;
@@ -142,7 +151,10 @@ EXPORT int fmi3DoStep(void *c, double t, double h, bool no_set_state, bool *even
     return status;
 }
 
-EXPORT int fmi3Reset(void *c) { return c ? hsi_reset(c, (int (*)(void *))hsi_fwd_fmi3Reset) : ERROR; }
+EXPORT fmi3Status fmi3Reset(fmi3Instance c)
+{
+    return c ? (fmi3Status)hsi_reset(c, (int (*)(void *))hsi_fwd_fmi3Reset) : fmi3Error;
+}
 
-EXPORT void fmi3FreeInstance(void *c) { hsi_free(c, (void (*)(void *))hsi_fwd_fmi3FreeInstance); }
+EXPORT void fmi3FreeInstance(fmi3Instance c) { hsi_free(c, (void (*)(void *))hsi_fwd_fmi3FreeInstance); }
 #endif
