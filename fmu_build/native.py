@@ -34,7 +34,7 @@ from components.compiled import cache_home
 
 NATIVE = Path(__file__).resolve().parent / "native"
 LOADER_SOURCES = tuple(NATIVE / f for f in ("loader.c", "python_env.c", "direct.c", "wrapped.c"))
-LOADER_HEADERS = (NATIVE / "direct.h", NATIVE / "python_env.h", NATIVE / "fmi.h")
+LOADER_HEADERS = tuple(NATIVE / f for f in ("direct.h", "python_env.h", "fmi.h", "forward.h"))
 ENVIRONMENT_FILE = "resources/python_environment.txt"
 PYTHONFMU_SUFFIX = "_pythonfmu.so"
 # What every FMU's bundled code imports from the environment (numba is optional: the numpy path runs without it).

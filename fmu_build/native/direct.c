@@ -266,9 +266,10 @@ static void close_offer(HsiInstance *in, int made)
     }
 }
 
-HsiInstance *hsi_begin(void)
+HsiInstance *hsi_begin(void (*flush_log)(HsiInstance *))
 {
     HsiInstance *in = calloc(1, sizeof *in);
+    if (in) in->flush_log = flush_log;
     pthread_once(&bound_once, bind_python);
     if (in) open_offer(in);
     return in;
@@ -346,13 +347,13 @@ static const List *list_of(HsiInstance *in, int setting, const unsigned *vr, siz
 /* With the GIL: a Python call's result as a status (its exception cleared), the log flushed after. */
 static int finish_call(HsiInstance *in, PyObject *result, PyGILState_STATE gil, int failed)
 {
-    int status = !result ? FATAL : py.IsTrue(result) == 1 ? OK : failed;
+    int status = !result ? HSI_FATAL : py.IsTrue(result) == 1 ? HSI_OK : failed;
     if (result) py.DecRef(result);
     else py.ErrClear();
     int pending = py.ListSize(in->log_queue) > 0;
     py.ErrClear();
     py.Release(gil);
-    if (pending) hsi_flush_log(in);
+    if (pending) in->flush_log(in);
     return status;
 }
 
@@ -372,12 +373,12 @@ int hsi_get(HsiInstance *in, const unsigned *vr, size_t nvr, double *value, size
     if (!l || !l->served || l->count != nvalue) return 0;
     if (in->flag[STALE]) {
         PyGILState_STATE gil = py.Ensure();
-        *status = finish_call(in, py.CallNoArgs(in->refresh), gil, ERROR); /* the instance itself is sound */
-        if (*status != OK) return 1;
+        *status = finish_call(in, py.CallNoArgs(in->refresh), gil, HSI_ERROR); /* the instance itself is sound */
+        if (*status != HSI_OK) return 1;
     }
     const double *store = in->values;
     for (size_t i = 0; i < nvalue; i++) value[i] = store[l->positions[i]];
-    *status = OK;
+    *status = HSI_OK;
     return 1;
 }
 
@@ -389,13 +390,13 @@ int hsi_rates(HsiInstance *in, const unsigned *vr, size_t nvr, const int *order,
     size_t size = (size_t)in->store.len / sizeof(double);
     for (size_t i = 0; i < nvr; i++) {
         if (order[i] != 1 && order[i] != 2) {
-            *status = ERROR; /* derivatives of the first and second order only */
+            *status = HSI_ERROR; /* derivatives of the first and second order only */
             return 1;
         }
     }
     for (size_t i = 0; i < nvr; i++) in->rates_of[(size_t)(order[i] - 1) * size + (size_t)l->positions[i]] = value[i];
     in->flag[INTERPOLATING] = 1;
-    *status = OK;
+    *status = HSI_OK;
     return 1;
 }
 
@@ -412,9 +413,9 @@ int hsi_output_rates(HsiInstance *in, const unsigned *vr, size_t nvr, const int 
     PyObject *arg = py.FromUnsigned((unsigned long)(below ? 0 : asked));
     PyObject *result = arg ? py.Vectorcall(in->output_rates, &arg, 1, NULL) : NULL;
     if (arg) py.DecRef(arg);
-    *status = finish_call(in, result, gil, ERROR);
-    if (*status == OK && (size_t)asked > in->out_orders) *status = ERROR; /* never past its buffer, whatever */
-    if (*status != OK) return 1;
+    *status = finish_call(in, result, gil, HSI_ERROR);
+    if (*status == HSI_OK && (size_t)asked > in->out_orders) *status = HSI_ERROR; /* never past its buffer, whatever */
+    if (*status != HSI_OK) return 1;
     const size_t size = (size_t)in->store.len / sizeof(double);
     for (size_t i = 0; i < nvr; i++)
         value[i] = in->out_rates_of[(size_t)(order[i] - 1) * size + (size_t)l->positions[i]];
@@ -428,9 +429,9 @@ int hsi_step(HsiInstance *in, double t, double h)
     PyObject *result = args[0] && args[1] ? py.Vectorcall(in->do_step, args, 2, NULL) : NULL;
     for (int i = 0; i < 2; i++)
         if (args[i]) py.DecRef(args[i]);
-    int status = finish_call(in, result, gil, DISCARD); /* do_step returns False after logging why */
-    in->last_successful_time = status == OK ? t + h : t;
-    in->terminated = status != OK;
+    int status = finish_call(in, result, gil, HSI_DISCARD); /* do_step returns False after logging why */
+    in->last_successful_time = status == HSI_OK ? t + h : t;
+    in->terminated = status != HSI_OK;
     return status;
 }
 

@@ -14,7 +14,7 @@
 #include <stdint.h>
 
 #define LISTS_MAX 65536 /* valueReference lists kept per direction; past it the cache starts again */
-enum { OK = 0, DISCARD = 2, ERROR = 3, FATAL = 4 }; /* the FMI 2.0 and 3.0 status values */
+enum { HSI_OK = 0, HSI_DISCARD = 2, HSI_ERROR = 3, HSI_FATAL = 4 }; /* the FMI 2.0 and 3.0 status values */
 
 typedef struct {
     int used;
@@ -47,11 +47,15 @@ typedef struct HsiInstance {
     double last_successful_time; /* of the last direct doStep, the start time before the first */
     int terminated;
     const char *path; /* which path serves getReal/setReal and doStep, and why (hsi_end logs it) */
+    void (*flush_log)(struct HsiInstance *); /* what the slave logged during a direct call, to the host */
 } HsiInstance;
 
-/* Before pythonfmu instantiates: a new record, and the slot in which the slave offers its direct access
- * (NULL when out of memory). */
-HsiInstance *hsi_begin(void);
+/* The trampolines of loader.c load pythonfmu's component from the record's first 8 bytes. */
+_Static_assert(offsetof(HsiInstance, component) == 0, "pythonfmu's component must be the record's first field");
+
+/* Before pythonfmu instantiates: a new record, which passes the slave's log on with flush_log, and the slot in
+ * which the slave offers its direct access (NULL when out of memory). */
+HsiInstance *hsi_begin(void (*flush_log)(HsiInstance *));
 
 /* After: the record, now the host's component, or NULL (the record freed) when pythonfmu's is NULL. Its path
  * says which path serves it and why (the loader logs it once, where logging is on). */
@@ -76,7 +80,5 @@ int hsi_reset(HsiInstance *in, int (*reset)(void *));
 void hsi_free(HsiInstance *in, void (*free_instance)(void *));
 void hsi_release(HsiInstance *in);
 
-/* What the slave logged during a direct call, passed to the host (wrapped.c: an empty pythonfmu setReal). */
-void hsi_flush_log(HsiInstance *in);
 
 #endif

@@ -31,48 +31,11 @@
 
 #include "direct.h"
 #include "fmi.h"
+#include "forward.h"
 #include "python_env.h"
 
 #define EXPORT __attribute__((visibility("default")))
 
-/* The FMI functions forwarded unchanged (the component the host passes is our record: the trampolines load
- * pythonfmu's from it); WRAPPED are written out in direct.c, the instantiate and version functions below. */
-#if HSI_FMI_VERSION == 2
-#define FORWARDED(X) \
-    X(fmi2SetDebugLogging) X(fmi2EnterInitializationMode) \
-    X(fmi2ExitInitializationMode) X(fmi2Terminate) X(fmi2GetInteger) \
-    X(fmi2GetBoolean) X(fmi2GetString) X(fmi2SetInteger) X(fmi2SetBoolean) X(fmi2SetString) \
-    X(fmi2GetFMUstate) X(fmi2SetFMUstate) X(fmi2FreeFMUstate) X(fmi2SerializedFMUstateSize) \
-    X(fmi2SerializeFMUstate) X(fmi2DeSerializeFMUstate) X(fmi2GetDirectionalDerivative) \
-    X(fmi2CancelStep) \
-    X(fmi2GetStatus) X(fmi2GetIntegerStatus) X(fmi2GetStringStatus)
-#define WRAPPED(X) \
-    X(fmi2FreeInstance) X(fmi2Reset) X(fmi2GetReal) X(fmi2SetReal) X(fmi2DoStep) X(fmi2GetRealStatus) \
-    X(fmi2GetBooleanStatus) X(fmi2SetRealInputDerivatives) X(fmi2SetupExperiment) X(fmi2GetRealOutputDerivatives)
-#elif HSI_FMI_VERSION == 3
-#define FORWARDED(X) \
-    X(fmi3ActivateModelPartition) X(fmi3CompletedIntegratorStep) X(fmi3DeserializeFMUState) \
-    X(fmi3EnterConfigurationMode) X(fmi3EnterContinuousTimeMode) X(fmi3EnterEventMode) \
-    X(fmi3EnterInitializationMode) X(fmi3EnterStepMode) X(fmi3EvaluateDiscreteStates) \
-    X(fmi3ExitConfigurationMode) X(fmi3ExitInitializationMode) X(fmi3FreeFMUState) \
-    X(fmi3GetAdjointDerivative) X(fmi3GetBinary) X(fmi3GetBoolean) X(fmi3GetClock) \
-    X(fmi3GetContinuousStateDerivatives) X(fmi3GetContinuousStates) X(fmi3GetDirectionalDerivative) \
-    X(fmi3GetEventIndicators) X(fmi3GetFMUState) X(fmi3GetFloat32) X(fmi3GetInt16) \
-    X(fmi3GetInt32) X(fmi3GetInt64) X(fmi3GetInt8) X(fmi3GetIntervalDecimal) X(fmi3GetIntervalFraction) \
-    X(fmi3GetNominalsOfContinuousStates) X(fmi3GetNumberOfContinuousStates) \
-    X(fmi3GetNumberOfEventIndicators) X(fmi3GetNumberOfVariableDependencies) X(fmi3GetOutputDerivatives) \
-    X(fmi3GetShiftDecimal) X(fmi3GetShiftFraction) X(fmi3GetString) X(fmi3GetUInt16) X(fmi3GetUInt32) \
-    X(fmi3GetUInt64) X(fmi3GetUInt8) X(fmi3GetVariableDependencies) X(fmi3SerializeFMUState) \
-    X(fmi3SerializedFMUStateSize) X(fmi3SetBinary) X(fmi3SetBoolean) X(fmi3SetClock) \
-    X(fmi3SetContinuousStates) X(fmi3SetDebugLogging) X(fmi3SetFMUState) X(fmi3SetFloat32) \
-    X(fmi3SetInt16) X(fmi3SetInt32) X(fmi3SetInt64) X(fmi3SetInt8) \
-    X(fmi3SetIntervalDecimal) X(fmi3SetIntervalFraction) X(fmi3SetShiftDecimal) X(fmi3SetShiftFraction) \
-    X(fmi3SetString) X(fmi3SetTime) X(fmi3SetUInt16) X(fmi3SetUInt32) X(fmi3SetUInt64) X(fmi3SetUInt8) \
-    X(fmi3Terminate) X(fmi3UpdateDiscreteStates)
-#define WRAPPED(X) X(fmi3FreeInstance) X(fmi3Reset) X(fmi3GetFloat64) X(fmi3SetFloat64) X(fmi3DoStep)
-#else
-#error HSI_FMI_VERSION must be 2 or 3
-#endif
 
 /* A call made before a successful instantiation, or with no component: fmi2Error / fmi3Error. */
 __attribute__((visibility("hidden"), used)) int hsi_refused(void) { return 3; }
@@ -249,7 +212,7 @@ EXPORT fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String 
 {
     Fmi2Instantiate forward = (Fmi2Instantiate)instantiate_function("fmi2Instantiate");
     if (forward) {
-        HsiInstance *in = hsi_begin();
+        HsiInstance *in = hsi_begin(hsi_flush_log);
         void *made = in ? hsi_end(in, forward(name, type, guid, resources, callbacks, visible, logging)) : NULL;
         if (made && logging && callbacks && callbacks->logger) /* which path serves it, once (logAll) */
             callbacks->logger(callbacks->componentEnvironment, name, fmi2OK, "logAll",
@@ -259,7 +222,7 @@ EXPORT fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String 
         fmi2CallbackFunctions mine = callbacks ? *callbacks : (fmi2CallbackFunctions){0};
         mine.logger = capture2;
         mine.componentEnvironment = &captured;
-        in = hsi_begin();
+        in = hsi_begin(hsi_flush_log);
         made = in ? hsi_end(in, forward(name, type, guid, resources, &mine, visible, 1)) : NULL;
         if (made) /* made this time, but with the loader's logger (of this call): freed, the failure reported */
             hsi_free(made, (void (*)(void *))hsi_fwd_fmi2FreeInstance);
@@ -307,7 +270,7 @@ EXPORT fmi3Instance fmi3InstantiateCoSimulation(fmi3String name, fmi3String toke
                                                  fmi3IntermediateUpdateCallback intermediate)
 {
     Fmi3InstantiateCS forward = (Fmi3InstantiateCS)instantiate_function("fmi3InstantiateCoSimulation");
-    HsiInstance *in = forward ? hsi_begin() : NULL;
+    HsiInstance *in = forward ? hsi_begin(hsi_flush_log) : NULL;
     return in ? made(hsi_end(in, forward(name, token, resources, visible, logging, event_mode, early_return,
                                          required, nrequired, environment, log, intermediate)), logging, environment,
                      log)
@@ -319,7 +282,7 @@ EXPORT fmi3Instance fmi3InstantiateModelExchange(fmi3String name, fmi3String tok
                                                   fmi3InstanceEnvironment environment, Fmi3Log log)
 {
     Fmi3InstantiateME forward = (Fmi3InstantiateME)instantiate_function("fmi3InstantiateModelExchange");
-    HsiInstance *in = forward ? hsi_begin() : NULL;
+    HsiInstance *in = forward ? hsi_begin(hsi_flush_log) : NULL;
     return in ? made(hsi_end(in, forward(name, token, resources, visible, logging, environment, log)), logging,
                      environment, log)
               : refuse(name, environment, log);
@@ -333,7 +296,7 @@ EXPORT fmi3Instance fmi3InstantiateScheduledExecution(fmi3String name, fmi3Strin
                                                        fmi3UnlockPreemptionCallback unlock_preemption)
 {
     Fmi3InstantiateSE forward = (Fmi3InstantiateSE)instantiate_function("fmi3InstantiateScheduledExecution");
-    HsiInstance *in = forward ? hsi_begin() : NULL;
+    HsiInstance *in = forward ? hsi_begin(hsi_flush_log) : NULL;
     return in ? made(hsi_end(in, forward(name, token, resources, visible, logging, environment, log, clock_update,
                                          lock_preemption, unlock_preemption)), logging, environment, log)
               : refuse(name, environment, log);

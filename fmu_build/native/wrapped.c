@@ -6,6 +6,7 @@
  */
 #include "direct.h"
 #include "fmi.h"
+#include "forward.h"
 
 #include <stdbool.h>
 
@@ -14,9 +15,6 @@
 #if HSI_FMI_VERSION == 2
 typedef fmi2SetRealTYPE *SetReal;
 typedef fmi2GetRealTYPE *GetReal;
-extern void *hsi_fwd_fmi2SetReal, *hsi_fwd_fmi2GetReal, *hsi_fwd_fmi2DoStep, *hsi_fwd_fmi2GetRealStatus,
-    *hsi_fwd_fmi2GetBooleanStatus, *hsi_fwd_fmi2Reset, *hsi_fwd_fmi2FreeInstance, *hsi_fwd_fmi2SetRealInputDerivatives,
-    *hsi_fwd_fmi2SetupExperiment, *hsi_fwd_fmi2GetRealOutputDerivatives;
 
 void hsi_flush_log(HsiInstance *in) { ((SetReal)hsi_fwd_fmi2SetReal)(in->component, NULL, 0, NULL); }
 
@@ -110,8 +108,6 @@ EXPORT void fmi2FreeInstance(fmi2Component c) { hsi_free(c, (void (*)(void *))hs
 typedef fmi3SetFloat64TYPE *SetFloat64;
 typedef fmi3GetFloat64TYPE *GetFloat64;
 typedef fmi3DoStepTYPE *DoStep3;
-extern void *hsi_fwd_fmi3SetFloat64, *hsi_fwd_fmi3GetFloat64, *hsi_fwd_fmi3DoStep, *hsi_fwd_fmi3Reset,
-    *hsi_fwd_fmi3FreeInstance;
 
 void hsi_flush_log(HsiInstance *in) { ((SetFloat64)hsi_fwd_fmi3SetFloat64)(in->component, NULL, 0, NULL, 0); }
 
