@@ -7,7 +7,8 @@ contiguous store that every vector attribute is a view of.
 Direct access: the FMU's binary (fmu_build/native/direct.c) serves getReal/setReal of vector elements,
 doStep and the input and output derivatives itself, without pythonfmu's per-call conversions. While it
 instantiates a slave it leaves an empty list in ``sys._hsi_cosim_direct`` under the thread's ident; the slave
-puts :meth:`ValueAccess._direct_access` there (``offer_direct_access``). The loader then copies values between
+puts :meth:`ValueAccess._direct_access` there (``offer_direct_access``), which the loader calls for the
+:class:`DirectAccess` once the slave is built. The loader then copies values between
 the host's arrays and the store, sets the stale flag as ``_touch`` would, and calls back into Python only to
 recompute stale outputs, to step, to compute output derivatives, and once per new valueReference list
 (``_direct_list``). Whatever it cannot serve (scalars, parameters, other types) goes through pythonfmu as
@@ -19,7 +20,7 @@ import sys
 import threading
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -116,13 +117,11 @@ class ValueAccess:
         self._touch(plan)
 
     # ---- direct access (see the module docstring) ---------------------------------------------
-    def _direct_access(self) -> tuple:
-        """(protocol, store, flags, refresh, do_step, list, log queue, rates, output_rates, output rates): what
-        the loader calls and shares; rates (2 x the store's size) takes the input derivatives of
-        fmi2SetRealInputDerivatives, output_rates(order) fills the output rates (the store's size per order) that
-        fmi2GetRealOutputDerivatives copies out."""
-        return (DIRECT_PROTOCOL, self._store, self._flags, self._direct_refresh, self.do_step, self._direct_list,
-                self.log_queue, self._rates, self.output_rates, self._output_rates)
+    def _direct_access(self) -> DirectAccess:
+        """What the loader calls and shares (see DirectAccess); it asks for it once pythonfmu has built the
+        slave."""
+        return DirectAccess(DIRECT_PROTOCOL, self._store, self._flags, self._direct_refresh, self.do_step,
+                            self._direct_list, self.log_queue, self._rates, self.output_rates, self._output_rates)
 
     def _direct_list(self, vrs: list[int], setting: bool) -> tuple[bytes, int] | None:
         """How the loader serves a Real valueReference list: the store positions of its elements (int64) and,
@@ -165,15 +164,33 @@ class ValueAccess:
             self._stale = True
 
 
-DIRECT_PROTOCOL = 3  # what direct.c expects of _direct_access; a loader of another protocol ignores the offer
+DIRECT_PROTOCOL = 4  # what direct.c expects of _direct_access; a loader of another protocol ignores the offer
+
+
+class DirectAccess(NamedTuple):
+    """What a slave shares with its loader (fmu_build/native/direct.c, take_offer, reads the fields by position:
+    the order is the protocol's)."""
+
+    protocol: int
+    store: np.ndarray  # every Real vector, float64, contiguous
+    flags: bytearray  # [stale, initializing, interpolating]
+    refresh: Callable[[], bool]  # recompute stale outputs
+    do_step: Callable[[float, float], bool]
+    plan: Callable[[list[int], bool], tuple[bytes, int] | None]  # _direct_list
+    log_queue: list  # pythonfmu's, flushed by an empty setReal
+    rates: np.ndarray  # 2 x the store's size: fmi2SetRealInputDerivatives writes the input derivatives here
+    output_rates: Callable[[int], bool]  # fill output_rate_values up to that order
+    output_rate_values: np.ndarray  # the store's size per order: fmi2GetRealOutputDerivatives copies them out
 
 
 def offer_direct_access(slave: Any) -> None:
-    """Give the slave's direct access to the loader instantiating it on this thread, if one waits for it."""
+    """Offer the slave's direct access to the loader instantiating it on this thread, if one waits for it: its
+    _direct_access, which the loader calls once pythonfmu has built the slave (whatever the subclasses' and
+    pythonfmu's constructors set after this one)."""
     waiting = getattr(sys, "_hsi_cosim_direct", None)
     box = waiting.get(threading.get_ident()) if isinstance(waiting, dict) else None
     if isinstance(box, list):
-        box.append(slave._direct_access())
+        box.append(slave._direct_access)
 
 
 def _indices(ks: list[int] | None) -> slice | np.ndarray | None:

@@ -3,7 +3,7 @@
  * lookup by name, a log flush that builds strings: 1-2 us a call, and 30 ns a value).
  *
  * Every Real vector of an hsi-cosim FMU lives in one contiguous float64 store (components/fmus/model_base.py).
- * While pythonfmu instantiates the slave, the slave hands over (components/fmus/access.py, protocol 3):
+ * While pythonfmu instantiates the slave, the slave hands over (components/fmus/access.py, protocol 4: its DirectAccess):
  * the store, its flags [stale, initializing, interpolating] (a bytearray), the callables that recompute
  * stale outputs, step, and plan a valueReference list, the rates (2 x the store's size, float64) that
  * input derivatives are written into, and the callable and buffer of the output derivatives. Then
@@ -32,7 +32,7 @@
 #include <stdlib.h>
 #include <string.h>
 
-#define PROTOCOL 3
+#define PROTOCOL 4
 enum { STALE = 0, INITIALIZING = 1, INTERPOLATING = 2 };
 
 /* ---- the Python functions ------------------------------------------------------------------------ */
@@ -64,7 +64,6 @@ static struct {
     __typeof__(PyObject_CallNoArgs) *CallNoArgs;
     __typeof__(PyObject_IsTrue) *IsTrue;
     __typeof__(PyErr_Clear) *ErrClear;
-    __typeof__(Py_IncRef) *IncRef;
     __typeof__(Py_DecRef) *DecRef;
 } py;
 
@@ -82,7 +81,7 @@ static void bind_python(void)
     BIND(TupleGet, PyTuple_GetItem) BIND(GetBuffer, PyObject_GetBuffer) BIND(BufferRelease, PyBuffer_Release)
     BIND(BytesData, PyBytes_AsStringAndSize) BIND(FromDouble, PyFloat_FromDouble) BIND(FromBool, PyBool_FromLong)
     BIND(Vectorcall, PyObject_Vectorcall) BIND(CallNoArgs, PyObject_CallNoArgs) BIND(IsTrue, PyObject_IsTrue)
-    BIND(ErrClear, PyErr_Clear) BIND(IncRef, Py_IncRef) BIND(DecRef, Py_DecRef)
+    BIND(ErrClear, PyErr_Clear) BIND(DecRef, Py_DecRef)
 #undef BIND
     py.bound = 1;
 }
@@ -171,10 +170,12 @@ static void take_offer(HsiInstance *in)
     PyObject *key = py.FromUnsigned(py.ThreadIdent());
     if (waiting && key && py.DictDel(waiting, key) < 0) py.ErrClear();
     if (key) py.DecRef(key);
-    PyObject *access = py.ListSize(in->slot) == 1 ? py.ListGet(in->slot, 0) : NULL;
+    /* the slave's offer, called now that pythonfmu has built it: a DirectAccess (a new reference) */
+    PyObject *offer = py.ListSize(in->slot) == 1 ? py.ListGet(in->slot, 0) : NULL;
+    PyObject *access = offer ? py.CallNoArgs(offer) : NULL;
     in->path = "pythonfmu's path: the slave offered no direct access (not an hsi-cosim model)";
     if (access && !(py.TupleSize(access) == 10 && py.AsLong(py.TupleGet(access, 0)) == PROTOCOL))
-        in->path = "pythonfmu's path: the slave offered direct access of another protocol (this loader's: 3)";
+        in->path = "pythonfmu's path: the slave offered direct access of another protocol (this loader's: 4)";
     else if (access) {
         in->path = "pythonfmu's path: the slave's buffers are not laid out as this loader reads them";
         Py_buffer *store = &in->store, *flags = &in->flags, *rates = &in->rates, *out = &in->out_rates;
@@ -191,8 +192,7 @@ static void take_offer(HsiInstance *in)
                         && py.GetBuffer(py.TupleGet(access, 9), out, writable) == 0) {
                         taken = 4;
                         if (out->itemsize == 8 && (!store->len || out->len % store->len == 0)) {
-                            in->access = access;
-                            py.IncRef(access);
+                            in->access = access; /* kept: the reference the offer gave */
                             in->values = store->buf;
                             in->rates_of = rates->buf;
                             in->out_rates_of = out->buf;
@@ -204,7 +204,7 @@ static void take_offer(HsiInstance *in)
                             in->log_queue = py.TupleGet(access, 6);
                             in->output_rates = py.TupleGet(access, 8);
                             in->path = "direct access: getReal/setReal of vector elements, doStep and the input "
-                                       "and output derivatives served by the FMU's binary (protocol 3)";
+                                       "and output derivatives served by the FMU's binary (protocol 4)";
                         }
                     }
                 }
@@ -217,6 +217,7 @@ static void take_offer(HsiInstance *in)
             if (taken >= 1) py.BufferRelease(store);
         }
     }
+    if (access && !in->access) py.DecRef(access);
     py.ErrClear();
     py.DecRef(in->slot);
     in->slot = NULL;
