@@ -51,14 +51,10 @@ WRAPPED(POINTER)
     __asm__(".text\n.globl " #name "\n.type " #name ",@function\n" #name ":\n" \
             "\ttest %rdi, %rdi\n\tjz hsi_refused\n\tmov (%rdi), %rdi\n" \
             "\tjmp *hsi_fwd_" #name "(%rip)\n.size " #name ",.-" #name "\n");
-#elif defined(__aarch64__)
-#define TRAMPOLINE(name) \
-    __asm__(".text\n.globl " #name "\n.type " #name ",%function\n" #name ":\n" \
-            "\tcbz x0, hsi_refused\n\tldr x0, [x0]\n" \
-            "\tadrp x16, hsi_fwd_" #name "\n\tldr x16, [x16, :lo12:hsi_fwd_" #name "]\n\tbr x16\n" \
-            ".size " #name ",.-" #name "\n");
 #else
-#error "trampolines are written for x86_64 and aarch64 only"
+/* The platform folders are x86_64's (binaries/linux64, x86_64-linux): elsewhere the build fails here, says so
+ * once, and keeps pythonfmu's binary (Python hosts only; fmu_build/native.py). */
+#error "the loader's trampolines are written for x86_64 only"
 #endif
 FORWARDED(TRAMPOLINE)
 

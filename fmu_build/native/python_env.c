@@ -149,11 +149,7 @@ static int from_variable(const char *root, Environment *env)
         }
         fclose(f);
     }
-#if defined(__x86_64__)
-    const char *multiarch = "x86_64-linux-gnu";
-#else
-    const char *multiarch = "aarch64-linux-gnu";
-#endif
+    const char *multiarch = "x86_64-linux-gnu"; /* the loader is built for x86_64 only (loader.c) */
     const char *patterns[] = {"%s/lib/libpython%s.so.1.0", "%s/lib/libpython%s.so", "%s/lib/%s/libpython%s.so.1.0"};
     env->libpython[0] = '\0';
     for (int i = 0; i < 3 && !env->libpython[0]; i++) {
