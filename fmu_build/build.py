@@ -31,6 +31,7 @@ from pathlib import Path
 import components
 from components.compiled import cache_home
 from components.fmus import FMU_MODULES
+from components.fmus.pythonfmu_contract import RELEASES
 from components.tasks import BLOCK
 from fmu_build import manifest, native
 
@@ -57,9 +58,6 @@ def default_fmu_dir() -> Path:
 STRUCTURE_KEYS = {"robots": "n", "dims": "r", "obstacles": "o", "width": "w"}
 _IMPORT = re.compile(r"^(\s*(?:from|import)\s+)components\b", re.MULTILINE)
 FMI_VERSIONS = (2, 3)
-# The one release of each library whose internals the FMUs rely on (components/fmus/slave_base*.py, guard.py,
-# access.py and fmu_build/native: docs/fmus.md, "pythonfmu's faults, worked around"); pyproject.toml pins them.
-LIBRARIES = {2: ("pythonfmu", "0.7.0"), 3: ("pythonfmu3", "0.3.4")}
 
 
 class UnsupportedLibrary(ValueError):
@@ -68,7 +66,7 @@ class UnsupportedLibrary(ValueError):
 
 def check_library(fmi_version: int) -> None:
     """Raise UnsupportedLibrary, in one line, where the installed library is not the supported release."""
-    name, supported = LIBRARIES[fmi_version]
+    name, supported = RELEASES[fmi_version]  # whose internals the FMUs rely on (pythonfmu_contract)
     installed = importlib.import_module(name).__version__
     if installed != supported:
         raise UnsupportedLibrary(f"{name} {installed} is installed; hsi-cosim's FMI {fmi_version}.0 FMUs are built "

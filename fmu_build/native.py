@@ -31,10 +31,12 @@ import zipfile
 from pathlib import Path
 
 from components.compiled import cache_home
+from components.fmus.pythonfmu_contract import RELEASES
 
 NATIVE = Path(__file__).resolve().parent / "native"
 LOADER_SOURCES = tuple(NATIVE / f for f in ("loader.c", "python_env.c", "direct.c", "wrapped.c"))
-LOADER_HEADERS = tuple(NATIVE / f for f in ("direct.h", "python_env.h", "fmi.h", "forward.h"))
+LOADER_HEADERS = tuple(NATIVE / f for f in ("direct.h", "python_env.h", "fmi.h", "forward.h",
+                                            "pythonfmu_contract.h"))
 ENVIRONMENT_FILE = "resources/python_environment.txt"
 PYTHONFMU_SUFFIX = "_pythonfmu.so"
 # What every FMU's bundled code imports from the environment (numba is optional: the numpy path runs without it).
@@ -104,13 +106,19 @@ def _fmi_headers() -> Path:
     return Path(fmpy.__file__).parent / "c-code"
 
 
+def _defines(fmi_version: int) -> list[str]:
+    """The FMI version and the pythonfmu release the loader is built for (fmu_build/native/pythonfmu_contract.h)."""
+    library, release = RELEASES[fmi_version]
+    return [f"-DHSI_FMI_VERSION={fmi_version}", f'-DHSI_LIBRARY="{library}"', f'-DHSI_LIBRARY_RELEASE="{release}"']
+
+
 def _digest(fmi_version: int) -> str:
     """The hash of everything a compiled loader depends on: sources, flags, the compiler, the Python headers."""
     headers = sorted(_fmi_headers().glob("fmi[23]*.h"))
     digest = hashlib.sha256(b"".join(p.read_bytes() for p in (*LOADER_SOURCES, *LOADER_HEADERS, *headers)))
     cc = compiler() or ""
     info = os.stat(cc) if cc else None
-    digest.update(" ".join([*CFLAGS, str(fmi_version), os.path.realpath(cc) if cc else "",
+    digest.update(" ".join([*CFLAGS, *_defines(fmi_version), os.path.realpath(cc) if cc else "",
                             f"{info.st_size}:{info.st_mtime_ns}" if info else "", str(_include()),
                             sys.version]).encode())
     return digest.hexdigest()
@@ -141,7 +149,7 @@ def loader_binary(fmi_version: int) -> bytes | None:
     if not why:
         with tempfile.TemporaryDirectory(prefix=f"hsi_loader_{os.getpid()}_") as tmp:
             out = Path(tmp) / "loader.so"
-            command = [cc, *CFLAGS, f"-DHSI_FMI_VERSION={fmi_version}", f"-I{include}", f"-I{_fmi_headers()}",
+            command = [cc, *CFLAGS, *_defines(fmi_version), f"-I{include}", f"-I{_fmi_headers()}",
                        *map(str, LOADER_SOURCES),
                        "-o", str(out), "-ldl", "-lpthread"]
             # the compiler's temporaries in our folder too: a compile killed midway leaves nothing elsewhere

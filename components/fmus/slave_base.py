@@ -33,6 +33,10 @@ from components.fmus.model_base import (
     require,
     robot_labels,
 )
+from components.fmus.pythonfmu_contract import RELEASES
+
+# The release whose faults the workarounds below are for (components/fmus/pythonfmu_contract.py)
+_FAULTY_RELEASE = pythonfmu.__version__ == RELEASES[2][1]
 
 
 def keep_globals(namespace: dict) -> None:
@@ -42,7 +46,7 @@ def keep_globals(namespace: dict) -> None:
     module's dict, a borrowed reference (PyModule_GetDict): one reference lost per instance, so that the dict
     is freed while the module still holds it when the interpreter tears modules down.
     """
-    if pythonfmu.__version__ == "0.7.0":
+    if _FAULTY_RELEASE:
         ctypes.pythonapi.Py_IncRef(ctypes.py_object(namespace))
 
 
@@ -61,13 +65,13 @@ def entry_class() -> type:
 class HsiSlave(HsiModel, _PythonFmuSlave):
     """An hsi-cosim FMU as an FMI 2.0 co-simulation slave (see components.fmus.model_base.HsiModel)."""
 
-    DOUBLE_RELEASE_ON_ERROR = pythonfmu.__version__ == "0.7.0"
+    DOUBLE_RELEASE_ON_ERROR = _FAULTY_RELEASE
     FMI_VERSION = 2
 
     def __init__(self, **kwargs: Any) -> None:
         # pythonfmu 0.7.0 puts the resources folder first on sys.path at every fmi2Instantiate: the same path
         # again, which would lengthen every later import's search by one entry per instance ever made
-        if pythonfmu.__version__ == "0.7.0" and sys.path and sys.path[0] in sys.path[1:]:
+        if _FAULTY_RELEASE and sys.path and sys.path[0] in sys.path[1:]:
             del sys.path[0]
         super().__init__(**kwargs)
 

@@ -38,6 +38,7 @@ from components.fmus.model_base import (
     require,
     robot_labels,
 )
+from components.fmus.pythonfmu_contract import RELEASES
 
 _TYPES = {"Real": "Float64", "Integer": "Int32", "String": "String"}
 
@@ -45,7 +46,8 @@ _TYPES = {"Real": "Float64", "Integer": "Int32", "String": "String"}
 class HsiSlave(HsiModel, _PythonFmu3Slave):
     """An hsi-cosim FMU as an FMI 3.0 co-simulation slave (see components.fmus.model_base.HsiModel)."""
 
-    DOUBLE_RELEASE_ON_ERROR = pythonfmu3.__version__ == "0.3.4"  # its PySlaveInstance has the same cleanPyObject
+    # its PySlaveInstance has the same cleanPyObject (components/fmus/pythonfmu_contract.py)
+    DOUBLE_RELEASE_ON_ERROR = pythonfmu3.__version__ == RELEASES[3][1]
     FMI_VERSION = 3
 
     @classmethod

@@ -33,6 +33,7 @@
 #include "fmi.h"
 #include "forward.h"
 #include "python_env.h"
+#include "pythonfmu_contract.h"
 
 #define EXPORT __attribute__((visibility("default")))
 
@@ -76,7 +77,8 @@ static int load(void)
     /* Several FMUs' loaders may instantiate at once from several threads, and only one may start Python: the
      * lock of stderr is one lock that every library of the process shares (recursive, held only here). */
     flockfile(stderr);
-    int ready = !pythonfmu && !hsi_failure[0] && hsi_ensure_python();
+    int ready = !pythonfmu && !hsi_failure[0] && hsi_ensure_python() && hsi_check_release(HSI_LIBRARY,
+                                                                                          HSI_LIBRARY_RELEASE);
     funlockfile(stderr);
     if (ready) {
         char folder[PATHLEN], path[PATHLEN];

@@ -443,3 +443,24 @@ int hsi_import_model(const char *folder, const char *module, char *why, size_t s
     py->GILStateRelease(gil);
     return imports;
 }
+
+/* Whether the running interpreter's package `library` is `release` (else hsi_failure says which it is). */
+int hsi_check_release(const char *library, const char *release)
+{
+    Python *py = &running;
+    char why[MESSAGE / 2] = "";
+    PyGILState_STATE gil = py->GILStateEnsure();
+    PyObject *module = py->ImportModule(library), *version = module ? py->GetAttrString(module, "__version__") : NULL;
+    const char *text = version ? py->AsUTF8(version) : NULL;
+    int same = text && !strcmp(text, release);
+    if (!text) exception_text(py, why, sizeof why);
+    else if (!same) snprintf(why, sizeof why, "%s", text);
+    if (version) py->DecRef(version);
+    if (module) py->DecRef(module);
+    py->GILStateRelease(gil);
+    if (!same)
+        hsi_fail("the Python environment has %s %s%s; this FMU's binary is %s %s's, whose Python half it needs: "
+                 "install %s==%s there, or set HSI_COSIM_PYTHON to an environment that has it", library,
+                 text ? "" : "none: ", why, library, release, library, release);
+    return same;
+}

@@ -22,4 +22,8 @@ int hsi_ensure_python(void);
  * else 0 with why ("Type: text"). Takes the GIL. */
 int hsi_import_model(const char *folder, const char *module, char *why, size_t size);
 
+/* After hsi_ensure_python: 1 when the interpreter's package `library` is of `release`, else 0 with hsi_failure
+ * saying which it has (components/fmus/pythonfmu_contract.py). Takes the GIL. */
+int hsi_check_release(const char *library, const char *release);
+
 #endif
