@@ -1,4 +1,5 @@
 """The FMUs through FMPy: validation, ModelStructure, numbers against the model library, state, errors."""
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -272,6 +273,28 @@ def test_an_exception_in_do_step_reaches_the_logger(slave):
     # numpy path: math.sin(inf) raises ValueError; compiled path: the state is checked and found non-finite
     assert any(m.startswith(("inst: doStep at t=0: ValueError", "inst: doStep at t=0: FloatingPointError: non-finite"))
                for m in s.messages), s.messages
+
+
+@pytest.mark.parametrize("interrupt", [KeyboardInterrupt, SystemExit])
+def test_an_interrupt_inside_do_step_is_said_and_refuses_the_step(slave, monkeypatch, interrupt):
+    """A KeyboardInterrupt or SystemExit raised inside doStep (the host's Ctrl-C, a model calling sys.exit)
+    became Fatal with no line, through pythonfmu's double release; now one line, the step refused, and the
+    instance can still be freed and another one made."""
+    s = slave("DelayLine").init()
+
+    def interrupted(self, t, h):
+        raise interrupt()
+
+    for name, module in list(sys.modules.items()):  # the FMU's bundled model (of whichever build is loaded)
+        if "hsi_delay_line" in name and hasattr(module, "DelayLine"):
+            monkeypatch.setattr(module.DelayLine, "advance", interrupted)
+    with pytest.raises(FMICallException) as err:
+        s.step(0.01)
+    assert err.value.status in (2, 3)  # fmi2Discard (direct path), fmi2Error (pythonfmu's)
+    assert any(f"inst: doStep at t=0: interrupted by {interrupt.__name__}" in m for m in s.messages), s.messages
+    monkeypatch.undo()
+    again = slave("DelayLine", "again").init()
+    again.step(0.01)
 
 
 def test_a_singular_pose_is_reported_not_nan(slave):

@@ -21,7 +21,7 @@ def fmi_call(method):  # decorator
     def wrapper(self, *args):
         try:
             return method(self, *args)
-        except Exception:
+        except BaseException:  # an interrupt (KeyboardInterrupt, SystemExit) leaves through pythonfmu all the same
             _balance_release(self)
             raise
 

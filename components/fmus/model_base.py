@@ -226,6 +226,11 @@ class HsiModel(Description, ValueAccess):
             self.log(f"{self.instance_name}: doStep at t={current_time:.9g}: {type(exc).__name__}: {exc}",
                      Status.error)
             return False
+        except BaseException as exc:  # an interrupt inside the step: said, and the step refused like a failure
+            # (leaving through pythonfmu would release its references twice, and the host would learn nothing)
+            self.log(f"{self.instance_name}: doStep at t={current_time:.9g}: interrupted by {type(exc).__name__}; "
+                     "the step did not complete", Status.error)
+            return False
         finally:
             if self._interpolating:  # input derivatives hold for one step
                 self._rates[:] = 0.0
