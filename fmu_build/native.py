@@ -34,8 +34,8 @@ from components.compiled import cache_home
 from components.fmus.pythonfmu_contract import RELEASES
 
 NATIVE = Path(__file__).resolve().parent / "native"
-LOADER_SOURCES = tuple(NATIVE / f for f in ("loader.c", "python_env.c", "direct.c", "wrapped.c"))
-LOADER_HEADERS = tuple(NATIVE / f for f in ("direct.h", "python_env.h", "fmi.h", "forward.h",
+LOADER_SOURCES = tuple(NATIVE / f for f in ("loader.c", "python_env.c", "python_record.c", "direct.c", "wrapped.c"))
+LOADER_HEADERS = tuple(NATIVE / f for f in ("direct.h", "python_env.h", "python_record.h", "fmi.h", "forward.h",
                                             "pythonfmu_contract.h"))
 ENVIRONMENT_FILE = "resources/python_environment.txt"
 PYTHONFMU_SUFFIX = "_pythonfmu.so"
