@@ -58,6 +58,7 @@ def default_fmu_dir() -> Path:
 STRUCTURE_KEYS = {"robots": "n", "dims": "r", "obstacles": "o", "width": "w"}
 _IMPORT = re.compile(r"^(\s*(?:from|import)\s+)components\b", re.MULTILINE)
 FMI_VERSIONS = (2, 3)
+MAX_STRUCTURE = 100_000  # robots, coordinates, obstacles or channel width: what an interface is built for at all
 
 
 class UnsupportedLibrary(ValueError):
@@ -72,9 +73,6 @@ def check_library(fmi_version: int) -> None:
         raise UnsupportedLibrary(f"{name} {installed} is installed; hsi-cosim's FMI {fmi_version}.0 FMUs are built "
                                  f"on {name} {supported}, whose internals they rely on: pip install "
                                  f"{name}=={supported}")
-
-
-MAX_STRUCTURE = 100_000  # robots, coordinates, obstacles or channel width: what an interface is built for at all
 
 
 def _slave_class(fmu_type: str) -> type:

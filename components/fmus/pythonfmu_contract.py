@@ -64,9 +64,4 @@ ASSUMPTIONS = (
 )
 
 
-def supported(fmi_version: int) -> tuple[str, str]:
-    """(library, release) of the FMI version's builds."""
-    return RELEASES[fmi_version]
-
-
-__all__ = ["ASSUMPTIONS", "RELEASES", "Assumption", "supported"]
+__all__ = ["ASSUMPTIONS", "RELEASES", "Assumption"]
