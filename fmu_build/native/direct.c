@@ -3,7 +3,8 @@
  * lookup by name, a log flush that builds strings: 1-2 us a call, and 30 ns a value).
  *
  * Every Real vector of an hsi-cosim FMU lives in one contiguous float64 store (components/fmus/model_base.py).
- * While pythonfmu instantiates the slave, the slave hands over (components/fmus/access.py, protocol 4: its DirectAccess):
+ * While pythonfmu instantiates the slave, the slave hands over (components/fmus/access.py, protocol 4, its
+ * DirectAccess):
  * the store, its flags [stale, initializing, interpolating] (a bytearray), the callables that recompute
  * stale outputs, step, and plan a valueReference list, the rates (2 x the store's size, float64) that
  * input derivatives are written into, and the callable and buffer of the output derivatives. Then
@@ -88,7 +89,7 @@ static void bind_python(void)
 
 /* ---- the record and the slave's offer -------------------------------------------------------------- */
 
-static void forget_lists(ListCache *cache)
+static void forget_lists(VrListCache *cache)
 {
     for (size_t i = 0; i < cache->capacity; i++) {
         free(cache->slots[i].vrs);
@@ -107,30 +108,31 @@ static uint64_t hash_of(const unsigned *vr, size_t nvr)
 }
 
 /* The list's slot in the table: its own, or the empty one where it belongs (there always is one). */
-static List *slot_of(const ListCache *cache, uint64_t hash, const unsigned *vr, size_t nvr)
+static VrList *slot_of(const VrListCache *cache, uint64_t hash, const unsigned *vr, size_t nvr)
 {
     const size_t mask = cache->capacity - 1;
     for (size_t i = (size_t)hash & mask;; i = (i + 1) & mask) {
-        List *l = &cache->slots[i];
-        if (!l->used || (l->hash == hash && l->nvr == nvr && (!nvr || !memcmp(l->vrs, vr, nvr * sizeof *vr))))
-            return l;
+        VrList *list = &cache->slots[i];
+        if (!list->used
+            || (list->hash == hash && list->nvr == nvr && (!nvr || !memcmp(list->vrs, vr, nvr * sizeof *vr))))
+            return list;
     }
 }
 
 /* Room for one list more: the table doubled (its lists moved) when it would be more than 3/4 used. */
-static int make_room(ListCache *cache)
+static int make_room(VrListCache *cache)
 {
     if (cache->used >= LISTS_MAX) forget_lists(cache); /* a host making lists without end: start again */
     if (4 * (cache->used + 1) <= 3 * cache->capacity) return 1;
     const size_t capacity = cache->capacity ? 2 * cache->capacity : 16;
-    List *slots = calloc(capacity, sizeof *slots);
+    VrList *slots = calloc(capacity, sizeof *slots);
     if (!slots) return 0;
     for (size_t i = 0; i < cache->capacity; i++) {
-        const List *l = &cache->slots[i];
-        if (!l->used) continue;
-        size_t k = (size_t)l->hash & (capacity - 1);
+        const VrList *list = &cache->slots[i];
+        if (!list->used) continue;
+        size_t k = (size_t)list->hash & (capacity - 1);
         while (slots[k].used) k = (k + 1) & (capacity - 1);
-        slots[k] = *l;
+        slots[k] = *list;
     }
     free(cache->slots);
     cache->slots = slots;
@@ -138,8 +140,8 @@ static int make_room(ListCache *cache)
     return 1;
 }
 
-/* With the GIL: sys._hsi_cosim_direct[this thread] = a new list, kept in in->slot. */
-static void open_slot(HsiInstance *in)
+/* With the GIL: sys._hsi_cosim_direct[this thread] = a new list, kept in record->slot. */
+static void open_slot(HsiInstance *record)
 {
     PyObject *waiting = py.SysGet("_hsi_cosim_direct"); /* borrowed */
     if (!waiting) {
@@ -153,32 +155,32 @@ static void open_slot(HsiInstance *in)
         waiting = py.SysGet("_hsi_cosim_direct");
     }
     PyObject *key = py.FromUnsigned(py.ThreadIdent());
-    in->slot = py.ListNew(0);
-    if (!key || !in->slot || !waiting || py.DictSet(waiting, key, in->slot) < 0) {
+    record->slot = py.ListNew(0);
+    if (!key || !record->slot || !waiting || py.DictSet(waiting, key, record->slot) < 0) {
         py.ErrClear();
-        if (in->slot) py.DecRef(in->slot);
-        in->slot = NULL;
+        if (record->slot) py.DecRef(record->slot);
+        record->slot = NULL;
     }
     if (key) py.DecRef(key);
 }
 
 /* With the GIL: the offered access taken from the slot (if it is one of this protocol), the slot closed. */
-static void take_offer(HsiInstance *in)
+static void take_offer(HsiInstance *record)
 {
-    if (!in->slot) return;
+    if (!record->slot) return;
     PyObject *waiting = py.SysGet("_hsi_cosim_direct");
     PyObject *key = py.FromUnsigned(py.ThreadIdent());
     if (waiting && key && py.DictDel(waiting, key) < 0) py.ErrClear();
     if (key) py.DecRef(key);
     /* the slave's offer, called now that pythonfmu has built it: a DirectAccess (a new reference) */
-    PyObject *offer = py.ListSize(in->slot) == 1 ? py.ListGet(in->slot, 0) : NULL;
+    PyObject *offer = py.ListSize(record->slot) == 1 ? py.ListGet(record->slot, 0) : NULL;
     PyObject *access = offer ? py.CallNoArgs(offer) : NULL;
-    in->path = "pythonfmu's path: the slave offered no direct access (not an hsi-cosim model)";
+    record->path = "pythonfmu's path: the slave offered no direct access (not an hsi-cosim model)";
     if (access && !(py.TupleSize(access) == 10 && py.AsLong(py.TupleGet(access, 0)) == PROTOCOL))
-        in->path = "pythonfmu's path: the slave offered direct access of another protocol (this loader's: 4)";
+        record->path = "pythonfmu's path: the slave offered direct access of another protocol (this loader's: 4)";
     else if (access) {
-        in->path = "pythonfmu's path: the slave's buffers are not laid out as this loader reads them";
-        Py_buffer *store = &in->store, *flags = &in->flags, *rates = &in->rates, *out = &in->out_rates;
+        record->path = "pythonfmu's path: the slave's buffers are not laid out as this loader reads them";
+        Py_buffer *store = &record->store, *flags = &record->flags, *rates = &record->rates, *out = &record->out_rates;
         int taken = 0; /* buffers taken: store, flags, rates, output rates */
         const int writable = PyBUF_WRITABLE | PyBUF_FORMAT | PyBUF_C_CONTIGUOUS;
         if (py.GetBuffer(py.TupleGet(access, 1), store, writable) == 0) {
@@ -192,50 +194,51 @@ static void take_offer(HsiInstance *in)
                         && py.GetBuffer(py.TupleGet(access, 9), out, writable) == 0) {
                         taken = 4;
                         if (out->itemsize == 8 && (!store->len || out->len % store->len == 0)) {
-                            in->access = access; /* kept: the reference the offer gave */
-                            in->values = store->buf;
-                            in->rates_of = rates->buf;
-                            in->out_rates_of = out->buf;
-                            in->out_orders = store->len ? (size_t)(out->len / store->len) : 0;
-                            in->flag = flags->buf;
-                            in->refresh = py.TupleGet(access, 3);
-                            in->do_step = py.TupleGet(access, 4);
-                            in->plan = py.TupleGet(access, 5);
-                            in->log_queue = py.TupleGet(access, 6);
-                            in->output_rates = py.TupleGet(access, 8);
-                            in->path = "direct access: getReal/setReal of vector elements, doStep and the input "
+                            record->access = access; /* kept: the reference the offer gave */
+                            record->values = store->buf;
+                            record->rates_of = rates->buf;
+                            record->out_rates_of = out->buf;
+                            record->out_orders = store->len ? (size_t)(out->len / store->len) : 0;
+                            record->flag = flags->buf;
+                            record->refresh = py.TupleGet(access, 3);
+                            record->do_step = py.TupleGet(access, 4);
+                            record->plan = py.TupleGet(access, 5);
+                            record->log_queue = py.TupleGet(access, 6);
+                            record->output_rates = py.TupleGet(access, 8);
+                            record->path = "direct access: getReal/setReal of vector elements, doStep and the input "
                                        "and output derivatives served by the FMU's binary (protocol 4)";
                         }
                     }
                 }
             }
         }
-        if (!in->access) { /* an offer this loader cannot use: every buffer it took given back */
+        if (!record->access) { /* an offer this loader cannot use: every buffer it took given back */
             if (taken >= 4) py.BufferRelease(out);
             if (taken >= 3) py.BufferRelease(rates);
             if (taken >= 2) py.BufferRelease(flags);
             if (taken >= 1) py.BufferRelease(store);
         }
     }
-    if (access && !in->access) py.DecRef(access);
+    if (access && !record->access) py.DecRef(access);
     py.ErrClear();
-    py.DecRef(in->slot);
-    in->slot = NULL;
+    py.DecRef(record->slot);
+    record->slot = NULL;
 }
 
 /* With the GIL: direct access given up (before a reset or at free). */
-static void drop_access(HsiInstance *in)
+static void drop_access(HsiInstance *record)
 {
-    if (in->access) {
-        py.BufferRelease(&in->store);
-        py.BufferRelease(&in->flags);
-        py.BufferRelease(&in->rates);
-        py.BufferRelease(&in->out_rates);
-        py.DecRef(in->access);
-        in->access = in->refresh = in->do_step = in->plan = in->log_queue = in->output_rates = NULL;
+    if (record->access) {
+        py.BufferRelease(&record->store);
+        py.BufferRelease(&record->flags);
+        py.BufferRelease(&record->rates);
+        py.BufferRelease(&record->out_rates);
+        py.DecRef(record->access);
+        record->access = record->refresh = record->do_step = record->plan = NULL;
+        record->log_queue = record->output_rates = NULL;
     }
-    forget_lists(&in->gets);
-    forget_lists(&in->sets);
+    forget_lists(&record->gets);
+    forget_lists(&record->sets);
 }
 
 static int wanted(void)
@@ -245,54 +248,54 @@ static int wanted(void)
 }
 
 /* The slot opened before pythonfmu makes a slave (at instantiation or reset), where direct access is wanted. */
-static void open_offer(HsiInstance *in)
+static void open_offer(HsiInstance *record)
 {
-    in->path = !py.bound ? "pythonfmu's path: the loader found no Python functions to bind"
+    record->path = !py.bound ? "pythonfmu's path: the loader found no Python functions to bind"
                : !wanted() ? "pythonfmu's path: HSI_COSIM_DIRECT=0" : "pythonfmu's path: no slot for the offer";
     if (py.bound && wanted()) {
         PyGILState_STATE gil = py.Ensure();
-        open_slot(in);
+        open_slot(record);
         py.Release(gil);
     }
 }
 
 /* After: the offer taken (and given up again when pythonfmu made no slave). */
-static void close_offer(HsiInstance *in, int made)
+static void close_offer(HsiInstance *record, int made)
 {
-    if (in->slot) {
+    if (record->slot) {
         PyGILState_STATE gil = py.Ensure();
-        take_offer(in);
-        if (!made) drop_access(in);
+        take_offer(record);
+        if (!made) drop_access(record);
         py.Release(gil);
     }
 }
 
 HsiInstance *hsi_begin(void (*flush_log)(HsiInstance *))
 {
-    HsiInstance *in = calloc(1, sizeof *in);
-    if (in) in->flush_log = flush_log;
+    HsiInstance *record = calloc(1, sizeof *record);
+    if (record) record->flush_log = flush_log;
     pthread_once(&bound_once, bind_python);
-    if (in) open_offer(in);
-    return in;
+    if (record) open_offer(record);
+    return record;
 }
 
-void *hsi_end(HsiInstance *in, void *component)
+void *hsi_end(HsiInstance *record, void *component)
 {
-    if (!in) return NULL;
-    close_offer(in, component != NULL);
+    if (!record) return NULL;
+    close_offer(record, component != NULL);
     if (!component) {
-        free(in);
+        free(record);
         return NULL;
     }
-    in->component = component;
-    return in;
+    record->component = component;
+    return record;
 }
 
-void hsi_release(HsiInstance *in)
+void hsi_release(HsiInstance *record)
 {
-    if (in->access) {
+    if (record->access) {
         PyGILState_STATE gil = py.Ensure();
-        drop_access(in);
+        drop_access(record);
         py.Release(gil);
     }
 }
@@ -300,41 +303,41 @@ void hsi_release(HsiInstance *in)
 /* ---- the direct calls -------------------------------------------------------------------------- */
 
 /* The plan of a list (made by the slave the first time it is seen). */
-static const List *list_of(HsiInstance *in, int setting, const unsigned *vr, size_t nvr)
+static const VrList *list_of(HsiInstance *record, int setting, const unsigned *vr, size_t nvr)
 {
-    ListCache *cache = setting ? &in->sets : &in->gets;
+    VrListCache *cache = setting ? &record->sets : &record->gets;
     const uint64_t hash = hash_of(vr, nvr);
     if (cache->capacity) {
-        List *known = slot_of(cache, hash, vr, nvr);
+        VrList *known = slot_of(cache, hash, vr, nvr);
         if (known->used) return known;
     }
     if (!make_room(cache)) return NULL;
-    List *l = slot_of(cache, hash, vr, nvr);
-    memset(l, 0, sizeof *l);
-    l->vrs = malloc(nvr ? nvr * sizeof *vr : 1);
-    if (!l->vrs) return NULL;
-    if (nvr) memcpy(l->vrs, vr, nvr * sizeof *vr);
-    l->nvr = nvr;
-    l->hash = hash;
-    l->used = 1;
+    VrList *list = slot_of(cache, hash, vr, nvr);
+    memset(list, 0, sizeof *list);
+    list->vrs = malloc(nvr ? nvr * sizeof *vr : 1);
+    if (!list->vrs) return NULL;
+    if (nvr) memcpy(list->vrs, vr, nvr * sizeof *vr);
+    list->nvr = nvr;
+    list->hash = hash;
+    list->used = 1;
     cache->used++;
     PyGILState_STATE gil = py.Ensure();
     PyObject *vrs = py.ListNew((Py_ssize_t)nvr);
     for (size_t i = 0; vrs && i < nvr; i++) py.ListSet(vrs, (Py_ssize_t)i, py.FromUnsigned(vr[i]));
     PyObject *args[2] = {vrs, py.FromBool(setting)};
-    PyObject *answer = vrs && args[1] ? py.Vectorcall(in->plan, args, 2, NULL) : NULL;
+    PyObject *answer = vrs && args[1] ? py.Vectorcall(record->plan, args, 2, NULL) : NULL;
     char *data;
     Py_ssize_t size;
     if (answer && py.TupleSize(answer) == 2 && py.BytesData(py.TupleGet(answer, 0), &data, &size) == 0) {
         size_t count = (size_t)size / sizeof(int64_t);
-        l->positions = malloc(size ? (size_t)size : 1);
-        if (l->positions) {
-            memcpy(l->positions, data, (size_t)size);
-            l->count = count;
-            l->mask = (int)py.AsLong(py.TupleGet(answer, 1));
-            l->served = 1;
+        list->positions = malloc(size ? (size_t)size : 1);
+        if (list->positions) {
+            memcpy(list->positions, data, (size_t)size);
+            list->count = count;
+            list->mask = (int)py.AsLong(py.TupleGet(answer, 1));
+            list->served = 1;
             for (size_t i = 0; i < count; i++) /* never outside the store, whatever the slave said */
-                if (l->positions[i] < 0 || l->positions[i] >= in->store.len / 8) l->served = 0;
+                if (list->positions[i] < 0 || list->positions[i] >= record->store.len / 8) list->served = 0;
         }
     }
     py.ErrClear(); /* None, or anything unexpected: pythonfmu serves the list */
@@ -342,69 +345,71 @@ static const List *list_of(HsiInstance *in, int setting, const unsigned *vr, siz
     if (args[1]) py.DecRef(args[1]);
     if (vrs) py.DecRef(vrs);
     py.Release(gil);
-    return l;
+    return list;
 }
 
 /* With the GIL: a Python call's result as a status (its exception cleared), the log flushed after. */
-static int finish_call(HsiInstance *in, PyObject *result, PyGILState_STATE gil, int failed)
+static int finish_call(HsiInstance *record, PyObject *result, PyGILState_STATE gil, int failed)
 {
     int status = !result ? HSI_FATAL : py.IsTrue(result) == 1 ? HSI_OK : failed;
     if (result) py.DecRef(result);
     else py.ErrClear();
-    int pending = py.ListSize(in->log_queue) > 0;
+    int pending = py.ListSize(record->log_queue) > 0;
     py.ErrClear();
     py.Release(gil);
-    if (pending) in->flush_log(in);
+    if (pending) record->flush_log(record);
     return status;
 }
 
-int hsi_set(HsiInstance *in, const unsigned *vr, size_t nvr, const double *value, size_t nvalue)
+int hsi_set(HsiInstance *record, const unsigned *vr, size_t nvr, const double *value, size_t nvalue)
 {
-    const List *l = in->access ? list_of(in, 1, vr, nvr) : NULL;
-    if (!l || !l->served || l->count != nvalue) return 0;
-    double *store = in->values;
-    for (size_t i = 0; i < nvalue; i++) store[l->positions[i]] = value[i];
-    if (l->mask & (in->flag[INITIALIZING] ? 2 : 1)) in->flag[STALE] = 1;
+    const VrList *list = record->access ? list_of(record, 1, vr, nvr) : NULL;
+    if (!list || !list->served || list->count != nvalue) return 0;
+    double *store = record->values;
+    for (size_t i = 0; i < nvalue; i++) store[list->positions[i]] = value[i];
+    if (list->mask & (record->flag[INITIALIZING] ? 2 : 1)) record->flag[STALE] = 1;
     return 1;
 }
 
-int hsi_get(HsiInstance *in, const unsigned *vr, size_t nvr, double *value, size_t nvalue, int *status)
+int hsi_get(HsiInstance *record, const unsigned *vr, size_t nvr, double *value, size_t nvalue, int *status)
 {
-    const List *l = in->access ? list_of(in, 0, vr, nvr) : NULL;
-    if (!l || !l->served || l->count != nvalue) return 0;
-    if (in->flag[STALE]) {
+    const VrList *list = record->access ? list_of(record, 0, vr, nvr) : NULL;
+    if (!list || !list->served || list->count != nvalue) return 0;
+    if (record->flag[STALE]) {
         PyGILState_STATE gil = py.Ensure();
-        *status = finish_call(in, py.CallNoArgs(in->refresh), gil, HSI_ERROR); /* the instance itself is sound */
+        /* the instance itself is sound: an error, not fatal */
+        *status = finish_call(record, py.CallNoArgs(record->refresh), gil, HSI_ERROR);
         if (*status != HSI_OK) return 1;
     }
-    const double *store = in->values;
-    for (size_t i = 0; i < nvalue; i++) value[i] = store[l->positions[i]];
+    const double *store = record->values;
+    for (size_t i = 0; i < nvalue; i++) value[i] = store[list->positions[i]];
     *status = HSI_OK;
     return 1;
 }
 
-int hsi_rates(HsiInstance *in, const unsigned *vr, size_t nvr, const int *order, const double *value, int *status)
+int hsi_rates(HsiInstance *record, const unsigned *vr, size_t nvr, const int *order, const double *value, int *status)
 {
     /* the list of every element at its first occurrence: a host gives orders 1 and 2 of one element in one call */
-    const List *l = in->access ? list_of(in, 1, vr, nvr) : NULL;
-    if (!l || !l->served || l->count != nvr) return 0;
-    size_t size = (size_t)in->store.len / sizeof(double);
+    const VrList *list = record->access ? list_of(record, 1, vr, nvr) : NULL;
+    if (!list || !list->served || list->count != nvr) return 0;
+    size_t size = (size_t)record->store.len / sizeof(double);
     for (size_t i = 0; i < nvr; i++) {
         if (order[i] != 1 && order[i] != 2) {
             *status = HSI_ERROR; /* derivatives of the first and second order only */
             return 1;
         }
     }
-    for (size_t i = 0; i < nvr; i++) in->rates_of[(size_t)(order[i] - 1) * size + (size_t)l->positions[i]] = value[i];
-    in->flag[INTERPOLATING] = 1;
+    for (size_t i = 0; i < nvr; i++)
+        record->rates_of[(size_t)(order[i] - 1) * size + (size_t)list->positions[i]] = value[i];
+    record->flag[INTERPOLATING] = 1;
     *status = HSI_OK;
     return 1;
 }
 
-int hsi_output_rates(HsiInstance *in, const unsigned *vr, size_t nvr, const int *order, double *value, int *status)
+int hsi_output_rates(HsiInstance *record, const unsigned *vr, size_t nvr, const int *order, double *value, int *status)
 {
-    const List *l = in->access ? list_of(in, 0, vr, nvr) : NULL;
-    if (!l || !l->served || l->count != nvr) return 0;
+    const VrList *list = record->access ? list_of(record, 0, vr, nvr) : NULL;
+    if (!list || !list->served || list->count != nvr) return 0;
     int asked = 0, below = 0; /* the highest order asked; 0 where one is below 1 (the slave says why not) */
     for (size_t i = 0; i < nvr; i++) {
         below |= order[i] < 1;
@@ -412,45 +417,45 @@ int hsi_output_rates(HsiInstance *in, const unsigned *vr, size_t nvr, const int 
     }
     PyGILState_STATE gil = py.Ensure();
     PyObject *arg = py.FromUnsigned((unsigned long)(below ? 0 : asked));
-    PyObject *result = arg ? py.Vectorcall(in->output_rates, &arg, 1, NULL) : NULL;
+    PyObject *result = arg ? py.Vectorcall(record->output_rates, &arg, 1, NULL) : NULL;
     if (arg) py.DecRef(arg);
-    *status = finish_call(in, result, gil, HSI_ERROR);
-    if (*status == HSI_OK && (size_t)asked > in->out_orders) *status = HSI_ERROR; /* never past its buffer, whatever */
+    *status = finish_call(record, result, gil, HSI_ERROR);
+    if (*status == HSI_OK && (size_t)asked > record->out_orders) *status = HSI_ERROR; /* never past its buffer */
     if (*status != HSI_OK) return 1;
-    const size_t size = (size_t)in->store.len / sizeof(double);
+    const size_t size = (size_t)record->store.len / sizeof(double);
     for (size_t i = 0; i < nvr; i++)
-        value[i] = in->out_rates_of[(size_t)(order[i] - 1) * size + (size_t)l->positions[i]];
+        value[i] = record->out_rates_of[(size_t)(order[i] - 1) * size + (size_t)list->positions[i]];
     return 1;
 }
 
-int hsi_step(HsiInstance *in, double t, double h)
+int hsi_step(HsiInstance *record, double t, double h)
 {
     PyGILState_STATE gil = py.Ensure();
     PyObject *args[2] = {py.FromDouble(t), py.FromDouble(h)};
-    PyObject *result = args[0] && args[1] ? py.Vectorcall(in->do_step, args, 2, NULL) : NULL;
+    PyObject *result = args[0] && args[1] ? py.Vectorcall(record->do_step, args, 2, NULL) : NULL;
     for (int i = 0; i < 2; i++)
         if (args[i]) py.DecRef(args[i]);
-    int status = finish_call(in, result, gil, HSI_DISCARD); /* do_step returns False after logging why */
-    in->last_successful_time = status == HSI_OK ? t + h : t;
-    in->terminated = status != HSI_OK;
+    int status = finish_call(record, result, gil, HSI_DISCARD); /* do_step returns False after logging why */
+    record->last_successful_time = status == HSI_OK ? t + h : t;
+    record->terminated = status != HSI_OK;
     return status;
 }
 
-int hsi_reset(HsiInstance *in, int (*reset)(void *))
+int hsi_reset(HsiInstance *record, int (*reset)(void *))
 {
-    hsi_release(in);
-    open_offer(in);
-    int status = reset(in->component);
-    close_offer(in, 1);
-    in->last_successful_time = in->start_time;
-    in->terminated = 0;
+    hsi_release(record);
+    open_offer(record);
+    int status = reset(record->component);
+    close_offer(record, 1);
+    record->last_successful_time = record->start_time;
+    record->terminated = 0;
     return status;
 }
 
-void hsi_free(HsiInstance *in, void (*free_instance)(void *))
+void hsi_free(HsiInstance *record, void (*free_instance)(void *))
 {
-    if (!in) return;
-    free_instance(in->component);
-    hsi_release(in);
-    free(in);
+    if (!record) return;
+    free_instance(record->component);
+    hsi_release(record);
+    free(record);
 }

@@ -25,12 +25,12 @@ typedef struct {
     int64_t *positions; /* of its elements in the store */
     size_t count;
     int mask; /* a set marks the outputs stale: bit 0 while running, bit 1 in Initialization Mode */
-} List;
+} VrList;
 
 typedef struct {
-    List *slots; /* open addressing, linear probing; a power of two of them, at most 3/4 used; NULL: none yet */
+    VrList *slots; /* open addressing, linear probing; a power of two of them, at most 3/4 used; NULL: none yet */
     size_t capacity, used;
-} ListCache;
+} VrListCache;
 
 typedef struct HsiInstance {
     void *component; /* pythonfmu's: first, the trampolines load it */
@@ -42,7 +42,7 @@ typedef struct HsiInstance {
     double *out_rates_of; /* the outputs' derivatives, order 1 to out_orders, each the store's size */
     size_t out_orders;
     unsigned char *flag;
-    ListCache gets, sets;
+    VrListCache gets, sets;
     double start_time; /* of fmi2SetupExperiment (FMI 2.0) */
     double last_successful_time; /* of the last direct doStep, the start time before the first */
     int terminated;
@@ -59,26 +59,26 @@ HsiInstance *hsi_begin(void (*flush_log)(HsiInstance *));
 
 /* After: the record, now the host's component, or NULL (the record freed) when pythonfmu's is NULL. Its path
  * says which path serves it and why (the loader logs it once, where logging is on). */
-void *hsi_end(HsiInstance *in, void *component);
+void *hsi_end(HsiInstance *record, void *component);
 
 /* A set, a get (its status in *status) or a doStep served directly: 1 when served, 0 for pythonfmu's path. */
-int hsi_set(HsiInstance *in, const unsigned *vr, size_t nvr, const double *value, size_t nvalue);
-int hsi_get(HsiInstance *in, const unsigned *vr, size_t nvr, double *value, size_t nvalue, int *status);
-int hsi_step(HsiInstance *in, double t, double h); /* the status; only where in->access */
+int hsi_set(HsiInstance *record, const unsigned *vr, size_t nvr, const double *value, size_t nvalue);
+int hsi_get(HsiInstance *record, const unsigned *vr, size_t nvr, double *value, size_t nvalue, int *status);
+int hsi_step(HsiInstance *record, double t, double h); /* the status; only where record->access */
 
 /* fmi2SetRealInputDerivatives of vector elements, orders 1 and 2 (the slave uses them over the next step):
  * 1 when served (its status in *status), 0 for pythonfmu's path. */
-int hsi_rates(HsiInstance *in, const unsigned *vr, size_t nvr, const int *order, const double *value, int *status);
+int hsi_rates(HsiInstance *record, const unsigned *vr, size_t nvr, const int *order, const double *value, int *status);
 
 /* fmi2GetRealOutputDerivatives of vector elements (the slave computes them, once per call): 1 when served (its
  * status in *status), 0 for pythonfmu's path. */
-int hsi_output_rates(HsiInstance *in, const unsigned *vr, size_t nvr, const int *order, double *value, int *status);
+int hsi_output_rates(HsiInstance *record, const unsigned *vr, size_t nvr, const int *order, double *value, int *status);
 
 /* pythonfmu's reset (a new slave, whose offer is taken as at instantiation), its free (the record freed too),
  * and direct access given up. */
-int hsi_reset(HsiInstance *in, int (*reset)(void *));
-void hsi_free(HsiInstance *in, void (*free_instance)(void *));
-void hsi_release(HsiInstance *in);
+int hsi_reset(HsiInstance *record, int (*reset)(void *));
+void hsi_free(HsiInstance *record, void (*free_instance)(void *));
+void hsi_release(HsiInstance *record);
 
 
 #endif

@@ -53,6 +53,6 @@ WRAPPED(HSI_DECLARE_POINTER)
 
 /* What the slave logged during a direct call, passed to the host: an empty pythonfmu setReal (setFloat64), which
  * flushes pythonfmu's log queue (wrapped.c; the record's flush_log). */
-void hsi_flush_log(HsiInstance *in);
+void hsi_flush_log(HsiInstance *record);
 
 #endif

@@ -210,18 +210,18 @@ EXPORT fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String 
 {
     Fmi2Instantiate forward = (Fmi2Instantiate)instantiate_function("fmi2Instantiate");
     if (forward) {
-        HsiInstance *in = hsi_begin(hsi_flush_log);
-        void *made = in ? hsi_end(in, forward(name, type, guid, resources, callbacks, visible, logging)) : NULL;
+        HsiInstance *record = hsi_begin(hsi_flush_log);
+        void *made = record ? hsi_end(record, forward(name, type, guid, resources, callbacks, visible, logging)) : NULL;
         if (made && logging && callbacks && callbacks->logger) /* which path serves it, once (logAll) */
             callbacks->logger(callbacks->componentEnvironment, name, fmi2OK, "logAll",
                               ((HsiInstance *)made)->path);
-        if (made || logging || !in) return made;
+        if (made || logging || !record) return made;
         Captured captured = {.used = 0};
         fmi2CallbackFunctions mine = callbacks ? *callbacks : (fmi2CallbackFunctions){0};
         mine.logger = capture2;
         mine.componentEnvironment = &captured;
-        in = hsi_begin(hsi_flush_log);
-        made = in ? hsi_end(in, forward(name, type, guid, resources, &mine, visible, 1)) : NULL;
+        record = hsi_begin(hsi_flush_log);
+        made = record ? hsi_end(record, forward(name, type, guid, resources, &mine, visible, 1)) : NULL;
         if (made) /* made this time, but with the loader's logger (of this call): freed, the failure reported */
             hsi_free(made, (void (*)(void *))hsi_fwd_fmi2FreeInstance);
         reason_of(&captured);
@@ -268,11 +268,11 @@ EXPORT fmi3Instance fmi3InstantiateCoSimulation(fmi3String name, fmi3String toke
                                                  fmi3IntermediateUpdateCallback intermediate)
 {
     Fmi3InstantiateCS forward = (Fmi3InstantiateCS)instantiate_function("fmi3InstantiateCoSimulation");
-    HsiInstance *in = forward ? hsi_begin(hsi_flush_log) : NULL;
-    return in ? made(hsi_end(in, forward(name, token, resources, visible, logging, event_mode, early_return,
-                                         required, nrequired, environment, log, intermediate)), logging, environment,
-                     log)
-              : refuse(name, environment, log);
+    HsiInstance *record = forward ? hsi_begin(hsi_flush_log) : NULL;
+    if (!record) return refuse(name, environment, log);
+    return made(hsi_end(record, forward(name, token, resources, visible, logging, event_mode, early_return, required,
+                                        nrequired, environment, log, intermediate)),
+                logging, environment, log);
 }
 
 EXPORT fmi3Instance fmi3InstantiateModelExchange(fmi3String name, fmi3String token, fmi3String resources,
@@ -280,10 +280,10 @@ EXPORT fmi3Instance fmi3InstantiateModelExchange(fmi3String name, fmi3String tok
                                                   fmi3InstanceEnvironment environment, Fmi3Log log)
 {
     Fmi3InstantiateME forward = (Fmi3InstantiateME)instantiate_function("fmi3InstantiateModelExchange");
-    HsiInstance *in = forward ? hsi_begin(hsi_flush_log) : NULL;
-    return in ? made(hsi_end(in, forward(name, token, resources, visible, logging, environment, log)), logging,
-                     environment, log)
-              : refuse(name, environment, log);
+    HsiInstance *record = forward ? hsi_begin(hsi_flush_log) : NULL;
+    if (!record) return refuse(name, environment, log);
+    return made(hsi_end(record, forward(name, token, resources, visible, logging, environment, log)), logging,
+                environment, log);
 }
 
 EXPORT fmi3Instance fmi3InstantiateScheduledExecution(fmi3String name, fmi3String token, fmi3String resources,
@@ -294,9 +294,10 @@ EXPORT fmi3Instance fmi3InstantiateScheduledExecution(fmi3String name, fmi3Strin
                                                        fmi3UnlockPreemptionCallback unlock_preemption)
 {
     Fmi3InstantiateSE forward = (Fmi3InstantiateSE)instantiate_function("fmi3InstantiateScheduledExecution");
-    HsiInstance *in = forward ? hsi_begin(hsi_flush_log) : NULL;
-    return in ? made(hsi_end(in, forward(name, token, resources, visible, logging, environment, log, clock_update,
-                                         lock_preemption, unlock_preemption)), logging, environment, log)
-              : refuse(name, environment, log);
+    HsiInstance *record = forward ? hsi_begin(hsi_flush_log) : NULL;
+    if (!record) return refuse(name, environment, log);
+    return made(hsi_end(record, forward(name, token, resources, visible, logging, environment, log, clock_update,
+                                        lock_preemption, unlock_preemption)),
+                logging, environment, log);
 }
 #endif

@@ -16,86 +16,87 @@
 typedef fmi2SetRealTYPE *SetReal;
 typedef fmi2GetRealTYPE *GetReal;
 
-void hsi_flush_log(HsiInstance *in) { ((SetReal)hsi_fwd_fmi2SetReal)(in->component, NULL, 0, NULL); }
+void hsi_flush_log(HsiInstance *record) { ((SetReal)hsi_fwd_fmi2SetReal)(record->component, NULL, 0, NULL); }
 
 EXPORT fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2Real value[])
 {
-    HsiInstance *in = c;
-    if (!in) return fmi2Error;
-    return hsi_set(in, vr, nvr, value, nvr) ? fmi2OK : ((SetReal)hsi_fwd_fmi2SetReal)(in->component, vr, nvr, value);
+    HsiInstance *record = c;
+    if (!record) return fmi2Error;
+    return hsi_set(record, vr, nvr, value, nvr) ? fmi2OK
+                                                 : ((SetReal)hsi_fwd_fmi2SetReal)(record->component, vr, nvr, value);
 }
 
 EXPORT fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Real value[])
 {
-    HsiInstance *in = c;
+    HsiInstance *record = c;
     int status;
-    if (!in) return fmi2Error;
-    return hsi_get(in, vr, nvr, value, nvr, &status)
-               ? (fmi2Status)status : ((GetReal)hsi_fwd_fmi2GetReal)(in->component, vr, nvr, value);
+    if (!record) return fmi2Error;
+    return hsi_get(record, vr, nvr, value, nvr, &status)
+               ? (fmi2Status)status : ((GetReal)hsi_fwd_fmi2GetReal)(record->component, vr, nvr, value);
 }
 
 EXPORT fmi2Status fmi2SetRealInputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
                                               const fmi2Integer order[], const fmi2Real value[])
 {
-    HsiInstance *in = c;
+    HsiInstance *record = c;
     int status;
-    if (!in) return fmi2Error;
-    return hsi_rates(in, vr, nvr, order, value, &status)
+    if (!record) return fmi2Error;
+    return hsi_rates(record, vr, nvr, order, value, &status)
                ? (fmi2Status)status
-               : ((fmi2SetRealInputDerivativesTYPE *)hsi_fwd_fmi2SetRealInputDerivatives)(in->component, vr, nvr,
+               : ((fmi2SetRealInputDerivativesTYPE *)hsi_fwd_fmi2SetRealInputDerivatives)(record->component, vr, nvr,
                                                                                          order, value);
 }
 
 EXPORT fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
                                                const fmi2Integer order[], fmi2Real value[])
 {
-    HsiInstance *in = c;
+    HsiInstance *record = c;
     int status;
-    if (!in) return fmi2Error;
-    return hsi_output_rates(in, vr, nvr, order, value, &status)
+    if (!record) return fmi2Error;
+    return hsi_output_rates(record, vr, nvr, order, value, &status)
                ? (fmi2Status)status
-               : ((fmi2GetRealOutputDerivativesTYPE *)hsi_fwd_fmi2GetRealOutputDerivatives)(in->component, vr, nvr,
+               : ((fmi2GetRealOutputDerivativesTYPE *)hsi_fwd_fmi2GetRealOutputDerivatives)(record->component, vr, nvr,
                                                                                            order, value);
 }
 
 EXPORT fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean tolerance_defined, fmi2Real tolerance,
                                       fmi2Real start, fmi2Boolean stop_defined, fmi2Real stop)
 {
-    HsiInstance *in = c;
-    if (!in) return fmi2Error;
-    in->start_time = in->last_successful_time = start;
-    return ((fmi2SetupExperimentTYPE *)hsi_fwd_fmi2SetupExperiment)(in->component, tolerance_defined, tolerance,
+    HsiInstance *record = c;
+    if (!record) return fmi2Error;
+    record->start_time = record->last_successful_time = start;
+    return ((fmi2SetupExperimentTYPE *)hsi_fwd_fmi2SetupExperiment)(record->component, tolerance_defined, tolerance,
                                                                     start, stop_defined, stop);
 }
 
 EXPORT fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean no_set_state)
 {
-    HsiInstance *in = c;
-    if (!in) return fmi2Error;
-    if (in->access) return (fmi2Status)hsi_step(in, t, h);
-    return ((fmi2DoStepTYPE *)hsi_fwd_fmi2DoStep)(in->component, t, h, no_set_state);
+    HsiInstance *record = c;
+    if (!record) return fmi2Error;
+    if (record->access) return (fmi2Status)hsi_step(record, t, h);
+    return ((fmi2DoStepTYPE *)hsi_fwd_fmi2DoStep)(record->component, t, h, no_set_state);
 }
 
 EXPORT fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind kind, fmi2Real *value)
 {
-    HsiInstance *in = c;
-    if (!in) return fmi2Error;
-    if (in->access && kind == fmi2LastSuccessfulTime) {
-        *value = in->last_successful_time;
+    HsiInstance *record = c;
+    if (!record) return fmi2Error;
+    if (record->access && kind == fmi2LastSuccessfulTime) {
+        *value = record->last_successful_time;
         return fmi2OK;
     }
-    return ((fmi2GetRealStatusTYPE *)hsi_fwd_fmi2GetRealStatus)(in->component, kind, value);
+    return ((fmi2GetRealStatusTYPE *)hsi_fwd_fmi2GetRealStatus)(record->component, kind, value);
 }
 
 EXPORT fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind kind, fmi2Boolean *value)
 {
-    HsiInstance *in = c;
-    if (!in) return fmi2Error;
-    if (in->access && kind == fmi2Terminated) {
-        *value = in->terminated;
+    HsiInstance *record = c;
+    if (!record) return fmi2Error;
+    if (record->access && kind == fmi2Terminated) {
+        *value = record->terminated;
         return fmi2OK;
     }
-    return ((fmi2GetBooleanStatusTYPE *)hsi_fwd_fmi2GetBooleanStatus)(in->component, kind, value);
+    return ((fmi2GetBooleanStatusTYPE *)hsi_fwd_fmi2GetBooleanStatus)(record->component, kind, value);
 }
 
 EXPORT fmi2Status fmi2Reset(fmi2Component c)
@@ -109,41 +110,41 @@ typedef fmi3SetFloat64TYPE *SetFloat64;
 typedef fmi3GetFloat64TYPE *GetFloat64;
 typedef fmi3DoStepTYPE *DoStep3;
 
-void hsi_flush_log(HsiInstance *in) { ((SetFloat64)hsi_fwd_fmi3SetFloat64)(in->component, NULL, 0, NULL, 0); }
+void hsi_flush_log(HsiInstance *record) { ((SetFloat64)hsi_fwd_fmi3SetFloat64)(record->component, NULL, 0, NULL, 0); }
 
 EXPORT fmi3Status fmi3SetFloat64(fmi3Instance c, const fmi3ValueReference vr[], size_t nvr, const fmi3Float64 value[],
                                  size_t nvalue)
 {
-    HsiInstance *in = c;
-    if (!in) return fmi3Error;
-    return hsi_set(in, vr, nvr, value, nvalue)
-               ? fmi3OK : ((SetFloat64)hsi_fwd_fmi3SetFloat64)(in->component, vr, nvr, value, nvalue);
+    HsiInstance *record = c;
+    if (!record) return fmi3Error;
+    return hsi_set(record, vr, nvr, value, nvalue)
+               ? fmi3OK : ((SetFloat64)hsi_fwd_fmi3SetFloat64)(record->component, vr, nvr, value, nvalue);
 }
 
 EXPORT fmi3Status fmi3GetFloat64(fmi3Instance c, const fmi3ValueReference vr[], size_t nvr, fmi3Float64 value[],
                                  size_t nvalue)
 {
-    HsiInstance *in = c;
+    HsiInstance *record = c;
     int status;
-    if (!in) return fmi3Error;
-    return hsi_get(in, vr, nvr, value, nvalue, &status)
-               ? (fmi3Status)status : ((GetFloat64)hsi_fwd_fmi3GetFloat64)(in->component, vr, nvr, value, nvalue);
+    if (!record) return fmi3Error;
+    return hsi_get(record, vr, nvr, value, nvalue, &status)
+               ? (fmi3Status)status : ((GetFloat64)hsi_fwd_fmi3GetFloat64)(record->component, vr, nvr, value, nvalue);
 }
 
 EXPORT fmi3Status fmi3DoStep(fmi3Instance c, fmi3Float64 t, fmi3Float64 h, fmi3Boolean no_set_state,
                              fmi3Boolean *event_handling_needed, fmi3Boolean *terminate, fmi3Boolean *early_return,
                              fmi3Float64 *last_successful_time)
 {
-    HsiInstance *in = c;
-    if (!in) return fmi3Error;
-    if (!in->access)
-        return ((DoStep3)hsi_fwd_fmi3DoStep)(in->component, t, h, no_set_state, event_handling_needed, terminate,
+    HsiInstance *record = c;
+    if (!record) return fmi3Error;
+    if (!record->access)
+        return ((DoStep3)hsi_fwd_fmi3DoStep)(record->component, t, h, no_set_state, event_handling_needed, terminate,
                                              early_return, last_successful_time);
-    fmi3Status status = (fmi3Status)hsi_step(in, t, h);
+    fmi3Status status = (fmi3Status)hsi_step(record, t, h);
     if (event_handling_needed) *event_handling_needed = false;
     if (terminate) *terminate = false;
     if (early_return) *early_return = false;
-    if (last_successful_time) *last_successful_time = in->last_successful_time;
+    if (last_successful_time) *last_successful_time = record->last_successful_time;
     return status;
 }
 
