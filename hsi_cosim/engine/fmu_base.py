@@ -57,7 +57,8 @@ class FmuBase:
             cause += f" returned {STATUS.get(exc.status, exc.status)}"
         elif exc is not None:
             cause += f": {exc}"
-        said = [m for m in self.messages if not m.startswith("[ok] ")]  # (e.g. which path serves the instance)
+        ok = f"[{STATUS[0]}] "  # as _message writes it; such lines (which path serves it) are no cause
+        said = [m for m in self.messages if not m.startswith(ok)]
         if said:
             cause += " -- " + " | ".join(m.replace("\n", " ") for m in said[-3:])
         return SimulationError(self.name, self.time, cause)
