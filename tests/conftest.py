@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 from fmpy import extract, read_model_description
 from fmpy.fmi2 import FMU2Slave
+from native_hosts import Case, compile_host
 
 from fmu_build import build_all, build_fmu, build_script
 
@@ -72,6 +73,21 @@ def fmu_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
 def test_fmus(fmu_dir: Path) -> dict[str, Path]:
     here = Path(__file__).parent / "fmus"
     return {p.stem: build_script(p, fmu_dir) for p in sorted(here.glob("hsi_test_*.py"))}
+
+
+# ---- native C hosts (tests/native_hosts.py) -------------------------------------------------------------------
+
+@pytest.fixture(scope="session")
+def hosts(tmp_path_factory: pytest.TempPathFactory) -> dict[int, Path]:
+    d = tmp_path_factory.mktemp("hosts")
+    return {v: compile_host("fmi_host.c", d / f"fmi{v}_host", f"-DHOST_FMI_VERSION={v}", "-ldl", "-lpthread")
+            for v in (2, 3)}
+
+
+@pytest.fixture(scope="module", params=[2, 3], ids=["fmi2", "fmi3"])
+def cases(request: pytest.FixtureRequest, fmu_dir: Path, tmp_path_factory: pytest.TempPathFactory) -> list[Case]:
+    folder = tmp_path_factory.mktemp(f"native_fmi{request.param}")
+    return [Case(p, folder) for p in build_all(fmu_dir, fmi_version=request.param)]
 
 
 _SLAVE_DIRS: list[str] = []  # folders fmpy extracted for Slave, removed at the end of the session

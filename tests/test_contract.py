@@ -1,6 +1,7 @@
 """The pythonfmu contract (components/fmus/pythonfmu_contract.py): each assumption names a test that exists, the
 releases are the ones pyproject.toml pins, and an FMU's binary refuses an environment of another release."""
 import ast
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -54,12 +55,17 @@ else:
 
 @pytest.mark.parametrize("version", [2, 3])
 def test_an_fmus_binary_refuses_an_environment_of_another_release(fmu_dir, tmp_path, version):
-    """A Python host whose pythonfmu (pythonfmu3) is another release: the instantiation fails with one line naming
+    """A Python host whose pythonfmu (pythonfmu3) is another release: the FMU runs out of process, on the Python it
+    was built from; where HSI_COSIM_OUT_OF_PROCESS=0 forbids that, the instantiation fails with one line naming
     both releases, not with the workarounds silently off."""
     library, release = RELEASES[version]
     path = build_fmu("DelayLine", fmu_dir, fmi_version=version)
-    done = subprocess.run([sys.executable, "-c", _HOST, str(path), library, str(version)], capture_output=True,
-                          text=True, timeout=120, cwd=tmp_path)
+    runs = [subprocess.run([sys.executable, "-c", _HOST, str(path), library, str(version)], capture_output=True,
+                           text=True, timeout=120, cwd=tmp_path / mode,
+                           env={**os.environ, "HSI_COSIM_OUT_OF_PROCESS": mode}) for mode in ("", "0")
+            if not (tmp_path / mode).mkdir(exist_ok=True)]
+    assert runs[0].returncode == 0, runs[0].stderr[-2000:]
+    done = runs[1]
     assert done.returncode != 0
     out = done.stdout + done.stderr
     assert f"the Python environment has {library} 9.9.9" in out and f"{library}=={release}" in out, out[-2000:]

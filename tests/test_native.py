@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from fmpy import extract
+from native_hosts import CLEAN, OTHER, OWN, STEPS, Case, H, compile_host, delay_line, other_libpython, rows, run_host
 
 from fmu_build import FMU_TYPES, build_all, build_fmu, native
 from helpers import PAPER
@@ -26,82 +26,6 @@ from hsi_cosim import scenario
 from hsi_cosim.engine.fmu import interface, open_instance
 from hsi_cosim.scenario import ssp_write
 from hsi_cosim.studies.run import simulate
-
-HOSTS = Path(__file__).parent / "native"
-STEPS, H = 10, 0.01
-CLEAN = {"PATH": "/usr/bin:/bin", "HOME": os.environ.get("HOME", "/root")}
-
-
-def compile_host(source: str, out: Path, *flags: str) -> Path:
-    cc = native.compiler()
-    assert cc, "the native-host tests need a C compiler (.ci/run installs gcc)"
-    subprocess.run([cc, "-O1", "-o", str(out), str(HOSTS / source), *flags], check=True)
-    return out
-
-
-@pytest.fixture(scope="module")
-def hosts(tmp_path_factory: pytest.TempPathFactory) -> dict[int, Path]:
-    d = tmp_path_factory.mktemp("hosts")
-    return {v: compile_host("fmi_host.c", d / f"fmi{v}_host", f"-DHOST_FMI_VERSION={v}", "-ldl", "-lpthread")
-            for v in (2, 3)}
-
-
-class Case:
-    """One FMU for the host: its extracted folder, identity, and the Real outputs it reads."""
-
-    def __init__(self, path: Path, folder: Path) -> None:
-        self.path, self.iface = path, interface(path)
-        md = self.iface.model_description
-        self.fmi3 = md.fmiVersion.startswith("3")
-        self.id = md.coSimulation.modelIdentifier
-        self.guid = md.instantiationToken if self.fmi3 else md.guid
-        self.dir = Path(extract(str(path), unzipdir=str(folder / path.stem)))
-        self.outputs = [n for n, v in self.iface.variables.items() if v.causality == "output" and v.type == "Real"]
-
-    def args(self) -> list[str]:
-        """DIR ID GUID STEPS H VR[:N],...: an FMI 3.0 array is one valueReference with its element count."""
-        refs: dict[int, int] = {}
-        for name in self.outputs:
-            vr = self.iface.variables[name].valueReference
-            refs[vr] = refs.get(vr, 0) + 1
-        vrs = ",".join(f"{vr}:{n}" if self.fmi3 else str(vr) for vr, n in refs.items())
-        return [str(self.dir), self.id, self.guid, str(STEPS), repr(H), vrs]
-
-    def reference(self, rates: bool = False) -> np.ndarray:
-        """The same calls through our master's FMU instance (a Python host); with ``rates``, the first
-        derivatives after the values (as the host's --rates prints them)."""
-        inst = open_instance("reference", str(self.path))
-        inst.instantiate(0.0, None)
-        inst.enter_initialization()
-        inst.exit_initialization()
-        inst.bind([], self.outputs)
-        for k in range(STEPS):
-            inst.do_step(k * H, H)
-        values = inst.get_outputs().copy()
-        if rates:
-            values = np.concatenate([values, inst.get_output_rates()])
-        inst.close()
-        return values
-
-
-@pytest.fixture(scope="module", params=[2, 3], ids=["fmi2", "fmi3"])
-def cases(request: pytest.FixtureRequest, fmu_dir: Path, tmp_path_factory: pytest.TempPathFactory) -> list[Case]:
-    folder = tmp_path_factory.mktemp(f"native_fmi{request.param}")
-    return [Case(p, folder) for p in build_all(fmu_dir, fmi_version=request.param)]
-
-
-def run_host(host: Path, args: list[str], env: dict[str, str] | None = None,
-             prefix: list[str] | None = None) -> subprocess.CompletedProcess:
-    return subprocess.run([*(prefix or []), str(host), *args], env=env or CLEAN, capture_output=True, text=True,
-                          timeout=600)
-
-
-def rows(stdout: str) -> dict[tuple[str, int], np.ndarray]:
-    out = {}
-    for line in stdout.splitlines():
-        ident, run, *values = line.split()
-        out[ident, int(run)] = np.array([float(v) for v in values])
-    return out
 
 
 def test_every_type_runs_twice_in_one_native_process(hosts, cases):
@@ -199,10 +123,6 @@ def test_without_a_compiler_the_build_says_so_and_keeps_pythonfmus_binary(tmp_pa
 
 
 # ---- the error path: no usable Python, one line in the host's log, the host goes on ---------------------------
-
-def delay_line(fmu_dir: Path, tmp_path: Path) -> Case:
-    return Case(build_all(fmu_dir)[FMU_TYPES.index("DelayLine")], tmp_path)
-
 
 def refused(host: Path, case: Case, env: dict[str, str]) -> str:
     """Run the host on a case that cannot start: exit 0, no values, and the one line the FMU logged."""
@@ -378,21 +298,6 @@ def test_libcosim_c_api_runs_the_paper_osp_export_and_agrees(fmu_dir, tmp_path):
 
 # ---- a host with a Python of its own: never crashed into ----------------------------------------------------
 
-def other_libpython(version: str) -> Path | None:
-    """A libpython of ``version`` that is not the one the FMUs were built from (pyenv's, or Debian's), or None."""
-    own = Path(sysconfig.get_config_var("LIBDIR") or "/nonexistent").resolve()
-    for folder in (Path.home() / ".pyenv" / "versions", Path("/root/.pyenv/versions")):
-        for lib in sorted(folder.glob(f"{version}*/lib/libpython{version}.so.1.0")):
-            if lib.parent.resolve() != own:
-                return lib
-    debian = Path(f"/usr/lib/x86_64-linux-gnu/libpython{version}.so.1.0")
-    return debian if debian.is_file() and debian.parent.resolve() != own else None
-
-
-OWN = f"{sys.version_info[0]}.{sys.version_info[1]}"
-OTHER = "3.12" if OWN != "3.12" else "3.11"
-
-
 @pytest.mark.parametrize("version,mode", [(OWN, "local"), (OTHER, "local"), (OTHER, "local-started")])
 def test_a_host_with_its_own_local_python_runs_the_fmu_on_the_fmus_own(hosts, fmu_dir, tmp_path, version, mode):
     """A libpython the host loaded RTLD_LOCAL (started or not, of the FMU's version or another) stays the
@@ -412,15 +317,24 @@ def test_a_host_with_its_own_local_python_runs_the_fmu_on_the_fmus_own(hosts, fm
     (OTHER, "global", "in its global symbol scope, not started"),
     (OTHER, "global-started", f"the host runs Python {OTHER}."),
 ])
-def test_a_host_with_a_python_in_its_global_scope_is_refused_in_one_line(hosts, fmu_dir, tmp_path, version, mode,
-                                                                          message):
+def test_a_host_with_a_python_in_its_global_scope_runs_the_fmu_out_of_process(hosts, fmu_dir, tmp_path, version,
+                                                                              mode, message):
     """A libpython in the global scope is what pythonfmu's library binds to: not started, or of another version,
-    the FMU refuses to instantiate with one line naming it, and the host goes on."""
+    it cannot run the FMU in process, so the FMU runs in a worker of its own Python (and says why once, where
+    logging is on), answering as in our master; with HSI_COSIM_OUT_OF_PROCESS=0 it refuses to instantiate with
+    one line naming the host's Python, and the host goes on."""
     lib = other_libpython(version)
     if lib is None:
         pytest.skip(f"no other libpython{version} on this machine")
     case = delay_line(fmu_dir, tmp_path)
-    done = run_host(hosts[2], ["--preload", str(lib), mode, "--runs", "2", *case.args()])
+    args = ["--preload", str(lib), mode, "--runs", "2", *case.args()]
+    done = run_host(hosts[2], args)
+    assert done.returncode == 0, done.stderr[-3000:]
+    got = rows(done.stdout)
+    assert np.array_equal(got[case.id, 0], case.reference()) and np.array_equal(got[case.id, 1], case.reference())
+    said = [line for line in done.stderr.splitlines() if "out of process: worker pid" in line]
+    assert len(said) == 2 and message in said[0] and str(lib) in said[0], done.stderr[-2000:]
+    done = run_host(hosts[2], args, env={**CLEAN, "HSI_COSIM_OUT_OF_PROCESS": "0"})
     assert done.returncode == 0 and done.stdout == "", done.stderr[-3000:]
     logged = [line for line in done.stderr.splitlines() if line.startswith("[DelayLine] status 3 logError:")]
     assert len(logged) == 2 and message in logged[0] and str(lib) in logged[0], done.stderr[-2000:]

@@ -250,6 +250,7 @@ static int wanted(void)
 /* The slot opened before pythonfmu makes a slave (at instantiation or reset), where direct access is wanted. */
 static void open_offer(HsiInstance *record)
 {
+    if (record->remote) return;
     record->path = !py.bound ? "pythonfmu's path: the loader found no Python functions to bind"
                : !wanted() ? "pythonfmu's path: HSI_COSIM_DIRECT=0" : "pythonfmu's path: no slot for the offer";
     if (py.bound && wanted()) {
@@ -270,11 +271,14 @@ static void close_offer(HsiInstance *record, int made)
     }
 }
 
-HsiInstance *hsi_begin(void (*flush_log)(HsiInstance *))
+HsiInstance *hsi_begin(void (*flush_log)(HsiInstance *), int remote)
 {
     HsiInstance *record = calloc(1, sizeof *record);
-    if (record) record->flush_log = flush_log;
-    pthread_once(&bound_once, bind_python);
+    if (record) {
+        record->flush_log = flush_log;
+        record->remote = remote;
+    }
+    if (!remote) pthread_once(&bound_once, bind_python);
     if (record) open_offer(record);
     return record;
 }

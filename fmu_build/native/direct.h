@@ -46,6 +46,7 @@ typedef struct HsiInstance {
     double start_time; /* of fmi2SetupExperiment (FMI 2.0) */
     double last_successful_time; /* of the last direct doStep, the start time before the first */
     int terminated;
+    int remote; /* out of process (remote.h): the component is the remote instance, no direct access */
     const char *path; /* which path serves getReal/setReal and doStep, and why (hsi_end logs it) */
     void (*flush_log)(struct HsiInstance *); /* what the slave logged during a direct call, to the host */
 } HsiInstance;
@@ -54,8 +55,8 @@ typedef struct HsiInstance {
 _Static_assert(offsetof(HsiInstance, component) == 0, "pythonfmu's component must be the record's first field");
 
 /* Before pythonfmu instantiates: a new record, which passes the slave's log on with flush_log, and the slot in
- * which the slave offers its direct access (NULL when out of memory). */
-HsiInstance *hsi_begin(void (*flush_log)(HsiInstance *));
+ * which the slave offers its direct access (none where remote); NULL when out of memory. */
+HsiInstance *hsi_begin(void (*flush_log)(HsiInstance *), int remote);
 
 /* After: the record, now the host's component, or NULL (the record freed) when pythonfmu's is NULL. Its path
  * says which path serves it and why (the loader logs it once, where logging is on). */

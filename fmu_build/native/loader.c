@@ -34,6 +34,7 @@
 #include "forward.h"
 #include "python_env.h"
 #include "pythonfmu_contract.h"
+#include "remote.h"
 
 #define EXPORT __attribute__((visibility("default")))
 
@@ -63,9 +64,10 @@ FORWARDED(TRAMPOLINE)
 
 static pthread_mutex_t lock = PTHREAD_MUTEX_INITIALIZER;
 static void *pythonfmu;            /* pythonfmu's library, once loaded (and the pointers set) */
+static int remote;                 /* out of process (remote.h): the pointers are remote_fmi<2|3>.c's */
 static void (*pythonfmu_finalize)(void);
 
-static void finish(void)
+static void finalize(void)
 {
     if (pythonfmu_finalize) pythonfmu_finalize();
 }
@@ -74,12 +76,24 @@ static void finish(void)
 static int load(void)
 {
     pthread_mutex_lock(&lock);
+    if (!pythonfmu && !remote && hsi_out_of_process()) { /* decided once, at the first instantiation */
+        hsi_remote_bind();
+        remote = 1;
+    }
     /* Several FMUs' loaders may instantiate at once from several threads, and only one may start Python: the
      * lock of stderr is one lock that every library of the process shares (recursive, held only here). */
     flockfile(stderr);
-    int ready = !pythonfmu && !hsi_failure[0] && hsi_ensure_python() && hsi_check_release(HSI_LIBRARY,
+    int ready = !remote && !pythonfmu && !hsi_failure[0] && hsi_ensure_python() && hsi_check_release(HSI_LIBRARY,
                                                                                           HSI_LIBRARY_RELEASE);
     funlockfile(stderr);
+    if (!ready && !remote && !pythonfmu && hsi_host_python_unfit && hsi_out_of_process_allowed()) {
+        char why[MESSAGE + 20];
+        snprintf(why, sizeof why, "not in process: %s", hsi_failure);
+        hsi_remote_because(why); /* the host's Python cannot run it: the recorded one can, in a worker */
+        hsi_failure[0] = '\0';
+        hsi_remote_bind();
+        remote = 1;
+    }
     if (ready) {
         char folder[PATHLEN], path[PATHLEN];
         Dl_info info;
@@ -96,11 +110,11 @@ static int load(void)
             WRAPPED(RESOLVE)
 #undef RESOLVE
             pythonfmu_finalize = (void (*)(void))dlsym(lib, "finalizePythonInterpreter");
-            atexit(finish); /* registered after pythonfmu's static objects: runs before their destructors */
+            atexit(finalize); /* registered after pythonfmu's static objects: runs before their destructors */
             pythonfmu = lib;
         }
     }
-    int ok = pythonfmu != NULL;
+    int ok = remote || pythonfmu != NULL;
     pthread_mutex_unlock(&lock);
     return ok;
 }
@@ -150,7 +164,23 @@ static void *instantiate_function(const char *name)
         snprintf(refusal, sizeof refusal, "%s", hsi_failure);
         return NULL;
     }
+    if (remote) { /* the worker checks the script */
+        void *f = hsi_remote_function(name);
+        if (!f) snprintf(refusal, sizeof refusal, "out of process: %s is not served (co-simulation only)", name);
+        return f;
+    }
     return script_present() ? dlsym(pythonfmu, name) : NULL;
+}
+
+/* A new record (remote: with no offer of direct access to take). */
+static HsiInstance *record_of(void) { return hsi_begin(hsi_flush_log, remote); }
+
+/* The record, the host's component, once the instance is made (or NULL); a remote one says which worker serves it. */
+static void *finish(HsiInstance *record, void *component)
+{
+    HsiInstance *made = hsi_end(record, component);
+    if (made && remote) made->path = hsi_remote_path(made->component);
+    return made;
 }
 
 #if HSI_FMI_VERSION == 2
@@ -210,18 +240,18 @@ EXPORT fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String 
 {
     Fmi2Instantiate forward = (Fmi2Instantiate)instantiate_function("fmi2Instantiate");
     if (forward) {
-        HsiInstance *record = hsi_begin(hsi_flush_log);
-        void *made = record ? hsi_end(record, forward(name, type, guid, resources, callbacks, visible, logging)) : NULL;
+        HsiInstance *record = record_of();
+        void *made = record ? finish(record, forward(name, type, guid, resources, callbacks, visible, logging)) : NULL;
         if (made && logging && callbacks && callbacks->logger) /* which path serves it, once (logAll) */
             callbacks->logger(callbacks->componentEnvironment, name, fmi2OK, "logAll",
                               ((HsiInstance *)made)->path);
-        if (made || logging || !record) return made;
+        if (made || logging || !record || remote) return made; /* a worker says why itself */
         Captured captured = {.used = 0};
         fmi2CallbackFunctions mine = callbacks ? *callbacks : (fmi2CallbackFunctions){0};
         mine.logger = capture2;
         mine.componentEnvironment = &captured;
-        record = hsi_begin(hsi_flush_log);
-        made = record ? hsi_end(record, forward(name, type, guid, resources, &mine, visible, 1)) : NULL;
+        record = record_of();
+        made = record ? finish(record, forward(name, type, guid, resources, &mine, visible, 1)) : NULL;
         if (made) /* made this time, but with the loader's logger (of this call): freed, the failure reported */
             hsi_free(made, (void (*)(void *))hsi_fwd_fmi2FreeInstance);
         reason_of(&captured);
@@ -268,9 +298,9 @@ EXPORT fmi3Instance fmi3InstantiateCoSimulation(fmi3String name, fmi3String toke
                                                  fmi3IntermediateUpdateCallback intermediate)
 {
     Fmi3InstantiateCS forward = (Fmi3InstantiateCS)instantiate_function("fmi3InstantiateCoSimulation");
-    HsiInstance *record = forward ? hsi_begin(hsi_flush_log) : NULL;
+    HsiInstance *record = forward ? record_of() : NULL;
     if (!record) return refuse(name, environment, log);
-    return made(hsi_end(record, forward(name, token, resources, visible, logging, event_mode, early_return, required,
+    return made(finish(record, forward(name, token, resources, visible, logging, event_mode, early_return, required,
                                         nrequired, environment, log, intermediate)),
                 logging, environment, log);
 }
@@ -280,9 +310,9 @@ EXPORT fmi3Instance fmi3InstantiateModelExchange(fmi3String name, fmi3String tok
                                                   fmi3InstanceEnvironment environment, Fmi3Log log)
 {
     Fmi3InstantiateME forward = (Fmi3InstantiateME)instantiate_function("fmi3InstantiateModelExchange");
-    HsiInstance *record = forward ? hsi_begin(hsi_flush_log) : NULL;
+    HsiInstance *record = forward ? record_of() : NULL;
     if (!record) return refuse(name, environment, log);
-    return made(hsi_end(record, forward(name, token, resources, visible, logging, environment, log)), logging,
+    return made(finish(record, forward(name, token, resources, visible, logging, environment, log)), logging,
                 environment, log);
 }
 
@@ -294,9 +324,9 @@ EXPORT fmi3Instance fmi3InstantiateScheduledExecution(fmi3String name, fmi3Strin
                                                        fmi3UnlockPreemptionCallback unlock_preemption)
 {
     Fmi3InstantiateSE forward = (Fmi3InstantiateSE)instantiate_function("fmi3InstantiateScheduledExecution");
-    HsiInstance *record = forward ? hsi_begin(hsi_flush_log) : NULL;
+    HsiInstance *record = forward ? record_of() : NULL;
     if (!record) return refuse(name, environment, log);
-    return made(hsi_end(record, forward(name, token, resources, visible, logging, environment, log, clock_update,
+    return made(finish(record, forward(name, token, resources, visible, logging, environment, log, clock_update,
                                         lock_preemption, unlock_preemption)),
                 logging, environment, log);
 }

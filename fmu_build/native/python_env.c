@@ -59,6 +59,8 @@ static int bind(Python *py)
 }
 
 static Python running; /* the functions of the interpreter in use (the host's or the one started here) */
+static int hosts; /* running is the host's own interpreter */
+int hsi_host_python_unfit;
 
 /* The pending Python exception as "Type: text" (cleared). */
 static const char *exception_text(Python *py, char *out, size_t size)
@@ -217,12 +219,15 @@ int hsi_ensure_python(void)
     Environment env = {0};
     if (!hsi_read_own_record(&env)) return 0;
     Python py = {RTLD_DEFAULT};
-    if (bind(&py)) return global_usable(&py, &env) && (running = py, 1);
+    if (bind(&py)) {
+        hsi_host_python_unfit = !global_usable(&py, &env);
+        return !hsi_host_python_unfit && (running = py, hosts = 1);
+    }
     char loaded[PATHLEN] = "";
     dl_iterate_phdr(find_loaded, loaded); /* dlopen only after the iteration, which holds the loader's lock */
     py.lib = loaded[0] ? dlopen(loaded, RTLD_NOW | RTLD_LOCAL | RTLD_NOLOAD) : NULL;
     if (py.lib && bind(&py) && py.IsInitialized() && same_version(&py, &env)) /* a host's own, local and running */
-        return dlopen(loaded, RTLD_NOW | RTLD_GLOBAL | RTLD_NOLOAD) != NULL && (running = py, 1);
+        return dlopen(loaded, RTLD_NOW | RTLD_GLOBAL | RTLD_NOLOAD) != NULL && (running = py, hosts = 1);
     if (py.lib) dlclose(py.lib); /* any other local libpython stays the host's, out of the global scope: */
     if (!hsi_find_environment(&env)) return 0; /* ours loads beside it, isolated */
     py.lib = dlopen(env.libpython, RTLD_NOW | RTLD_GLOBAL);
@@ -285,6 +290,7 @@ int hsi_check_release(const char *library, const char *release)
     if (version) py->DecRef(version);
     if (module) py->DecRef(module);
     py->GILStateRelease(gil);
+    hsi_host_python_unfit = !same && hosts;
     if (!same)
         hsi_fail("the Python environment has %s %s%s; this FMU's binary is %s %s's, whose Python half it needs: "
                  "install %s==%s there, or set HSI_COSIM_PYTHON to an environment that has it", library,

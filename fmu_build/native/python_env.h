@@ -18,6 +18,10 @@ int hsi_own_folder(char *out, size_t size);
  * Called with the loader's lock held. */
 int hsi_ensure_python(void);
 
+/* Set where hsi_ensure_python or hsi_check_release failed on the host's own interpreter (not started, of another
+ * version, without the FMU's release of pythonfmu): the FMU can still run out of process (remote.h). */
+extern int hsi_host_python_unfit;
+
 /* After hsi_ensure_python: import the module named from folder (sys.path as it was after): 1 when it imports,
  * else 0 with why ("Type: text"). Takes the GIL. */
 int hsi_import_model(const char *folder, const char *module, char *why, size_t size);

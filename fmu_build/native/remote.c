@@ -1,0 +1,422 @@
+/* The host's half of the out-of-process mode (remote.h): each instance a worker process, every FMI call a
+ * request and its reply on the instance's channel (channel.h; the words of wire.h, packed by remote_fmi2.c and
+ * remote_fmi3.c), the worker's log lines passed to the host's logger as they come.
+ *
+ * The worker is the recorded Python (resources/python_environment.txt, or HSI_COSIM_PYTHON's) running this same
+ * library through ctypes (worker.c), started with posix_spawn in a process group of its own (a terminal's Ctrl-C
+ * is the host's to handle), isolated (-I: no PYTHON* variable of the host's reaches it). It ends when the
+ * instance is freed, or when its socket closes: with the host, whatever way the host ends. A call waits
+ * HSI_COSIM_WORKER_TIMEOUT seconds (default 120) for its answer; then the worker is killed and the instance lost.
+ * A forked child of the host does not touch its parent's workers (their sockets closed in the child).
+ */
+#define _GNU_SOURCE
+#include <dlfcn.h>
+#include <fcntl.h>
+#include <pthread.h>
+#include <signal.h>
+#include <spawn.h>
+#include <stdarg.h>
+#include <stdio.h>
+#include <string.h>
+#include <sys/wait.h>
+#include <time.h>
+#include <unistd.h>
+
+#include "channel.h"
+#include "fmi.h"
+#include "python_record.h"
+#include "remote.h"
+#include "remote_link.h"
+
+extern char **environ;
+
+int hsi_serving;
+
+static const char *setting(void)
+{
+    const char *text = getenv("HSI_COSIM_OUT_OF_PROCESS");
+    return text ? text : "";
+}
+
+int hsi_out_of_process(void) { return !hsi_serving && *setting() && strcmp(setting(), "0") != 0; }
+
+int hsi_out_of_process_allowed(void) { return !hsi_serving && strcmp(setting(), "0") != 0; }
+
+static char reason[MESSAGE] = "HSI_COSIM_OUT_OF_PROCESS=1";
+
+void hsi_remote_because(const char *why) { snprintf(reason, sizeof reason, "%s", why); }
+
+#define NAME_OF(name) #name,
+static const char *const function_names[] = {FORWARDED(NAME_OF) WRAPPED(NAME_OF) "instantiation"};
+#undef NAME_OF
+
+typedef struct Remote {
+    Channel channel; /* its socket's fd -1 once closed */
+    int dead;
+    pid_t pid;
+    unsigned generation; /* of the process that made it: a forked child's is another */
+    char name[256];
+    void *environment; /* the host's, for its logger */
+#if HSI_FMI_VERSION == 2
+    fmi2CallbackLogger logger;
+#else
+    fmi3LogMessageCallback logger;
+#endif
+    Wire out, in; /* the request, and the reply (whose strings and binaries the host reads until its next call) */
+    char path[MESSAGE + 64];
+    struct Remote *next; /* in the registry */
+} Remote;
+
+static pthread_mutex_t registry_lock = PTHREAD_MUTEX_INITIALIZER;
+static Remote *registry;
+static unsigned generation;
+static pthread_once_t fork_once = PTHREAD_ONCE_INIT;
+
+/* In a forked child (one thread, the registry as the forking thread saw it): the parent's workers left alone. */
+static void forked_child(void)
+{
+    generation++;
+    for (Remote *r = registry; r; r = r->next)
+        if (r->channel.fd >= 0) {
+            close(r->channel.fd);
+            r->channel.fd = -1;
+        }
+}
+
+static void watch_forks(void) { pthread_atfork(NULL, NULL, forked_child); }
+
+/* One line to the host's logger (to stderr where it has none). */
+static void say(Remote *r, int status, const char *format, ...) __attribute__((format(printf, 3, 4)));
+static void say(Remote *r, int status, const char *format, ...)
+{
+    char text[MESSAGE], escaped[2 * MESSAGE];
+    va_list args;
+    va_start(args, format);
+    vsnprintf(text, sizeof text, format, args);
+    va_end(args);
+    const char *category = status >= HSI_FATAL ? "logStatusFatal" : "logStatusError";
+    if (!r->logger) {
+        fprintf(stderr, "%s: %s\n", r->name, text);
+        return;
+    }
+#if HSI_FMI_VERSION == 2
+    size_t j = 0;
+    for (const char *p = text; *p && j + 2 < sizeof escaped; p++) {
+        escaped[j++] = *p;
+        if (*p == '%') escaped[j++] = '%'; /* the FMI 2.0 logger reads its message as a format */
+    }
+    escaped[j] = '\0';
+    r->logger(r->environment, r->name, (fmi2Status)status, category, escaped);
+#else
+    (void)escaped;
+    r->logger(r->environment, (fmi3Status)status, category, text);
+#endif
+}
+
+/* How long a call polls for its answer before it sleeps (HSI_COSIM_WORKER_SPIN, microseconds; default 50; the
+ * worker polls as long for the next request where the host sent it that soon the last time). */
+static int64_t spin_ns(void)
+{
+    const char *setting = getenv("HSI_COSIM_WORKER_SPIN");
+    double us = setting && *setting ? strtod(setting, NULL) : 50.0;
+    return us > 0 && us < 1e6 ? (int64_t)(us * 1000) : 0;
+}
+
+static int timeout_ms(void)
+{
+    const char *setting = getenv("HSI_COSIM_WORKER_TIMEOUT");
+    double seconds = setting && *setting ? strtod(setting, NULL) : 120.0;
+    return seconds > 0 && seconds < 2e6 ? (int)(seconds * 1000) : 120000;
+}
+
+/* How the worker ended, in words (it is reaped: waited for at most 5 s, then killed). */
+static void ended(Remote *r, char *out, size_t size)
+{
+    int status = 0;
+    pid_t done = 0;
+    for (int i = 0; i < 500 && (done = waitpid(r->pid, &status, WNOHANG)) == 0; i++) usleep(10000);
+    if (done == 0) {
+        kill(r->pid, SIGKILL);
+        done = waitpid(r->pid, &status, 0);
+    }
+    if (done != r->pid) snprintf(out, size, "ended (its exit status is not known: %s)", strerror(errno));
+    else if (WIFSIGNALED(status))
+        snprintf(out, size, "was killed by signal %d (%s)", WTERMSIG(status), strsignal(WTERMSIG(status)));
+    else snprintf(out, size, "exited with status %d", WEXITSTATUS(status));
+}
+
+/* The worker is gone (or killed after the timeout): the instance lost, said once. */
+static int lost(Remote *r, const char *function, int timed_out)
+{
+    char how[200];
+    if (timed_out) kill(r->pid, SIGKILL);
+    ended(r, how, sizeof how);
+    r->dead = 1;
+    close(r->channel.fd);
+    r->channel.fd = -1;
+    if (timed_out)
+        say(r, HSI_FATAL, "out of process: the model's worker (pid %d) did not answer %s within %g s and was killed",
+            (int)r->pid, function, timeout_ms() / 1000.0);
+    else say(r, HSI_FATAL, "out of process: the model's worker (pid %d) %s during %s", (int)r->pid, how, function);
+    return HSI_FATAL;
+}
+
+static void pass_log(void *context, Wire *line)
+{
+    Remote *r = context;
+    int status = (int)get_u64(line);
+    const char *category = get_string(line), *message = get_string(line);
+    if (line->bad || !r->logger) return;
+#if HSI_FMI_VERSION == 2
+    r->logger(r->environment, r->name, (fmi2Status)status, category, message); /* as pythonfmu gave it */
+#else
+    r->logger(r->environment, (fmi3Status)status, category, message);
+#endif
+}
+
+Wire *remote_request(void *c)
+{
+    Remote *r = c;
+    wire_clear(&r->out);
+    return &r->out;
+}
+
+/* The request in r->out sent, its log lines passed on, its reply in r->in (read past its status): the status. */
+int remote_transact(void *c, int id)
+{
+    Remote *r = c;
+    const char *function = function_names[id];
+    if (r->generation != generation) {
+        say(r, HSI_ERROR, "out of process: %s refused: this instance's worker belongs to the process that forked "
+            "this one", function);
+        return HSI_ERROR;
+    }
+    if (r->dead) return HSI_FATAL;
+    if (r->out.bad) {
+        say(r, HSI_ERROR, "out of process: %s refused: its arguments do not fit in a request", function);
+        return HSI_ERROR;
+    }
+    if (!channel_request(&r->channel, (uint32_t)id, &r->out)) {
+        say(r, HSI_ERROR, "out of process: %s refused: its arguments are larger than %u bytes", function, WIRE_MAX);
+        return HSI_ERROR;
+    }
+    int got = channel_reply(&r->channel, &r->in, timeout_ms(), spin_ns(), pass_log, r);
+    if (got <= 0) return lost(r, function, got < 0);
+    int status = (int)get_u64(&r->in);
+    if (r->in.bad || status < HSI_OK || status > HSI_FATAL) return lost(r, function, 0);
+    return status;
+}
+
+/* An array of the reply copied out when it has the size asked for (else the stream is broken: Error). */
+int remote_take(void *c, int status, void *out, size_t size)
+{
+    Remote *r = c;
+    size_t n;
+    const void *p = get_array(&r->in, &n);
+    if (status >= HSI_ERROR) return status;
+    if (!p || n != size) return HSI_ERROR;
+    if (size) memcpy(out, p, size);
+    return status;
+}
+
+int remote_refuse(void *c, int id)
+{
+    say(c, HSI_ERROR, "out of process: %s is not served (our models have no clocks and no Model Exchange)",
+        function_names[id]);
+    return HSI_ERROR;
+}
+
+int remote_call(void *c, int id) { return remote_request(c), remote_transact(c, id); }
+
+Wire *remote_reply(void *c) { return &((Remote *)c)->in; }
+
+/* ---- instantiation and free -------------------------------------------------------------------- */
+
+static const char worker_script[] = "import ctypes, site, sys\n"
+                                    "for p in sys.argv[4:]: site.addsitedir(p)\n"
+                                    "sys.exit(ctypes.CDLL(sys.argv[1]).hsi_worker_main(int(sys.argv[2]), "
+                                    "int(sys.argv[3])))\n";
+
+/* The environment the worker runs (the record's, or HSI_COSIM_PYTHON's): 1, else 0 with why. */
+static int environment_of(Environment *env, char *why, size_t size)
+{
+    static pthread_mutex_t reading = PTHREAD_MUTEX_INITIALIZER; /* hsi_failure is one buffer */
+    memset(env, 0, sizeof *env);
+    pthread_mutex_lock(&reading);
+    int found = hsi_read_own_record(env) && hsi_find_environment(env);
+    snprintf(why, size, "%s", hsi_failure);
+    hsi_failure[0] = '\0';
+    pthread_mutex_unlock(&reading);
+    return found;
+}
+
+/* An fd the worker gets as 3 or 4, moved above them first (dup2 onto itself would keep close-on-exec). */
+static int above_four(int fd)
+{
+    if (fd < 0 || fd > 4) return fd;
+    int moved = fcntl(fd, F_DUPFD_CLOEXEC, 5);
+    close(fd);
+    return moved;
+}
+
+/* posix_spawn of the worker: its socket as fd 3 and the shared memory as fd 4, in a process group of its own,
+ * with no signal blocked and the usual ones at their defaults: 0, or the error. */
+static int start(Remote *r, char *const argv[], int socket_fd, int memfd)
+{
+    posix_spawn_file_actions_t actions;
+    posix_spawnattr_t attributes;
+    sigset_t none, defaults;
+    sigemptyset(&none);
+    sigemptyset(&defaults);
+    int reset[] = {SIGINT, SIGTERM, SIGHUP, SIGQUIT, SIGPIPE, SIGCHLD};
+    for (size_t i = 0; i < sizeof reset / sizeof *reset; i++) sigaddset(&defaults, reset[i]);
+    posix_spawn_file_actions_init(&actions);
+    posix_spawn_file_actions_adddup2(&actions, socket_fd, 3);
+    posix_spawn_file_actions_adddup2(&actions, memfd, 4);
+    posix_spawnattr_init(&attributes);
+    posix_spawnattr_setflags(&attributes, POSIX_SPAWN_SETPGROUP | POSIX_SPAWN_SETSIGMASK | POSIX_SPAWN_SETSIGDEF);
+    posix_spawnattr_setpgroup(&attributes, 0);
+    posix_spawnattr_setsigmask(&attributes, &none);
+    posix_spawnattr_setsigdefault(&attributes, &defaults);
+    int failed = posix_spawn(&r->pid, argv[0], &actions, &attributes, argv, environ);
+    posix_spawn_file_actions_destroy(&actions);
+    posix_spawnattr_destroy(&attributes);
+    return failed;
+}
+
+/* The worker started, its channel in r->channel: 1, else 0 with the reason said. */
+static int spawn(Remote *r)
+{
+    Environment env;
+    Dl_info info;
+    char why[MESSAGE];
+    if (!environment_of(&env, why, sizeof why)) {
+        say(r, HSI_ERROR, "out of process: %s", why);
+        return 0;
+    }
+    int pair[2] = {-1, -1}, memfd = -1;
+    if (!dladdr((void *)hsi_out_of_process, &info) || !info.dli_fname ||
+        socketpair(AF_UNIX, SOCK_STREAM | SOCK_CLOEXEC, 0, pair) != 0 ||
+        !channel_create(&r->channel, pair[0], &memfd)) {
+        say(r, HSI_ERROR, "out of process: no channel for the worker (%s)", strerror(errno));
+        if (pair[0] >= 0) close(pair[0]), close(pair[1]);
+        r->channel.fd = -1;
+        return 0;
+    }
+    pair[1] = above_four(pair[1]);
+    memfd = above_four(memfd);
+    char *argv[5 + 2 + 8 + 1] = {env.executable, "-I", "-c", (char *)worker_script, (char *)info.dli_fname, "3", "4"};
+    for (int i = 0; i < env.nsites; i++) argv[7 + i] = env.sites[i];
+    int failed = pair[1] < 0 || memfd < 0 ? errno : start(r, argv, pair[1], memfd);
+    if (pair[1] >= 0) close(pair[1]);
+    if (memfd >= 0) close(memfd);
+    if (failed) {
+        say(r, HSI_ERROR, "out of process: cannot start the worker %s (%s)", env.executable, strerror(failed));
+        return 0; /* the channel closed with the record */
+    }
+    snprintf(r->path, sizeof r->path, "out of process: worker pid %d (%s)", (int)r->pid, reason);
+    return 1;
+}
+
+static Remote *made(const char *name, void *environment)
+{
+    pthread_once(&fork_once, watch_forks);
+    Remote *r = calloc(1, sizeof *r);
+    if (!r) return NULL;
+    r->channel.fd = -1;
+    r->generation = generation;
+    r->environment = environment;
+    snprintf(r->name, sizeof r->name, "%s", name ? name : "FMU");
+    return r;
+}
+
+static void drop(Remote *r)
+{
+    if (r->channel.fd >= 0) close(r->channel.fd);
+    channel_close(&r->channel);
+    if (r->pid > 0 && !r->dead) {
+        char how[200];
+        ended(r, how, sizeof how);
+    }
+    free(r->out.data);
+    free(r->in.data);
+    free(r);
+}
+
+/* The instantiation request sent (its arguments in r->out): the instance, or NULL with the reason said. */
+static void *started(Remote *r)
+{
+    if (spawn(r) && remote_transact(r, ID_INSTANTIATE) == HSI_OK) {
+        pthread_mutex_lock(&registry_lock);
+        r->next = registry;
+        registry = r;
+        pthread_mutex_unlock(&registry_lock);
+        return r;
+    }
+    drop(r);
+    return NULL;
+}
+
+void remote_free(void *c, int id)
+{
+    Remote *r = c;
+    if (!r) return;
+    pthread_mutex_lock(&registry_lock);
+    for (Remote **p = &registry; *p; p = &(*p)->next)
+        if (*p == r) {
+            *p = r->next;
+            break;
+        }
+    pthread_mutex_unlock(&registry_lock);
+    if (r->generation == generation && !r->dead) remote_call(r, id);
+    drop(r);
+}
+
+#if HSI_FMI_VERSION == 2
+static fmi2Component instantiate2(fmi2String name, fmi2Type type, fmi2String guid, fmi2String resources,
+                                  const fmi2CallbackFunctions *callbacks, fmi2Boolean visible, fmi2Boolean logging)
+{
+    Remote *r = made(name, callbacks ? callbacks->componentEnvironment : NULL);
+    if (!r) return NULL;
+    r->logger = callbacks ? callbacks->logger : NULL;
+    Wire *w = remote_request(r);
+    put_string(w, name);
+    put_u64(w, (uint64_t)type);
+    put_string(w, guid);
+    put_string(w, resources);
+    put_u64(w, (uint64_t)visible);
+    put_u64(w, (uint64_t)logging);
+    return started(r);
+}
+
+void *hsi_remote_function(const char *name) { return !strcmp(name, "fmi2Instantiate") ? (void *)instantiate2 : NULL; }
+#else
+static fmi3Instance instantiate3(fmi3String name, fmi3String token, fmi3String resources, fmi3Boolean visible,
+                                 fmi3Boolean logging, fmi3Boolean event_mode, fmi3Boolean early_return,
+                                 const fmi3ValueReference required[], size_t nrequired,
+                                 fmi3InstanceEnvironment environment, fmi3LogMessageCallback log,
+                                 fmi3IntermediateUpdateCallback intermediate)
+{
+    (void)intermediate; /* not forwarded: our models make no intermediate updates (docs/fmus.md) */
+    Remote *r = made(name, environment);
+    if (!r) return NULL;
+    r->logger = log;
+    Wire *w = remote_request(r);
+    put_string(w, name);
+    put_string(w, token);
+    put_string(w, resources);
+    put_u64(w, (uint64_t)visible);
+    put_u64(w, (uint64_t)logging);
+    put_u64(w, (uint64_t)event_mode);
+    put_u64(w, (uint64_t)early_return);
+    put_array(w, required, nrequired * sizeof *required);
+    return started(r);
+}
+
+void *hsi_remote_function(const char *name)
+{
+    return !strcmp(name, "fmi3InstantiateCoSimulation") ? (void *)instantiate3 : NULL;
+}
+#endif
+
+const char *hsi_remote_path(void *component) { return ((Remote *)component)->path; }
