@@ -2,6 +2,7 @@
 releases are the ones pyproject.toml pins, and an FMU's binary refuses an environment of another release."""
 import ast
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -68,4 +69,5 @@ def test_an_fmus_binary_refuses_an_environment_of_another_release(fmu_dir, tmp_p
     done = runs[1]
     assert done.returncode != 0
     out = done.stdout + done.stderr
-    assert f"the Python environment has {library} 9.9.9" in out and f"{library}=={release}" in out, out[-2000:]
+    assert re.search(f"the Python environment of .* has {library} 9.9.9", out), out[-2000:]
+    assert f"{library}=={release}" in out, out[-2000:]

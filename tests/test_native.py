@@ -316,13 +316,15 @@ def test_a_host_with_its_own_local_python_runs_the_fmu_on_the_fmus_own(hosts, fm
     (OWN, "global", "in its global symbol scope, not started"),
     (OTHER, "global", "in its global symbol scope, not started"),
     (OTHER, "global-started", f"the host runs Python {OTHER}."),
+    (OWN, "global-started", "has pythonfmu none"),
 ])
 def test_a_host_with_a_python_in_its_global_scope_runs_the_fmu_out_of_process(hosts, fmu_dir, tmp_path, version,
                                                                               mode, message):
-    """A libpython in the global scope is what pythonfmu's library binds to: not started, or of another version,
-    it cannot run the FMU in process, so the FMU runs in a worker of its own Python (and says why once, where
-    logging is on), answering as in our master; with HSI_COSIM_OUT_OF_PROCESS=0 it refuses to instantiate with
-    one line naming the host's Python, and the host goes on."""
+    """A libpython in the global scope is what pythonfmu's library binds to: not started, of another version, or
+    started on an environment without the FMU's pythonfmu, it cannot run the FMU in process, so the FMU runs in a
+    worker of its own Python (and says why once, where logging is on), answering as in our master; with
+    HSI_COSIM_OUT_OF_PROCESS=0 it refuses to instantiate with one line naming the host's Python (or what it
+    lacks), and the host goes on."""
     lib = other_libpython(version)
     if lib is None:
         pytest.skip(f"no other libpython{version} on this machine")

@@ -292,8 +292,8 @@ int hsi_check_release(const char *library, const char *release)
     py->GILStateRelease(gil);
     hsi_host_python_unfit = !same && hosts;
     if (!same)
-        hsi_fail("the Python environment has %s %s%s; this FMU's binary is %s %s's, whose Python half it needs: "
-                 "install %s==%s there, or set HSI_COSIM_PYTHON to an environment that has it", library,
-                 text ? "" : "none: ", why, library, release, library, release);
+        hsi_fail("the Python environment of %s has %s %s%s; this FMU's binary is %s %s's, whose Python half it "
+                 "needs: install %s==%s there, or set HSI_COSIM_PYTHON to an environment that has it",
+                 library_of(py), library, text ? "" : "none: ", why, library, release, library, release);
     return same;
 }

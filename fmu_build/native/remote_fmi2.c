@@ -72,77 +72,24 @@ static int status_of(fmi2Component c, int id, fmi2StatusKind kind)
     return remote_transact(c, id);
 }
 
-static fmi2Status r_fmi2GetStatus(fmi2Component c, const fmi2StatusKind kind, fmi2Status *value)
-{
-    int status = status_of(c, ID_fmi2GetStatus, kind);
-    uint64_t word = get_u64(remote_reply(c));
-    if (status < HSI_ERROR) *value = (fmi2Status)word;
-    return (fmi2Status)status;
-}
+/* Each query's one word, the value where the status is below Error. */
+#define QUERY(Name, T, word_of)                                                              \
+    static fmi2Status r_fmi2Get##Name(fmi2Component c, const fmi2StatusKind kind, T *value) \
+    {                                                                                        \
+        int status = status_of(c, ID_fmi2Get##Name, kind);                                   \
+        T word = (T)word_of(remote_reply(c));                                                \
+        if (status < HSI_ERROR) *value = word;                                               \
+        return (fmi2Status)status;                                                           \
+    }
+QUERY(Status, fmi2Status, get_u64)
+QUERY(RealStatus, fmi2Real, get_f64)
+QUERY(IntegerStatus, fmi2Integer, get_u64)
+QUERY(BooleanStatus, fmi2Boolean, get_u64)
+QUERY(StringStatus, fmi2String, get_string)
+#undef QUERY
 
-static fmi2Status r_fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind kind, fmi2Real *value)
-{
-    int status = status_of(c, ID_fmi2GetRealStatus, kind);
-    double word = get_f64(remote_reply(c));
-    if (status < HSI_ERROR) *value = word;
-    return (fmi2Status)status;
-}
-
-static fmi2Status r_fmi2GetIntegerStatus(fmi2Component c, const fmi2StatusKind kind, fmi2Integer *value)
-{
-    int status = status_of(c, ID_fmi2GetIntegerStatus, kind);
-    uint64_t word = get_u64(remote_reply(c));
-    if (status < HSI_ERROR) *value = (fmi2Integer)word;
-    return (fmi2Status)status;
-}
-
-static fmi2Status r_fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind kind, fmi2Boolean *value)
-{
-    int status = status_of(c, ID_fmi2GetBooleanStatus, kind);
-    uint64_t word = get_u64(remote_reply(c));
-    if (status < HSI_ERROR) *value = (fmi2Boolean)word;
-    return (fmi2Status)status;
-}
-
-static fmi2Status r_fmi2GetStringStatus(fmi2Component c, const fmi2StatusKind kind, fmi2String *value)
-{
-    int status = status_of(c, ID_fmi2GetStringStatus, kind);
-    const char *word = get_string(remote_reply(c));
-    if (status < HSI_ERROR) *value = word;
-    return (fmi2Status)status;
-}
-
-static fmi2Status r_fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *state)
-{
-    return (fmi2Status)remote_state_call(c, ID_fmi2GetFMUstate, state, 1);
-}
-
-static fmi2Status r_fmi2SetFMUstate(fmi2Component c, fmi2FMUstate state)
-{
-    return (fmi2Status)remote_state_call(c, ID_fmi2SetFMUstate, &state, 0);
-}
-
-static fmi2Status r_fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *state)
-{
-    int status = remote_state_call(c, ID_fmi2FreeFMUstate, state, 0);
-    if (status < HSI_ERROR) *state = NULL;
-    return (fmi2Status)status;
-}
-
-static fmi2Status r_fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate state, size_t *size)
-{
-    return (fmi2Status)remote_state_size(c, ID_fmi2SerializedFMUstateSize, state, size);
-}
-
-static fmi2Status r_fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate state, fmi2Byte bytes[], size_t size)
-{
-    return (fmi2Status)remote_serialize(c, ID_fmi2SerializeFMUstate, state, (unsigned char *)bytes, size);
-}
-
-static fmi2Status r_fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte bytes[], size_t size, fmi2FMUstate *state)
-{
-    return (fmi2Status)remote_deserialize(c, ID_fmi2DeSerializeFMUstate, (const unsigned char *)bytes, size, state);
-}
+REMOTE_FMU_STATES(fmi2Status, fmi2Component, fmi2FMUstate, fmi2Byte, fmi2GetFMUstate, fmi2SetFMUstate,
+                  fmi2FreeFMUstate, fmi2SerializedFMUstateSize, fmi2SerializeFMUstate, fmi2DeSerializeFMUstate)
 
 static fmi2Status r_fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReference unknowns[], size_t nu,
                                                  const fmi2ValueReference knowns[], size_t nk, const fmi2Real seed[],

@@ -128,37 +128,8 @@ static fmi3Status r_fmi3UpdateDiscreteStates(fmi3Instance c, fmi3Boolean *update
     return (fmi3Status)status;
 }
 
-static fmi3Status r_fmi3GetFMUState(fmi3Instance c, fmi3FMUState *state)
-{
-    return (fmi3Status)remote_state_call(c, ID_fmi3GetFMUState, state, 1);
-}
-
-static fmi3Status r_fmi3SetFMUState(fmi3Instance c, fmi3FMUState state)
-{
-    return (fmi3Status)remote_state_call(c, ID_fmi3SetFMUState, &state, 0);
-}
-
-static fmi3Status r_fmi3FreeFMUState(fmi3Instance c, fmi3FMUState *state)
-{
-    int status = remote_state_call(c, ID_fmi3FreeFMUState, state, 0);
-    if (status < HSI_ERROR) *state = NULL;
-    return (fmi3Status)status;
-}
-
-static fmi3Status r_fmi3SerializedFMUStateSize(fmi3Instance c, fmi3FMUState state, size_t *size)
-{
-    return (fmi3Status)remote_state_size(c, ID_fmi3SerializedFMUStateSize, state, size);
-}
-
-static fmi3Status r_fmi3SerializeFMUState(fmi3Instance c, fmi3FMUState state, fmi3Byte bytes[], size_t size)
-{
-    return (fmi3Status)remote_serialize(c, ID_fmi3SerializeFMUState, state, bytes, size);
-}
-
-static fmi3Status r_fmi3DeserializeFMUState(fmi3Instance c, const fmi3Byte bytes[], size_t size, fmi3FMUState *state)
-{
-    return (fmi3Status)remote_deserialize(c, ID_fmi3DeserializeFMUState, bytes, size, state);
-}
+REMOTE_FMU_STATES(fmi3Status, fmi3Instance, fmi3FMUState, fmi3Byte, fmi3GetFMUState, fmi3SetFMUState,
+                  fmi3FreeFMUState, fmi3SerializedFMUStateSize, fmi3SerializeFMUState, fmi3DeserializeFMUState)
 
 /* The directional and adjoint derivatives: the same words. */
 static int derivative(fmi3Instance c, int id, const fmi3ValueReference unknowns[], size_t nu,

@@ -51,4 +51,28 @@ int remote_state_size(void *c, int id, void *state, size_t *size);
 int remote_serialize(void *c, int id, void *state, unsigned char *bytes, size_t size);
 int remote_deserialize(void *c, int id, const unsigned char *bytes, size_t size, void **state);
 
+/* The six FMU-state functions of a version (their names and types differ between FMI 2.0 and 3.0 only in case):
+ * r_<name> for each, on the shapes above. */
+#define REMOTE_FMU_STATES(Status, Instance, State, Byte, Get, Set, Free, Size, Serialize, Deserialize)              \
+    static Status r_##Get(Instance c, State *state) { return (Status)remote_state_call(c, ID_##Get, state, 1); } \
+    static Status r_##Set(Instance c, State state) { return (Status)remote_state_call(c, ID_##Set, &state, 0); } \
+    static Status r_##Free(Instance c, State *state)                                                             \
+    {                                                                                                            \
+        int status = remote_state_call(c, ID_##Free, state, 0);                                                  \
+        if (status < HSI_ERROR) *state = NULL;                                                                   \
+        return (Status)status;                                                                                   \
+    }                                                                                                            \
+    static Status r_##Size(Instance c, State state, size_t *size)                                                \
+    {                                                                                                            \
+        return (Status)remote_state_size(c, ID_##Size, state, size);                                             \
+    }                                                                                                            \
+    static Status r_##Serialize(Instance c, State state, Byte bytes[], size_t size)                              \
+    {                                                                                                            \
+        return (Status)remote_serialize(c, ID_##Serialize, state, (unsigned char *)bytes, size);                 \
+    }                                                                                                            \
+    static Status r_##Deserialize(Instance c, const Byte bytes[], size_t size, State *state)                     \
+    {                                                                                                            \
+        return (Status)remote_deserialize(c, ID_##Deserialize, (const unsigned char *)bytes, size, state);       \
+    }
+
 #endif

@@ -27,4 +27,43 @@ int worker_serve(uint32_t kind, Wire *in, Wire *out);
 /* The instance freed. */
 void worker_free(void);
 
+/* The cases of the six FMU-state functions of a version in a switch on the request's kind (c the instance): the
+ * states are the worker's own pointers, as words. */
+#define WORKER_FMU_STATES(State, Byte, Get, Set, Free, Size, Serialize, Deserialize) \
+    case ID_##Get: {                                                                  \
+        State state = (State)(uintptr_t)get_u64(in);                                  \
+        int status = Get(c, &state);                                                  \
+        put_u64(out, (uint64_t)(uintptr_t)state);                                     \
+        return status;                                                                \
+    }                                                                                 \
+    case ID_##Set: return Set(c, (State)(uintptr_t)get_u64(in));                      \
+    case ID_##Free: {                                                                 \
+        State state = (State)(uintptr_t)get_u64(in);                                  \
+        return Free(c, &state);                                                       \
+    }                                                                                 \
+    case ID_##Size: {                                                                 \
+        size_t size = 0;                                                              \
+        int status = Size(c, (State)(uintptr_t)get_u64(in), &size);                   \
+        put_u64(out, size);                                                           \
+        return status;                                                                \
+    }                                                                                 \
+    case ID_##Serialize: {                                                            \
+        State state = (State)(uintptr_t)get_u64(in);                                  \
+        size_t size = (size_t)get_u64(in);                                            \
+        Byte *bytes = worker_room(0, size);                                           \
+        if (!bytes) return in->bad = 1, HSI_ERROR;                                    \
+        int status = Serialize(c, state, bytes, size);                                \
+        put_array(out, bytes, size);                                                  \
+        return status;                                                                \
+    }                                                                                 \
+    case ID_##Deserialize: {                                                          \
+        size_t size;                                                                  \
+        const Byte *bytes = get_array(in, &size);                                     \
+        State state = (State)(uintptr_t)get_u64(in);                                  \
+        if (in->bad) return HSI_ERROR;                                                \
+        int status = Deserialize(c, bytes, size, &state);                             \
+        put_u64(out, (uint64_t)(uintptr_t)state);                                     \
+        return status;                                                                \
+    }
+
 #endif

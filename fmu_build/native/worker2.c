@@ -34,9 +34,6 @@ void worker_free(void)
     worker_instance = NULL;
 }
 
-/* An FMU state: the worker's own pointer, as the host holds it. */
-static fmi2FMUstate state_of(Wire *in) { return (fmi2FMUstate)(uintptr_t)get_u64(in); }
-
 /* The calls on a valueReference list (first in their request); -1 for another call. */
 static int serve_values(uint32_t kind, Wire *in, Wire *out)
 {
@@ -118,71 +115,24 @@ static int serve_states(uint32_t kind, Wire *in, Wire *out)
 {
     fmi2Component c = worker_instance;
     switch (kind) {
-    case ID_fmi2GetFMUstate: {
-        fmi2FMUstate state = state_of(in);
-        int status = fmi2GetFMUstate(c, &state);
-        put_u64(out, (uint64_t)(uintptr_t)state);
-        return status;
+        WORKER_FMU_STATES(fmi2FMUstate, fmi2Byte, fmi2GetFMUstate, fmi2SetFMUstate, fmi2FreeFMUstate,
+                          fmi2SerializedFMUstateSize, fmi2SerializeFMUstate, fmi2DeSerializeFMUstate)
+        /* the status queries: the kind asked, one word answered */
+#define QUERY(Name, T, put)                                                   \
+    case ID_fmi2Get##Name: {                                                  \
+        T value = 0;                                                          \
+        int status = fmi2Get##Name(c, (fmi2StatusKind)get_u64(in), &value);   \
+        put(out, value);                                                      \
+        return status;                                                        \
     }
-    case ID_fmi2SetFMUstate: return fmi2SetFMUstate(c, state_of(in));
-    case ID_fmi2FreeFMUstate: {
-        fmi2FMUstate state = state_of(in);
-        return fmi2FreeFMUstate(c, &state);
-    }
-    case ID_fmi2SerializedFMUstateSize: {
-        size_t size = 0;
-        int status = fmi2SerializedFMUstateSize(c, state_of(in), &size);
-        put_u64(out, size);
-        return status;
-    }
-    case ID_fmi2SerializeFMUstate: {
-        fmi2FMUstate state = state_of(in);
-        size_t size = (size_t)get_u64(in);
-        fmi2Byte *bytes = worker_room(0, size);
-        if (!bytes) return in->bad = 1, HSI_ERROR;
-        int status = fmi2SerializeFMUstate(c, state, bytes, size);
-        put_array(out, bytes, size);
-        return status;
-    }
-    case ID_fmi2DeSerializeFMUstate: {
-        size_t size;
-        const fmi2Byte *bytes = get_array(in, &size);
-        fmi2FMUstate state = state_of(in);
-        if (in->bad) return HSI_ERROR;
-        int status = fmi2DeSerializeFMUstate(c, bytes, size, &state);
-        put_u64(out, (uint64_t)(uintptr_t)state);
-        return status;
-    }
-    }
-    int status;
-    switch (kind) {
-    case ID_fmi2GetStatus: {
-        fmi2Status value = fmi2OK;
-        status = fmi2GetStatus(c, (fmi2StatusKind)get_u64(in), &value);
-        put_u64(out, (uint64_t)value);
-        return status;
-    }
-    case ID_fmi2GetRealStatus: {
-        fmi2Real value = 0;
-        status = fmi2GetRealStatus(c, (fmi2StatusKind)get_u64(in), &value);
-        put_f64(out, value);
-        return status;
-    }
-    case ID_fmi2GetIntegerStatus: {
-        fmi2Integer value = 0;
-        status = fmi2GetIntegerStatus(c, (fmi2StatusKind)get_u64(in), &value);
-        put_u64(out, (uint64_t)value);
-        return status;
-    }
-    case ID_fmi2GetBooleanStatus: {
-        fmi2Boolean value = 0;
-        status = fmi2GetBooleanStatus(c, (fmi2StatusKind)get_u64(in), &value);
-        put_u64(out, (uint64_t)value);
-        return status;
-    }
+        QUERY(Status, fmi2Status, put_u64)
+        QUERY(RealStatus, fmi2Real, put_f64)
+        QUERY(IntegerStatus, fmi2Integer, put_u64)
+        QUERY(BooleanStatus, fmi2Boolean, put_u64)
+#undef QUERY
     case ID_fmi2GetStringStatus: {
         fmi2String value = NULL;
-        status = fmi2GetStringStatus(c, (fmi2StatusKind)get_u64(in), &value);
+        int status = fmi2GetStringStatus(c, (fmi2StatusKind)get_u64(in), &value);
         put_string(out, status < HSI_ERROR ? value : NULL);
         return status;
     }

@@ -30,8 +30,6 @@ void worker_free(void)
     worker_instance = NULL;
 }
 
-static fmi3FMUState state_of(Wire *in) { return (fmi3FMUState)(uintptr_t)get_u64(in); }
-
 /* The calls on a valueReference list (first in their request); -1 for another call. */
 static int serve_values(uint32_t kind, Wire *in, Wire *out)
 {
@@ -119,41 +117,8 @@ static int serve_states(uint32_t kind, Wire *in, Wire *out)
 {
     fmi3Instance c = worker_instance;
     switch (kind) {
-    case ID_fmi3GetFMUState: {
-        fmi3FMUState state = state_of(in);
-        int status = fmi3GetFMUState(c, &state);
-        put_u64(out, (uint64_t)(uintptr_t)state);
-        return status;
-    }
-    case ID_fmi3SetFMUState: return fmi3SetFMUState(c, state_of(in));
-    case ID_fmi3FreeFMUState: {
-        fmi3FMUState state = state_of(in);
-        return fmi3FreeFMUState(c, &state);
-    }
-    case ID_fmi3SerializedFMUStateSize: {
-        size_t size = 0;
-        int status = fmi3SerializedFMUStateSize(c, state_of(in), &size);
-        put_u64(out, size);
-        return status;
-    }
-    case ID_fmi3SerializeFMUState: {
-        fmi3FMUState state = state_of(in);
-        size_t size = (size_t)get_u64(in);
-        fmi3Byte *bytes = worker_room(0, size);
-        if (!bytes) return in->bad = 1, HSI_ERROR;
-        int status = fmi3SerializeFMUState(c, state, bytes, size);
-        put_array(out, bytes, size);
-        return status;
-    }
-    case ID_fmi3DeserializeFMUState: {
-        size_t size;
-        const fmi3Byte *bytes = get_array(in, &size);
-        fmi3FMUState state = state_of(in);
-        if (in->bad) return HSI_ERROR;
-        int status = fmi3DeserializeFMUState(c, bytes, size, &state);
-        put_u64(out, (uint64_t)(uintptr_t)state);
-        return status;
-    }
+        WORKER_FMU_STATES(fmi3FMUState, fmi3Byte, fmi3GetFMUState, fmi3SetFMUState, fmi3FreeFMUState,
+                          fmi3SerializedFMUStateSize, fmi3SerializeFMUState, fmi3DeserializeFMUState)
     case ID_fmi3GetDirectionalDerivative:
     case ID_fmi3GetAdjointDerivative: {
         size_t nu, nk, nseed;
