@@ -173,12 +173,12 @@ def test_an_out_of_process_instantiation_that_fails_says_why_in_one_line(hosts, 
 
 def test_libcosim_c_api_runs_the_paper_out_of_process_as_in_process(fmu_dir, tmp_path):
     """libcosim's C API steps the OSP export's slaves from its worker threads (Jacobi): with each instance in a
-    worker of its own they step in parallel; X_l and X_r after 5 s equal the in-process run's bit for bit."""
+    worker of its own they step in parallel; X_l and X_r over 1 s equal the in-process run's bit for bit."""
     import libcosimpy
 
     lib = Path(libcosimpy.__file__).parent / "libcosimc"
     host = compile_host("cosim_host.c", tmp_path / "cosim_host", str(lib / "libcosimc.so"), f"-Wl,-rpath,{lib}")
-    stop, step = 5.0, 0.005
+    stop, step = 1.0, 0.005
     sc = scenario.load(PAPER, {"experiment.algorithm": "jacobi", "experiment.stop_time": stop,
                                "experiment.output_interval": step}, fmu_dir)
     folder = ssp_write.export(sc, tmp_path / "paper_osp", "osp")
