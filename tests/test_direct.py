@@ -115,3 +115,27 @@ def test_any_number_of_lists_is_planned_once_and_served_from_the_cache(slave):
         for order in orders:
             assert s.fmu.getReal([refs[k] for k in order]) == [y[k] for k in order]
     assert counts["_real_plan"] == 63  # each planned at its first sight only (the first order was, by get)
+
+
+@pytest.mark.parametrize("direct", ["1", "0"])
+def test_a_set_makes_outputs_stale_by_the_plans_table_in_each_phase(any_slave, monkeypatch, direct):
+    """A DelayLine's y depends on u in Initialization Mode only (y(0) = u(0)), not while running: a set of u
+    is seen by the next get in the first phase and not in the second, whoever serves the set."""
+    monkeypatch.setenv("HSI_COSIM_DIRECT", direct)
+    s = any_slave("DelayLine", name=f"stale{direct}")
+    s.set(T=0.01)
+    if s.fmi3:
+        s.fmu.enterInitializationMode(startTime=0.0)
+    else:
+        s.fmu.enterInitializationMode()
+    s.set(u=1.0)
+    assert s.get("y").tolist() == [1.0] * 6
+    s.set(u=2.0)
+    assert s.get("y").tolist() == [2.0] * 6  # initializing: stale_if[1]
+    s.fmu.exitInitializationMode()
+    s.set(u=3.0)
+    assert s.get("y").tolist() == [2.0] * 6  # running: stale_if[0] is 0, y is still u(0)
+    s.step(0.005)
+    assert s.get("y").tolist() == [2.0] * 6  # u(t - T) for t < T
+    plan = _python_slave(f"stale{direct}", "DelayLine")._plans
+    assert {p.stale_if for p in plan.values() if p.runs[0][0] == "u"} == {b"\x00\x01"}

@@ -8,11 +8,11 @@ Direct access: the FMU's binary (fmu_build/native/direct.c) serves getReal/setRe
 doStep and the input and output derivatives itself, without pythonfmu's per-call conversions. While it
 instantiates a slave it leaves an empty list in ``sys._hsi_cosim_direct`` under the thread's ident; the slave
 puts :meth:`ValueAccess._direct_access` there (``offer_direct_access``), which the loader calls for the
-:class:`DirectAccess` once the slave is built. The loader then copies values between
-the host's arrays and the store, sets the stale flag as ``_touch`` would, and calls back into Python only to
-recompute stale outputs, to step, to compute output derivatives, and once per new valueReference list
-(``_direct_list``). Whatever it cannot serve (scalars, parameters, other types) goes through pythonfmu as
-before (docs/fmus.md, "Direct access").
+:class:`DirectAccess` once the slave is built. The loader then copies values between the host's arrays and
+the store, sets the stale flag from the list's ``Plan.stale_if`` as ``_touch`` does, and calls back into
+Python only to recompute stale outputs, to step, to compute output derivatives, and once per new
+valueReference list (``_direct_list``). Whatever it cannot serve (scalars, parameters, other types) goes
+through pythonfmu as before (docs/fmus.md, "Direct access").
 """
 from __future__ import annotations
 
@@ -35,8 +35,10 @@ class Plan:
     consecutive elements of a vector, an index array otherwise, None for a scalar.
     flat: the list's vector elements as positions in the vector store (slice or index array;
     None if there are none); scalars: (position in the list, attribute) of its scalar variables.
-    The flags say whether writing the list changes a parameter, or an input that some output
-    depends on directly while running or in Initialization Mode (only they make outputs stale).
+    parameters: whether writing the list changes a parameter. stale_if[phase]: whether writing it makes
+    the outputs stale in that phase (0 running, 1 in Initialization Mode, the value of the ``initializing``
+    flag), i.e. whether some output depends on it directly there. The staleness rule is this table, made
+    here only: _touch and the loader's setReal (fmu_build/native/direct.c) both just look it up.
     """
 
     kind: str
@@ -44,8 +46,7 @@ class Plan:
     flat: slice | np.ndarray | None
     scalars: list[tuple[int, str]]
     parameters: bool
-    feedthrough: bool
-    feedthrough_init: bool
+    stale_if: bytes
 
 
 class ValueAccess:
@@ -77,8 +78,8 @@ class ValueAccess:
             flat = _indices([self._offset[name] + k for name, ks in runs if ks is not None for k in ks] or None)
             scalars = [(pos, refs[vr][0]) for pos, vr in enumerate(vrs) if refs[vr][1] < 0]
         return Plan(kind, [(name, _indices(ks), 1 if ks is None else len(ks)) for name, ks in runs], flat, scalars,
-                     bool(names & self._parameters), bool(names & self._feedthrough),
-                     bool(names & self._feedthrough_init))
+                     bool(names & self._parameters),
+                     bytes((bool(names & self._feedthrough), bool(names & self._feedthrough_init))))
 
     def _get_reals(self, plan: Plan) -> list[float]:
         """The Real values of a plan's list (outputs recomputed first if stale)."""
@@ -123,10 +124,10 @@ class ValueAccess:
         return DirectAccess(DIRECT_PROTOCOL, self._store, self._flags, self._direct_refresh, self.do_step,
                             self._direct_list, self.log_queue, self._rates, self.output_rates, self._output_rates)
 
-    def _direct_list(self, vrs: list[int], setting: bool) -> tuple[bytes, int] | None:
+    def _direct_list(self, vrs: list[int], setting: bool) -> tuple[bytes, bytes] | None:
         """How the loader serves a Real valueReference list: the store positions of its elements (int64) and,
-        for a set, when it makes the outputs stale (bit 0: running, bit 1: in Initialization Mode, as _touch
-        decides); None where it needs Python (a scalar variable, a parameter set, an invalid list)."""
+        for a set, the plan's stale_if (two bytes; zeros for a get); None where it needs Python (a scalar
+        variable, a parameter set, an invalid list)."""
         try:
             plan = self._real_plan(vrs, setting)
         except Exception:  # pythonfmu's path reports it
@@ -134,8 +135,7 @@ class ValueAccess:
         if plan.scalars or (plan.flat is None and vrs) or (setting and plan.parameters):
             return None
         positions = np.arange(self._store.size, dtype=np.int64)[plan.flat if plan.flat is not None else slice(0)]
-        mask = (1 if plan.feedthrough else 0) | (2 if plan.feedthrough_init else 0) if setting else 0
-        return positions.tobytes(), mask
+        return positions.tobytes(), plan.stale_if if setting else bytes(2)
 
     def _real_plan(self, vrs: list[int], setting: bool) -> Plan:
         """The plan of a Real valueReference list of the FMI version (raises for an invalid list)."""
@@ -160,11 +160,11 @@ class ValueAccess:
         if plan.parameters:
             self._configured = False
             self._stale = True
-        elif plan.feedthrough_init if self._initializing else plan.feedthrough:
+        elif plan.stale_if[self._initializing]:
             self._stale = True
 
 
-DIRECT_PROTOCOL = 4  # what direct.c expects of _direct_access; a loader of another protocol ignores the offer
+DIRECT_PROTOCOL = 5  # what direct.c expects of _direct_access; a loader of another protocol ignores the offer
 
 
 class DirectAccess(NamedTuple):
@@ -176,7 +176,7 @@ class DirectAccess(NamedTuple):
     flags: bytearray  # [stale, initializing, interpolating]
     refresh: Callable[[], bool]  # recompute stale outputs
     do_step: Callable[[float, float], bool]
-    plan: Callable[[list[int], bool], tuple[bytes, int] | None]  # _direct_list
+    plan: Callable[[list[int], bool], tuple[bytes, bytes] | None]  # _direct_list
     log_queue: list  # pythonfmu's, flushed by an empty setReal
     rates: np.ndarray  # 2 x the store's size: fmi2SetRealInputDerivatives writes the input derivatives here
     output_rates: Callable[[int], bool]  # fill output_rate_values up to that order

@@ -3,13 +3,13 @@
  * lookup by name, a log flush that builds strings: 1-2 us a call, and 30 ns a value).
  *
  * Every Real vector of an hsi-cosim FMU lives in one contiguous float64 store (components/fmus/model_base.py).
- * While pythonfmu instantiates the slave, the slave hands over (components/fmus/access.py, protocol 4, its
+ * While pythonfmu instantiates the slave, the slave hands over (components/fmus/access.py, protocol 5, its
  * DirectAccess):
  * the store, its flags [stale, initializing, interpolating] (a bytearray), the callables that recompute
  * stale outputs, step, and plan a valueReference list, the rates (2 x the store's size, float64) that
  * input derivatives are written into, and the callable and buffer of the output derivatives. Then
  * - setReal copies the host's values into the store at the list's positions and marks the outputs stale
- *   where an output depends on the list (as the slave's own _touch would): no Python at all;
+ *   where the list's plan says so (its stale_if, which the slave's own _touch reads too): no Python at all;
  * - getReal recomputes stale outputs (one Python call) and copies them out;
  * - doStep calls the slave's do_step directly;
  * - fmi2SetRealInputDerivatives writes the derivatives into the rates at the list's positions and marks the
@@ -33,7 +33,9 @@
 #include <stdlib.h>
 #include <string.h>
 
-#define PROTOCOL 4
+#define PROTOCOL 5
+#define TEXT_OF_(x) #x
+#define TEXT_OF(x) TEXT_OF_(x) /* a macro's value as a string literal */
 enum { STALE = 0, INITIALIZING = 1, INTERPOLATING = 2 };
 
 /* ---- the Python functions ------------------------------------------------------------------------ */
@@ -177,7 +179,8 @@ static void take_offer(HsiInstance *record)
     PyObject *access = offer ? py.CallNoArgs(offer) : NULL;
     record->path = "pythonfmu's path: the slave offered no direct access (not an hsi-cosim model)";
     if (access && !(py.TupleSize(access) == 10 && py.AsLong(py.TupleGet(access, 0)) == PROTOCOL))
-        record->path = "pythonfmu's path: the slave offered direct access of another protocol (this loader's: 4)";
+        record->path = "pythonfmu's path: the slave offered direct access of another protocol "
+                       "(this loader's: " TEXT_OF(PROTOCOL) ")";
     else if (access) {
         record->path = "pythonfmu's path: the slave's buffers are not laid out as this loader reads them";
         Py_buffer *store = &record->store, *flags = &record->flags, *rates = &record->rates, *out = &record->out_rates;
@@ -206,7 +209,7 @@ static void take_offer(HsiInstance *record)
                             record->log_queue = py.TupleGet(access, 6);
                             record->output_rates = py.TupleGet(access, 8);
                             record->path = "direct access: getReal/setReal of vector elements, doStep and the input "
-                                       "and output derivatives served by the FMU's binary (protocol 4)";
+                                       "and output derivatives served by the FMU's binary (protocol " TEXT_OF(PROTOCOL) ")";
                         }
                     }
                 }
@@ -338,8 +341,10 @@ static const VrList *list_of(HsiInstance *record, int setting, const unsigned *v
         if (list->positions) {
             memcpy(list->positions, data, (size_t)size);
             list->count = count;
-            list->mask = (int)py.AsLong(py.TupleGet(answer, 1));
-            list->served = 1;
+            char *stale_if;
+            Py_ssize_t phases;
+            list->served = py.BytesData(py.TupleGet(answer, 1), &stale_if, &phases) == 0 && phases == 2;
+            if (list->served) memcpy(list->stale_if, stale_if, 2);
             for (size_t i = 0; i < count; i++) /* never outside the store, whatever the slave said */
                 if (list->positions[i] < 0 || list->positions[i] >= record->store.len / 8) list->served = 0;
         }
@@ -371,7 +376,7 @@ int hsi_set(HsiInstance *record, const unsigned *vr, size_t nvr, const double *v
     if (!list || !list->served || list->count != nvalue) return 0;
     double *store = record->values;
     for (size_t i = 0; i < nvalue; i++) store[list->positions[i]] = value[i];
-    if (list->mask & (record->flag[INITIALIZING] ? 2 : 1)) record->flag[STALE] = 1;
+    if (list->stale_if[record->flag[INITIALIZING] != 0]) record->flag[STALE] = 1; /* the slave's rule (access.py) */
     return 1;
 }
 

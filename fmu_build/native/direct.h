@@ -24,7 +24,7 @@ typedef struct {
     int served; /* 0: pythonfmu serves it */
     int64_t *positions; /* of its elements in the store */
     size_t count;
-    int mask; /* a set marks the outputs stale: bit 0 while running, bit 1 in Initialization Mode */
+    unsigned char stale_if[2]; /* the slave's Plan.stale_if: a set marks the outputs stale, [running, initializing] */
 } VrList;
 
 typedef struct {
