@@ -156,6 +156,57 @@ def test_a_worker_killed_between_calls_is_named_at_the_next_call(hosts, fault_fm
     s.fmu.freeInstance()
 
 
+@pytest.mark.parametrize("version", [2, 3])
+def test_a_set_of_a_list_served_directly_goes_with_the_next_call(fmu_dir, version, monkeypatch):
+    """The worker served the list directly once: its next sets answer OK at once and travel with the next call
+    (wire.h, deferred sets), so a worker killed before them is named at that call, not at the set."""
+    from fmu_build import build_fmu
+
+    monkeypatch.setenv("HSI_COSIM_OUT_OF_PROCESS", "1")
+    s = Slave(build_fmu("DelayLine", fmu_dir, fmi_version=version)).init(u=1.0)
+    s.step(0.01)
+    s.set(u=2.0)  # the list served directly: remembered
+    pid = int(next(WORKER.search(m).group(1) for m in s.messages if WORKER.search(m)))
+    os.kill(pid, signal.SIGKILL)
+    s.set(u=3.0)  # deferred: no exchange with the (dead) worker
+    with pytest.raises(Exception, match="(?i)fatal"):
+        s.step(0.01)
+    function = "fmi3DoStep" if version == 3 else "fmi2DoStep"
+    assert any(f"worker (pid {pid}) was killed by signal 9 (Killed) during {function}" in m for m in s.messages)
+    s.fmu.freeInstance()
+
+
+@pytest.mark.parametrize("version", [2, 3])
+def test_deferred_sets_take_effect_in_order_in_each_phase(fmu_dir, version, monkeypatch):
+    """A DelayLine's y follows u in Initialization Mode and not after: the same values out of process, where each
+    set after the first goes with the get or doStep that follows it, as in process."""
+    from fmu_build import build_fmu
+
+    path = build_fmu("DelayLine", fmu_dir, fmi_version=version)
+    seen = {}
+    for mode in ("0", "1"):
+        monkeypatch.setenv("HSI_COSIM_OUT_OF_PROCESS", mode)
+        s = Slave(path, f"deferred{mode}")
+        s.set(T=0.01)
+        s.fmu.enterInitializationMode(**({"startTime": 0.0} if version == 3 else {}))
+        got = []
+        for u in (1.0, 2.0, 2.5):
+            s.set(u=u)
+            got.append(s.get("y").tolist())
+        s.fmu.exitInitializationMode()
+        for k in range(4):
+            s.set(u=3.0 + k)
+            s.set(u=4.0 + k)  # two sets before one call: both carried, in order
+            s.step(0.005)
+            got.append(s.get("y").tolist())
+        seen[mode] = got
+        s.close()
+    assert seen["1"] == seen["0"]
+    # y follows u while initializing; then y(t) = u(t - T) of the last of each two sets (3 + k, then 4 + k)
+    assert seen["0"][:3] == [[1.0] * 6, [2.0] * 6, [2.5] * 6]
+    assert seen["0"][3:] == [[2.5] * 6, [4.0] * 6, [5.0] * 6, [6.0] * 6]
+
+
 def test_an_out_of_process_instantiation_that_fails_says_why_in_one_line(hosts, fmu_dir, tmp_path):
     """A model script that is missing (the worker refuses it, as in process) and a worker that cannot start
     (HSI_COSIM_PYTHON names nothing): one line each, a NULL instance, the host goes on."""

@@ -1,6 +1,8 @@
 /* The host's half of the out-of-process mode (remote.h): each instance a worker process, every FMI call a
  * request and its reply on the instance's channel (channel.h; the words of wire.h, packed by remote_fmi2.c and
- * remote_fmi3.c), the worker's log lines passed to the host's logger as they come.
+ * remote_fmi3.c), the worker's log lines passed to the host's logger as they come. A Real set of a list the worker
+ * served directly before is answered OK at once and sent with the next request (wire.h, deferred sets): a step's
+ * set, doStep and get are then two hand-overs, not three.
  *
  * The worker is the recorded Python (resources/python_environment.txt, or HSI_COSIM_PYTHON's) running this same
  * library (worker.c), started by spawn.c in a process group of its own (a terminal's Ctrl-C is the host's to
@@ -44,6 +46,9 @@ void hsi_remote_because(const char *why) { snprintf(reason, sizeof reason, "%s",
 static const char *const function_names[] = {FORWARDED(NAME_OF) WRAPPED(NAME_OF) "instantiation"};
 #undef NAME_OF
 
+#define KNOWN_LISTS 8    /* Real set lists remembered as served directly: a doStep's inputs come in a few */
+#define DEFERRED_MAX 64  /* sets a request may carry; past it a set is sent on its own (with those before it) */
+
 typedef struct Remote {
     Channel channel; /* its socket's fd -1 once closed */
     int dead;
@@ -57,6 +62,13 @@ typedef struct Remote {
     fmi3LogMessageCallback logger;
 #endif
     Wire out, in; /* the request, and the reply (whose strings and binaries the host reads until its next call) */
+    Wire pending; /* the deferred sets (wire.h), carried by the next request */
+    size_t deferred;
+    struct {
+        unsigned *vr;
+        size_t nvr;
+    } direct[KNOWN_LISTS]; /* Real lists the worker served directly, the newest KNOWN_LISTS */
+    unsigned next_known;
     char path[MESSAGE + 64];
     struct Remote *next; /* in the registry */
 } Remote;
@@ -78,6 +90,31 @@ static void forked_child(void)
 }
 
 static void watch_forks(void) { pthread_atfork(NULL, NULL, forked_child); }
+
+/* The Real lists the worker served directly (remote_set_reals defers their sets). */
+static void forget_lists(Remote *r)
+{
+    for (int i = 0; i < KNOWN_LISTS; i++) {
+        free(r->direct[i].vr);
+        r->direct[i].vr = NULL;
+    }
+}
+
+static int known_list(const Remote *r, const unsigned *vr, size_t nvr)
+{
+    for (int i = 0; i < KNOWN_LISTS; i++)
+        if (r->direct[i].vr && r->direct[i].nvr == nvr && !memcmp(r->direct[i].vr, vr, nvr * sizeof *vr)) return 1;
+    return 0;
+}
+
+static void remember_list(Remote *r, const unsigned *vr, size_t nvr)
+{
+    unsigned k = r->next_known++ % KNOWN_LISTS;
+    free(r->direct[k].vr);
+    r->direct[k].vr = malloc(nvr ? nvr * sizeof *vr : 1);
+    r->direct[k].nvr = nvr;
+    if (r->direct[k].vr && nvr) memcpy(r->direct[k].vr, vr, nvr * sizeof *vr);
+}
 
 /* One line to the host's logger (to stderr where it has none). */
 static void say(Remote *r, int status, const char *format, ...) __attribute__((format(printf, 3, 4)));
@@ -130,6 +167,7 @@ static int lost(Remote *r, const char *function, int timed_out)
     if (timed_out) kill(r->pid, SIGKILL);
     hsi_reap_worker(r->pid, how, sizeof how);
     r->dead = 1;
+    forget_lists(r);
     close(r->channel.fd);
     r->channel.fd = -1;
     if (timed_out)
@@ -152,10 +190,16 @@ static void pass_log(void *context, Wire *line)
 #endif
 }
 
+/* The request emptied, the deferred sets first in it. */
 Wire *remote_request(void *c)
 {
     Remote *r = c;
     wire_clear(&r->out);
+    if (r->deferred) {
+        put_u64(&r->out, r->deferred);
+        wire_put(&r->out, r->pending.data, r->pending.size);
+        r->out.bad |= r->pending.bad;
+    }
     return &r->out;
 }
 
@@ -164,6 +208,9 @@ int remote_transact(void *c, int id)
 {
     Remote *r = c;
     const char *function = function_names[id];
+    uint32_t kind = (uint32_t)id | (r->deferred ? DEFERRED_SETS : 0); /* the sets are in r->out already */
+    r->deferred = 0;
+    wire_clear(&r->pending);
     if (r->generation != generation) {
         say(r, HSI_ERROR, "out of process: %s refused: this instance's worker belongs to the process that forked "
             "this one", function);
@@ -174,7 +221,7 @@ int remote_transact(void *c, int id)
         say(r, HSI_ERROR, "out of process: %s refused: its arguments do not fit in a request", function);
         return HSI_ERROR;
     }
-    if (!channel_request(&r->channel, (uint32_t)id, &r->out)) {
+    if (!channel_request(&r->channel, kind, &r->out)) {
         say(r, HSI_ERROR, "out of process: %s refused: its arguments are larger than %u bytes", function, WIRE_MAX);
         return HSI_ERROR;
     }
@@ -182,6 +229,28 @@ int remote_transact(void *c, int id)
     if (got <= 0) return lost(r, function, got < 0);
     int status = (int)get_u64(&r->in);
     if (r->in.bad || status < HSI_OK || status > HSI_FATAL) return lost(r, function, 0);
+    if (status != HSI_OK || id == ID_RESET) forget_lists(r); /* a new slave, or one in trouble: ask again */
+    return status;
+}
+
+/* A Real set: deferred where the worker served its list directly before (its answer is then OK, and nothing is
+ * logged), else sent, and its list remembered where the reply says the worker served it directly. */
+int remote_set_reals(void *c, int id, const unsigned *vr, size_t nvr, const void *in, size_t size)
+{
+    Remote *r = c;
+    if (!r->dead && r->generation == generation && r->deferred < DEFERRED_MAX &&
+        r->pending.size + nvr * sizeof *vr + size < WIRE_MAX / 2 && known_list(r, vr, nvr)) {
+        put_u64(&r->pending, (uint64_t)id);
+        put_array(&r->pending, vr, nvr * sizeof *vr);
+        put_array(&r->pending, in, size);
+        r->deferred++; /* out of memory: the pending words are bad, and the next request is refused */
+        return HSI_OK;
+    }
+    Wire *w = remote_request(c);
+    put_array(w, vr, nvr * sizeof *vr);
+    put_array(w, in, size);
+    int status = remote_transact(c, id);
+    if (status == HSI_OK && get_u64(&r->in) == 1 && !r->in.bad) remember_list(r, vr, nvr);
     return status;
 }
 
@@ -242,8 +311,10 @@ static void drop(Remote *r)
         char how[200];
         hsi_reap_worker(r->pid, how, sizeof how);
     }
+    forget_lists(r);
     free(r->out.data);
     free(r->in.data);
+    free(r->pending.data);
     free(r);
 }
 

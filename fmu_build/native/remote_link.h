@@ -17,6 +17,9 @@ int remote_transact(void *c, int id);
 /* The reply, read past its status. */
 Wire *remote_reply(void *c);
 
+/* A Real (Float64) set, deferred to the next request where its list was served directly (wire.h). */
+int remote_set_reals(void *c, int id, const unsigned *vr, size_t nvr, const void *in, size_t size);
+
 /* An empty request (the component only). */
 int remote_call(void *c, int id);
 

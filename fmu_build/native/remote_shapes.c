@@ -15,6 +15,7 @@ int remote_get_values(void *c, int id, const unsigned *vr, size_t nvr, void *out
 
 int remote_set_values(void *c, int id, const unsigned *vr, size_t nvr, const void *in, size_t size)
 {
+    if (id == ID_SET_REAL) return remote_set_reals(c, id, vr, nvr, in, size);
     Wire *w = remote_request(c);
     put_array(w, vr, nvr * sizeof *vr);
     put_array(w, in, size);

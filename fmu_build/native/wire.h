@@ -26,6 +26,19 @@
 enum { FORWARDED(ID_OF) WRAPPED(ID_OF) ID_INSTANTIATE, ID_LOG, ID_REPLY };
 #undef ID_OF
 
+/* Deferred sets: a set of Real (Float64) values whose list the worker served directly (direct.c: OK in any state,
+ * no Python, no log line) is not sent on its own; the host's next request carries it. That request's kind has
+ * DEFERRED_SETS added, and its words start with the count of sets and, per set, its function id and the words of
+ * its own request; the worker makes them first, in order (remote.c, worker.c). */
+#define DEFERRED_SETS 0x80000000u
+#if HSI_FMI_VERSION == 2
+#define ID_SET_REAL ID_fmi2SetReal
+#define ID_RESET ID_fmi2Reset
+#else
+#define ID_SET_REAL ID_fmi3SetFloat64
+#define ID_RESET ID_fmi3Reset
+#endif
+
 typedef struct {
     uint32_t size, kind;
 } FrameHeader;

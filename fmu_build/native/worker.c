@@ -12,6 +12,7 @@
 #include "fmi.h"
 #include "remote.h"
 #include "channel.h"
+#include "direct.h"
 #include "worker.h"
 
 #define EXPORT __attribute__((visibility("default")))
@@ -57,6 +58,47 @@ const char **worker_strings(Wire *in, size_t n)
 
 void *worker_instance;
 
+/* A Real set: served directly where direct.c serves its list (the reply's word after the status says so: the host
+ * may then defer the list's next sets, wire.h), else as any call. */
+static int serve_real_set(Wire *in, Wire *out)
+{
+    size_t at = in->at, nvr, size;
+    const unsigned *vr = worker_vrs(in, &nvr);
+    const double *value = get_array(in, &size);
+    int direct = !in->bad && value && size % sizeof *value == 0 &&
+                 hsi_set(worker_instance, vr, nvr, value, size / sizeof *value);
+    int status = HSI_OK;
+    if (!direct) {
+        in->at = at;
+        in->bad = 0;
+        status = worker_serve(ID_SET_REAL, in, out);
+    }
+    put_u64(out, (uint64_t)direct);
+    return status;
+}
+
+static int serve(uint32_t kind, Wire *in, Wire *out)
+{
+    return kind == ID_SET_REAL ? serve_real_set(in, out) : worker_serve(kind, in, out);
+}
+
+/* The sets deferred to this request (wire.h), made first: the worst status (OK where they were served directly,
+ * as they were when the host deferred them), with a line where one was not. */
+static int serve_deferred(Wire *in)
+{
+    static Wire discarded;
+    int worst = HSI_OK;
+    for (uint64_t n = get_u64(in), i = 0; i < n && !in->bad; i++) {
+        uint32_t kind = (uint32_t)get_u64(in);
+        wire_clear(&discarded);
+        int status = kind == ID_SET_REAL ? serve(kind, in, &discarded) : HSI_ERROR;
+        if (status > worst) worst = status;
+    }
+    if (worst != HSI_OK && !in->bad)
+        worker_log(worst, "logStatusError", "out of process: a set deferred to this call was not served directly");
+    return worst;
+}
+
 /* How long to poll for the next request after answering one of this kind: budget, where the host sent the next
  * one soon the last time (within a doStep's set, step and get), else not at all (the host is busy with the other
  * instances: a worker that polled would take a core from it). Soon is within four budgets, since a gap measured
@@ -82,11 +124,14 @@ EXPORT int hsi_worker_main(int fd, int memfd)
         int64_t answered = wire_now_ns();
         if (!channel_next(&channel, &kind, &in, spin_after(last, gap, budget))) break; /* the host is gone */
         gap[last] = wire_now_ns() - answered;
+        int deferred = worker_instance && (kind & DEFERRED_SETS) ? serve_deferred(&in) : HSI_OK;
+        kind &= ~DEFERRED_SETS;
         last = kind < ID_LOG ? kind : ID_INSTANTIATE;
         wire_clear(&out);
         put_u64(&out, 0); /* the status, written once known */
         int status = kind == ID_INSTANTIATE ? (worker_instance ? HSI_ERROR : worker_instantiate(&in))
-                     : worker_instance ? worker_serve(kind, &in, &out) : HSI_ERROR;
+                     : worker_instance ? serve(kind, &in, &out) : HSI_ERROR;
+        if (deferred > status) status = deferred;
         if (in.bad || out.bad) {
             char text[160];
             snprintf(text, sizeof text, "out of process: a malformed request or reply (function %u)", kind);
