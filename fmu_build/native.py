@@ -163,7 +163,8 @@ def loader_binary(fmi_version: int) -> bytes | None:
                 binary = out.read_bytes()
                 _keep(cached, binary)
                 return binary
-            why = f"{cc} failed: {done.stderr.strip().splitlines()[-1] if done.stderr.strip() else done.returncode}"
+            lines = done.stderr.strip().splitlines()  # the first error says why; the last is often a caret
+            why = f"{cc} failed: {next((x for x in lines if 'error' in x), lines[-1]) if lines else done.returncode}"
     warnings.warn(f"fmu_build: the FMUs' native loader cannot be built ({why}); they keep pythonfmu's binary "
                   "and run in Python hosts only (docs/fmus.md, Native hosts)", RuntimeWarning, stacklevel=2)
     return None
