@@ -214,6 +214,8 @@ class RosSwarm(Fmi2Slave):
         """Take the robots' states until each has one stamped t_ns (any when None) or the deadline passes; the
         robots still without one."""
         waiting = list(range(len(self.states)))
+        if t_ns is not None:  # lockstep: the states come only after the clock just sent, so none is there yet
+            self.wait(deadline - time.monotonic())
         while True:
             waiting = [i for i in waiting if not self._take(i, t_ns)]
             left = deadline - time.monotonic()
