@@ -29,23 +29,17 @@ OUT = {**CLEAN, "HSI_COSIM_OUT_OF_PROCESS": "1"}
 WORKER = re.compile(r"out of process: worker pid (\d+)")
 
 
-def test_every_type_runs_twice_out_of_process_as_in_process(hosts, cases):
-    """Every FMU, one after another, instantiated twice in one C host: each instance in a worker, its values
-    those of our master in process, bit for bit."""
-    done = run_host(hosts[3 if cases[0].fmi3 else 2], ["--runs", "2", *sum((c.args() for c in cases), [])], env=OUT)
-    assert done.returncode == 0, done.stderr[-3000:]
-    got = rows(done.stdout)
-    for case in cases:
-        assert np.array_equal(got[case.id, 0], case.reference()) and np.array_equal(got[case.id, 1], case.reference())
-    assert len(WORKER.findall(done.stderr)) == 2 * len(cases), done.stderr[-2000:]
-
-
-def test_every_type_at_once_from_threads_out_of_process(hosts, cases):
-    done = run_host(hosts[3 if cases[0].fmi3 else 2], ["--threads", *sum((c.args() for c in cases), [])], env=OUT)
+def test_every_type_twice_at_once_from_threads_out_of_process_as_in_process(hosts, cases):
+    """Every FMU at once, each in a thread of one C host that instantiates it twice, one run after the other:
+    each instance in a worker of its own, its values those of our master in process, bit for bit."""
+    args = ["--threads", "--runs", "2", *sum((c.args() for c in cases), [])]
+    done = run_host(hosts[3 if cases[0].fmi3 else 2], args, env=OUT)
     assert done.returncode == 0, done.stderr[-3000:]
     got = rows(done.stdout)
     for case in cases:
         assert np.array_equal(got[case.id, 0], case.reference()), case.id
+        assert np.array_equal(got[case.id, 1], case.reference()), case.id
+    assert len(WORKER.findall(done.stderr)) == 2 * len(cases), done.stderr[-2000:]
 
 
 def test_a_host_that_forks_leaves_its_workers_alone(hosts, cases):

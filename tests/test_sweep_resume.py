@@ -92,7 +92,7 @@ def wait_for_cases(out: Path, count: int, proc: subprocess.Popen, timeout: float
                                          (signal.SIGHUP, "group")],
                          ids=["SIGTERM to the process", "SIGINT to the terminal's group", "SIGHUP to the group"])
 def test_a_signal_stops_a_sweep_with_its_finished_cases_written(tmp_path, fmu_dir, signum, whom):
-    spec, out, temp = sweep_file(tmp_path, 20.0), tmp_path / "out", tmp_path / "tmp"
+    spec, out, temp = sweep_file(tmp_path, 10.0), tmp_path / "out", tmp_path / "tmp"
     temp.mkdir()
     proc = start(tmp_path, fmu_dir, spec, out, temp)
     wait_for_cases(out, 1, proc)
@@ -104,7 +104,7 @@ def test_a_signal_stops_a_sweep_with_its_finished_cases_written(tmp_path, fmu_di
     rows = list(csv.DictReader(open(out / "sweep.csv")))
     assert meta["interrupted"] is True and meta["interrupt_signal"] == signal.Signals(signum).name
     assert 1 <= meta["finished"] == len(rows) < len(CASES) and meta["failed"] == 0
-    assert all(r["error"] == "" and float(r["time_reached"]) == 20.0 for r in rows)  # no cancelled case as failed
+    assert all(r["error"] == "" and float(r["time_reached"]) == 10.0 for r in rows)  # no cancelled case as failed
     assert list(temp.iterdir()) == [], "the sweep left temporary folders"
 
 
@@ -121,7 +121,7 @@ def test_a_sweep_whose_output_pipes_close_finishes_and_writes_its_results(tmp_pa
 
 
 def test_a_sweep_killed_midway_finishes_only_the_rest_when_run_again(tmp_path, fmu_dir):
-    spec, out, temp = sweep_file(tmp_path, 15.0), tmp_path / "out", tmp_path / "tmp"
+    spec, out, temp = sweep_file(tmp_path, 8.0), tmp_path / "out", tmp_path / "tmp"
     temp.mkdir()
     proc = start(tmp_path, fmu_dir, spec, out, temp)
     wait_for_cases(out, 2, proc)
