@@ -1,6 +1,7 @@
 """The same answers on every path (docs/fmus.md, "Direct access"): one sequence of FMI calls through the
-loader's direct access and through pythonfmu's path (HSI_COSIM_DIRECT=0), FMI 2.0 and 3.0, and what the host
-sees of each call (its status, its values, the lines logged meanwhile) compared call by call.
+loader's direct access, through pythonfmu's path (HSI_COSIM_DIRECT=0) and out of process
+(HSI_COSIM_OUT_OF_PROCESS=1), FMI 2.0 and 3.0, and what the host sees of each call (its status, its values, the
+lines logged meanwhile) compared call by call.
 
 The divergences chosen, both of FMI 2.0's status queries: lastSuccessfulTime before the first step is the start
 time on the direct path, NaN on pythonfmu's (the standard asks for the end of the last successful step; before
@@ -98,14 +99,17 @@ def test_the_direct_path_and_pythonfmus_answer_every_call_alike(fmu_dir, monkeyp
                                                                  outputs, width, bad):
     path = build_fmu(fmu_type, fmu_dir, fmi_version=fmi_version)
     seen = {}
-    for direct in ("1", "0"):
+    for mode, direct, remote in (("direct", "1", "0"), ("pythonfmu", "0", "0"), ("out of process", "1", "1")):
         monkeypatch.setenv("HSI_COSIM_DIRECT", direct)
+        monkeypatch.setenv("HSI_COSIM_OUT_OF_PROCESS", remote)
         s = Slave(path, "paths")
         try:
-            seen[direct] = _run(s, inputs, outputs, width, bad)
+            seen[mode] = _run(s, inputs, outputs, width, bad)
+            assert any("out of process: worker pid" in m for m in s.messages) == (remote == "1")
         finally:
             s.close(terminate=False)
-    ours, theirs = seen["1"], seen["0"]
+    ours, theirs = seen["direct"], seen["pythonfmu"]
+    assert seen["out of process"] == ours  # the worker runs the direct path: the host sees the same, call by call
     assert [c[0] for c in ours] == [c[0] for c in theirs]
     reset = [c[0] for c in ours].index("reset")
     for k, (a, b) in enumerate(zip(ours, theirs)):
