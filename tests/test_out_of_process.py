@@ -107,21 +107,20 @@ def test_fmu_states_and_strings_out_of_process_as_in_process(fmu_dir, monkeypatc
 
 
 @pytest.fixture(scope="module")
-def fault_fmus(fmu_dir: Path) -> dict[int, Path]:
-    script = Path(__file__).parent / "fmus" / "hsi_test_fault.py"
-    return {v: build_script(script, fmu_dir, fmi_version=v) for v in (2, 3)}
+def fault_fmu(fmu_dir: Path) -> Path:
+    return build_script(Path(__file__).parent / "fmus" / "hsi_test_fault.py", fmu_dir)
 
 
 @pytest.mark.parametrize("fault,cause", [(1, r"was killed by signal 11 \(Segmentation fault\) during fmi2DoStep"),
                                          (2, r"did not answer fmi2DoStep within 1 s and was killed"),
                                          (3, r"exited with status 3 during fmi2DoStep")],
                          ids=["crash", "hang", "exit"])
-def test_a_worker_that_crashes_hangs_or_exits_is_fatal_with_one_line(fault_fmus, monkeypatch, fault, cause):
+def test_a_worker_that_crashes_hangs_or_exits_is_fatal_with_one_line(fault_fmu, monkeypatch, fault, cause):
     """FMPy's process survives: doStep answers Fatal, one line names the worker and the cause, and the instance
     can still be freed."""
     monkeypatch.setenv("HSI_COSIM_OUT_OF_PROCESS", "1")
     monkeypatch.setenv("HSI_COSIM_WORKER_TIMEOUT", "1")
-    s = Slave(fault_fmus[2]).init(fault=float(fault), fault_at=0.05, u=1.0)
+    s = Slave(fault_fmu).init(fault=float(fault), fault_at=0.05, u=1.0)
     for _ in range(5):
         s.step(0.01)
     assert s.get("y")[0] == pytest.approx(0.05)
@@ -136,33 +135,21 @@ def test_a_worker_that_crashes_hangs_or_exits_is_fatal_with_one_line(fault_fmus,
 
 
 @pytest.mark.parametrize("version", [2, 3])
-def test_a_worker_killed_between_calls_is_named_at_the_next_call(hosts, fault_fmus, tmp_path, version, monkeypatch):
-    """SIGKILL to the worker while the host waits between steps: the next call is Fatal and says so."""
-    monkeypatch.setenv("HSI_COSIM_OUT_OF_PROCESS", "1")
-    s = Slave(fault_fmus[version]).init(u=1.0)
-    s.step(0.01)
-    pid = int(next(WORKER.search(m).group(1) for m in s.messages if WORKER.search(m)))
-    os.kill(pid, signal.SIGKILL)
-    with pytest.raises(Exception, match="(?i)fatal"):
-        s.step(0.01)
-    function = "fmi3DoStep" if version == 3 else "fmi2DoStep"
-    assert any(f"worker (pid {pid}) was killed by signal 9 (Killed) during {function}" in m for m in s.messages)
-    s.fmu.freeInstance()
-
-
-@pytest.mark.parametrize("version", [2, 3])
-def test_a_set_of_a_list_served_directly_goes_with_the_next_call(fmu_dir, version, monkeypatch):
-    """The worker served the list directly once: its next sets answer OK at once and travel with the next call
-    (wire.h, deferred sets), so a worker killed before them is named at that call, not at the set."""
+@pytest.mark.parametrize("set_between", [False, True], ids=["nothing between", "a deferred set between"])
+def test_a_worker_killed_between_calls_is_named_at_the_next_call(fmu_dir, version, monkeypatch, set_between):
+    """SIGKILL to the worker while the host waits between steps: the next call is Fatal and says so. A set of a
+    list the worker served directly before answers OK at once and travels with the next call (wire.h, deferred
+    sets): the doStep after it is that call."""
     from fmu_build import build_fmu
 
     monkeypatch.setenv("HSI_COSIM_OUT_OF_PROCESS", "1")
     s = Slave(build_fmu("DelayLine", fmu_dir, fmi_version=version)).init(u=1.0)
     s.step(0.01)
-    s.set(u=2.0)  # the list served directly: remembered
+    s.set(u=2.0)  # served directly: the list remembered
     pid = int(next(WORKER.search(m).group(1) for m in s.messages if WORKER.search(m)))
     os.kill(pid, signal.SIGKILL)
-    s.set(u=3.0)  # deferred: no exchange with the (dead) worker
+    if set_between:
+        s.set(u=3.0)  # deferred: no exchange with the dead worker
     with pytest.raises(Exception, match="(?i)fatal"):
         s.step(0.01)
     function = "fmi3DoStep" if version == 3 else "fmi2DoStep"
