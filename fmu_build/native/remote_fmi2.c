@@ -127,13 +127,7 @@ static fmi2Status r_fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2Valu
 
 void hsi_remote_bind(void)
 {
-#define BIND(name)                        \
-    {                                     \
-        name##TYPE *checked = r_##name;   \
-        hsi_fwd_##name = (void *)checked; \
-    }
-    SERVED_OUT_OF_PROCESS(BIND)
-    WRAPPED(BIND)
-#undef BIND
+    SERVED_OUT_OF_PROCESS(REMOTE_BIND)
+    WRAPPED(REMOTE_BIND)
 }
 #endif

@@ -19,17 +19,7 @@
     {                                                                                                           \
         return (fmi3Status)remote_set_values(c, ID_fmi3Set##Type, vr, nvr, value, n * sizeof(T));                      \
     }
-VALUES(Float32, fmi3Float32)
-VALUES(Float64, fmi3Float64)
-VALUES(Int8, fmi3Int8)
-VALUES(UInt8, fmi3UInt8)
-VALUES(Int16, fmi3Int16)
-VALUES(UInt16, fmi3UInt16)
-VALUES(Int32, fmi3Int32)
-VALUES(UInt32, fmi3UInt32)
-VALUES(Int64, fmi3Int64)
-VALUES(UInt64, fmi3UInt64)
-VALUES(Boolean, fmi3Boolean)
+FMI3_VALUE_TYPES(VALUES)
 #undef VALUES
 
 #define PLAIN(name) \
@@ -199,14 +189,8 @@ NOT_OUT_OF_PROCESS(REFUSED)
 
 void hsi_remote_bind(void)
 {
-#define BIND(name)                        \
-    {                                     \
-        name##TYPE *checked = r_##name;   \
-        hsi_fwd_##name = (void *)checked; \
-    }
-    SERVED_OUT_OF_PROCESS(BIND)
-    WRAPPED(BIND)
-#undef BIND
+    SERVED_OUT_OF_PROCESS(REMOTE_BIND)
+    WRAPPED(REMOTE_BIND)
 #define BIND_REFUSED(name) hsi_fwd_##name = (void *)r_##name;
     NOT_OUT_OF_PROCESS(BIND_REFUSED)
 #undef BIND_REFUSED

@@ -54,6 +54,13 @@ int remote_state_size(void *c, int id, void *state, size_t *size);
 int remote_serialize(void *c, int id, void *state, unsigned char *bytes, size_t size);
 int remote_deserialize(void *c, int id, const unsigned char *bytes, size_t size, void **state);
 
+/* hsi_fwd_<name> set to r_<name>, which the compiler checks against the standard's type of the function. */
+#define REMOTE_BIND(name)                 \
+    {                                     \
+        name##TYPE *checked = r_##name;   \
+        hsi_fwd_##name = (void *)checked; \
+    }
+
 /* The six FMU-state functions of a version (their names and types differ between FMI 2.0 and 3.0 only in case):
  * r_<name> for each, on the shapes above. */
 #define REMOTE_FMU_STATES(Status, Instance, State, Byte, Get, Set, Free, Size, Serialize, Deserialize)              \

@@ -31,6 +31,12 @@ enum { FORWARDED(ID_OF) WRAPPED(ID_OF) ID_INSTANTIATE, ID_LOG, ID_REPLY };
  * DEFERRED_SETS added, and its words start with the count of sets and, per set, its function id and the words of
  * its own request; the worker makes them first, in order (remote.c, worker.c). */
 #define DEFERRED_SETS 0x80000000u
+
+/* The FMI 3.0 types of fixed size whose get and set go out of process as values (remote_fmi3.c, worker3.c). */
+#define FMI3_VALUE_TYPES(X)                                                                                  \
+    X(Float32, fmi3Float32) X(Float64, fmi3Float64) X(Int8, fmi3Int8) X(UInt8, fmi3UInt8) X(Int16, fmi3Int16) \
+    X(UInt16, fmi3UInt16) X(Int32, fmi3Int32) X(UInt32, fmi3UInt32) X(Int64, fmi3Int64) X(UInt64, fmi3UInt64) \
+    X(Boolean, fmi3Boolean)
 #if HSI_FMI_VERSION == 2
 #define ID_SET_REAL ID_fmi2SetReal
 #define ID_RESET ID_fmi2Reset

@@ -53,17 +53,7 @@ static int serve_values(uint32_t kind, Wire *in, Wire *out)
         if (size % sizeof(T) || in->bad) return in->bad = 1, HSI_ERROR;                              \
         return fmi3Set##Type(c, vr, nvr, value, size / sizeof(T));                                   \
     }
-        VALUES(Float32, fmi3Float32)
-        VALUES(Float64, fmi3Float64)
-        VALUES(Int8, fmi3Int8)
-        VALUES(UInt8, fmi3UInt8)
-        VALUES(Int16, fmi3Int16)
-        VALUES(UInt16, fmi3UInt16)
-        VALUES(Int32, fmi3Int32)
-        VALUES(UInt32, fmi3UInt32)
-        VALUES(Int64, fmi3Int64)
-        VALUES(UInt64, fmi3UInt64)
-        VALUES(Boolean, fmi3Boolean)
+        FMI3_VALUE_TYPES(VALUES)
 #undef VALUES
     case ID_fmi3GetString: {
         vr = worker_vrs(in, &nvr);
