@@ -37,11 +37,11 @@ NATIVE = Path(__file__).resolve().parent / "native"
 # the loader (in process), then the out-of-process mode: the host's half (remote*), the worker's (worker*)
 LOADER_SOURCES = tuple(NATIVE / f for f in (
     "loader.c", "python_env.c", "python_record.c", "direct.c", "wrapped.c",
-    "channel.c", "spawn.c", "remote.c", "remote_shapes.c", "remote_fmi2.c", "remote_fmi3.c",
+    "channel.c", "spawn.c", "remote.c", "remote_instance.c", "remote_shapes.c", "remote_fmi2.c", "remote_fmi3.c",
     "worker.c", "worker2.c", "worker3.c"))
 LOADER_HEADERS = tuple(NATIVE / f for f in (
     "direct.h", "python_env.h", "python_record.h", "fmi.h", "forward.h", "pythonfmu_contract.h",
-    "channel.h", "wire.h", "spawn.h", "remote.h", "remote_link.h", "worker.h"))
+    "channel.h", "wire.h", "spawn.h", "remote.h", "remote_link.h", "remote_record.h", "worker.h"))
 ENVIRONMENT_FILE = "resources/python_environment.txt"
 PYTHONFMU_SUFFIX = "_pythonfmu.so"
 # What every FMU's bundled code imports from the environment (numba is optional: the numpy path runs without it).

@@ -5,11 +5,11 @@
  * set, doStep and get are then two hand-overs, not three.
  *
  * The worker is the recorded Python (resources/python_environment.txt, or HSI_COSIM_PYTHON's) running this same
- * library (worker.c), started by spawn.c in a process group of its own (a terminal's Ctrl-C is the host's to
- * handle). It ends when the instance is freed, or when its socket closes: with the host, whatever way the host
- * ends. A call waits
- * HSI_COSIM_WORKER_TIMEOUT seconds (default 120) for its answer; then the worker is killed and the instance lost.
- * A forked child of the host does not touch its parent's workers (their sockets closed in the child).
+ * library (worker.c), started by remote_instance.c in a process group of its own (a terminal's Ctrl-C is the host's
+ * to handle). It ends when the instance is freed, or when its socket closes: with the host, whatever way the host
+ * ends. A call waits HSI_COSIM_WORKER_TIMEOUT seconds (default 120) for its answer; then the worker is killed and
+ * the instance lost. A forked child of the host does not touch its parent's workers (their sockets closed in the
+ * child).
  */
 #define _GNU_SOURCE
 #include <pthread.h>
@@ -19,11 +19,9 @@
 #include <string.h>
 #include <unistd.h>
 
-#include "channel.h"
-#include "fmi.h"
-#include "python_env.h"
 #include "remote.h"
 #include "remote_link.h"
+#include "remote_record.h"
 #include "spawn.h"
 
 int hsi_serving;
@@ -42,57 +40,14 @@ static char reason[MESSAGE] = "HSI_COSIM_OUT_OF_PROCESS=1";
 
 void hsi_remote_because(const char *why) { snprintf(reason, sizeof reason, "%s", why); }
 
+const char *remote_reason(void) { return reason; }
+
 #define NAME_OF(name) #name,
 static const char *const function_names[] = {FORWARDED(NAME_OF) WRAPPED(NAME_OF) "instantiation"};
 #undef NAME_OF
 
-#define KNOWN_LISTS 8    /* Real set lists remembered as served directly: a doStep's inputs come in a few */
-#define DEFERRED_MAX 64  /* sets a request may carry; past it a set is sent on its own (with those before it) */
-
-typedef struct Remote {
-    Channel channel; /* its socket's fd -1 once closed */
-    int dead;
-    pid_t pid;
-    unsigned generation; /* of the process that made it: a forked child's is another */
-    char name[256];
-    void *environment; /* the host's, for its logger */
-#if HSI_FMI_VERSION == 2
-    fmi2CallbackLogger logger;
-#else
-    fmi3LogMessageCallback logger;
-#endif
-    Wire out, in; /* the request, and the reply (whose strings and binaries the host reads until its next call) */
-    Wire pending; /* the deferred sets (wire.h), carried by the next request */
-    size_t deferred;
-    struct {
-        unsigned *vr;
-        size_t nvr;
-    } direct[KNOWN_LISTS]; /* Real lists the worker served directly, the newest KNOWN_LISTS */
-    unsigned next_known;
-    char path[MESSAGE + 64];
-    struct Remote *next; /* in the registry */
-} Remote;
-
-static pthread_mutex_t registry_lock = PTHREAD_MUTEX_INITIALIZER;
-static Remote *registry;
-static unsigned generation;
-static pthread_once_t fork_once = PTHREAD_ONCE_INIT;
-
-/* In a forked child (one thread, the registry as the forking thread saw it): the parent's workers left alone. */
-static void forked_child(void)
-{
-    generation++;
-    for (Remote *r = registry; r; r = r->next)
-        if (r->channel.fd >= 0) {
-            close(r->channel.fd);
-            r->channel.fd = -1;
-        }
-}
-
-static void watch_forks(void) { pthread_atfork(NULL, NULL, forked_child); }
-
 /* The Real lists the worker served directly (remote_set_reals defers their sets). */
-static void forget_lists(Remote *r)
+void remote_forget_lists(Remote *r)
 {
     for (int i = 0; i < KNOWN_LISTS; i++) {
         free(r->direct[i].vr);
@@ -117,8 +72,7 @@ static void remember_list(Remote *r, const unsigned *vr, size_t nvr)
 }
 
 /* One line to the host's logger (to stderr where it has none). */
-static void say(Remote *r, int status, const char *format, ...) __attribute__((format(printf, 3, 4)));
-static void say(Remote *r, int status, const char *format, ...)
+void remote_say(Remote *r, int status, const char *format, ...)
 {
     char text[MESSAGE], escaped[2 * MESSAGE];
     va_list args;
@@ -167,13 +121,13 @@ static int lost(Remote *r, const char *function, int timed_out)
     if (timed_out) kill(r->pid, SIGKILL);
     hsi_reap_worker(r->pid, how, sizeof how);
     r->dead = 1;
-    forget_lists(r);
+    remote_forget_lists(r);
     close(r->channel.fd);
     r->channel.fd = -1;
     if (timed_out)
-        say(r, HSI_FATAL, "out of process: the model's worker (pid %d) did not answer %s within %g s and was killed",
+        remote_say(r, HSI_FATAL, "out of process: the model's worker (pid %d) did not answer %s within %g s and was killed",
             (int)r->pid, function, timeout_ms() / 1000.0);
-    else say(r, HSI_FATAL, "out of process: the model's worker (pid %d) %s during %s", (int)r->pid, how, function);
+    else remote_say(r, HSI_FATAL, "out of process: the model's worker (pid %d) %s during %s", (int)r->pid, how, function);
     return HSI_FATAL;
 }
 
@@ -211,25 +165,25 @@ int remote_transact(void *c, int id)
     uint32_t kind = (uint32_t)id | (r->deferred ? DEFERRED_SETS : 0); /* the sets are in r->out already */
     r->deferred = 0;
     wire_clear(&r->pending);
-    if (r->generation != generation) {
-        say(r, HSI_ERROR, "out of process: %s refused: this instance's worker belongs to the process that forked "
+    if (r->generation != remote_generation) {
+        remote_say(r, HSI_ERROR, "out of process: %s refused: this instance's worker belongs to the process that forked "
             "this one", function);
         return HSI_ERROR;
     }
     if (r->dead) return HSI_FATAL;
     if (r->out.bad) {
-        say(r, HSI_ERROR, "out of process: %s refused: its arguments do not fit in a request", function);
+        remote_say(r, HSI_ERROR, "out of process: %s refused: its arguments do not fit in a request", function);
         return HSI_ERROR;
     }
     if (!channel_request(&r->channel, kind, &r->out)) {
-        say(r, HSI_ERROR, "out of process: %s refused: its arguments are larger than %u bytes", function, WIRE_MAX);
+        remote_say(r, HSI_ERROR, "out of process: %s refused: its arguments are larger than %u bytes", function, WIRE_MAX);
         return HSI_ERROR;
     }
     int got = channel_reply(&r->channel, &r->in, timeout_ms(), spin_ns(), pass_log, r);
     if (got <= 0) return lost(r, function, got < 0);
     int status = (int)get_u64(&r->in);
     if (r->in.bad || status < HSI_OK || status > HSI_FATAL) return lost(r, function, 0);
-    if (status != HSI_OK || id == ID_RESET) forget_lists(r); /* a new slave, or one in trouble: ask again */
+    if (status != HSI_OK || id == ID_RESET) remote_forget_lists(r); /* a new slave, or one in trouble: ask again */
     return status;
 }
 
@@ -238,7 +192,7 @@ int remote_transact(void *c, int id)
 int remote_set_reals(void *c, int id, const unsigned *vr, size_t nvr, const void *in, size_t size)
 {
     Remote *r = c;
-    if (!r->dead && r->generation == generation && r->deferred < DEFERRED_MAX &&
+    if (!r->dead && r->generation == remote_generation && r->deferred < DEFERRED_MAX &&
         r->pending.size + nvr * sizeof *vr + size < WIRE_MAX / 2 && known_list(r, vr, nvr)) {
         put_u64(&r->pending, (uint64_t)id);
         put_array(&r->pending, vr, nvr * sizeof *vr);
@@ -268,130 +222,11 @@ int remote_take(void *c, int status, void *out, size_t size)
 
 int remote_refuse(void *c, int id)
 {
-    say(c, HSI_ERROR, "out of process: %s is not served (our models have no clocks and no Model Exchange)",
-        function_names[id]);
+    remote_say(c, HSI_ERROR, "out of process: %s is not served (our models have no clocks and no Model Exchange)",
+               function_names[id]);
     return HSI_ERROR;
 }
 
 int remote_call(void *c, int id) { return remote_request(c), remote_transact(c, id); }
 
 Wire *remote_reply(void *c) { return &((Remote *)c)->in; }
-
-/* ---- instantiation and free -------------------------------------------------------------------- */
-
-/* The worker started, its channel in r->channel: 1, else 0 with the reason said. */
-static int spawn(Remote *r)
-{
-    char why[MESSAGE];
-    if (!hsi_spawn_worker(&r->channel, &r->pid, why, sizeof why)) {
-        say(r, HSI_ERROR, "out of process: %s", why);
-        return 0;
-    }
-    snprintf(r->path, sizeof r->path, "out of process: worker pid %d (%s)", (int)r->pid, reason);
-    return 1;
-}
-
-static Remote *made(const char *name, void *environment)
-{
-    pthread_once(&fork_once, watch_forks);
-    Remote *r = calloc(1, sizeof *r);
-    if (!r) return NULL;
-    r->channel.fd = -1;
-    r->generation = generation;
-    r->environment = environment;
-    snprintf(r->name, sizeof r->name, "%s", name ? name : "FMU");
-    return r;
-}
-
-static void drop(Remote *r)
-{
-    if (r->channel.fd >= 0) close(r->channel.fd);
-    channel_close(&r->channel);
-    if (r->pid > 0 && !r->dead) {
-        char how[200];
-        hsi_reap_worker(r->pid, how, sizeof how);
-    }
-    forget_lists(r);
-    free(r->out.data);
-    free(r->in.data);
-    free(r->pending.data);
-    free(r);
-}
-
-/* The instantiation request sent (its arguments in r->out): the instance, or NULL with the reason said. */
-static void *started(Remote *r)
-{
-    if (spawn(r) && remote_transact(r, ID_INSTANTIATE) == HSI_OK) {
-        pthread_mutex_lock(&registry_lock);
-        r->next = registry;
-        registry = r;
-        pthread_mutex_unlock(&registry_lock);
-        return r;
-    }
-    drop(r);
-    return NULL;
-}
-
-void remote_free(void *c, int id)
-{
-    Remote *r = c;
-    if (!r) return;
-    pthread_mutex_lock(&registry_lock);
-    for (Remote **p = &registry; *p; p = &(*p)->next)
-        if (*p == r) {
-            *p = r->next;
-            break;
-        }
-    pthread_mutex_unlock(&registry_lock);
-    if (r->generation == generation && !r->dead) remote_call(r, id);
-    drop(r);
-}
-
-#if HSI_FMI_VERSION == 2
-static fmi2Component instantiate2(fmi2String name, fmi2Type type, fmi2String guid, fmi2String resources,
-                                  const fmi2CallbackFunctions *callbacks, fmi2Boolean visible, fmi2Boolean logging)
-{
-    Remote *r = made(name, callbacks ? callbacks->componentEnvironment : NULL);
-    if (!r) return NULL;
-    r->logger = callbacks ? callbacks->logger : NULL;
-    Wire *w = remote_request(r);
-    put_string(w, name);
-    put_u64(w, (uint64_t)type);
-    put_string(w, guid);
-    put_string(w, resources);
-    put_u64(w, (uint64_t)visible);
-    put_u64(w, (uint64_t)logging);
-    return started(r);
-}
-
-void *hsi_remote_function(const char *name) { return !strcmp(name, "fmi2Instantiate") ? (void *)instantiate2 : NULL; }
-#else
-static fmi3Instance instantiate3(fmi3String name, fmi3String token, fmi3String resources, fmi3Boolean visible,
-                                 fmi3Boolean logging, fmi3Boolean event_mode, fmi3Boolean early_return,
-                                 const fmi3ValueReference required[], size_t nrequired,
-                                 fmi3InstanceEnvironment environment, fmi3LogMessageCallback log,
-                                 fmi3IntermediateUpdateCallback intermediate)
-{
-    (void)intermediate; /* not forwarded: our models make no intermediate updates (docs/fmus.md) */
-    Remote *r = made(name, environment);
-    if (!r) return NULL;
-    r->logger = log;
-    Wire *w = remote_request(r);
-    put_string(w, name);
-    put_string(w, token);
-    put_string(w, resources);
-    put_u64(w, (uint64_t)visible);
-    put_u64(w, (uint64_t)logging);
-    put_u64(w, (uint64_t)event_mode);
-    put_u64(w, (uint64_t)early_return);
-    put_array(w, required, nrequired * sizeof *required);
-    return started(r);
-}
-
-void *hsi_remote_function(const char *name)
-{
-    return !strcmp(name, "fmi3InstantiateCoSimulation") ? (void *)instantiate3 : NULL;
-}
-#endif
-
-const char *hsi_remote_path(void *component) { return ((Remote *)component)->path; }

@@ -1,4 +1,4 @@
-/* Starting an out-of-process worker and reaping it (spawn.h, for remote.c): the recorded Python (or
+/* Starting an out-of-process worker and reaping it (spawn.h, for remote_instance.c): the recorded Python (or
  * HSI_COSIM_PYTHON's) running this same library through ctypes (worker.c), isolated (-I: no PYTHON* variable of
  * the host's reaches it), its socket and its shared memory (channel.h) as fds 3 and 4. */
 #define _GNU_SOURCE

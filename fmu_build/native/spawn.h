@@ -1,4 +1,4 @@
-/* Starting and reaping an out-of-process worker (spawn.c), for remote.c. */
+/* Starting and reaping an out-of-process worker (spawn.c), for remote_instance.c and remote.c. */
 #ifndef HSI_SPAWN_H
 #define HSI_SPAWN_H
 
