@@ -208,8 +208,9 @@ static void take_offer(HsiInstance *record)
                             record->plan = py.TupleGet(access, 5);
                             record->log_queue = py.TupleGet(access, 6);
                             record->output_rates = py.TupleGet(access, 8);
-                            record->path = "direct access: getReal/setReal of vector elements, doStep and the input "
-                                       "and output derivatives served by the FMU's binary (protocol " TEXT_OF(PROTOCOL) ")";
+                            record->path = "direct access: getReal/setReal of vector elements, doStep and the "
+                                           "input and output derivatives served by the FMU's binary (protocol "
+                                           TEXT_OF(PROTOCOL) ")";
                         }
                     }
                 }

@@ -19,8 +19,9 @@
  * The interpreter is found or started by python_env.c; getReal/setReal and doStep are served by direct.c and
  * wrapped.c. Out of process (remote.h: HSI_COSIM_OUT_OF_PROCESS=1, or a host whose own Python cannot run the
  * FMU), the forwarding pointers are remote_fmi<2|3>.c's instead, and each instance's model runs in a worker
- * process that loads this same library in process (worker.c). Compiled by fmu_build with -DHSI_FMI_VERSION=2 or 3 against the building Python's headers,
- * without linking libpython: every Python function is looked up with dlsym.
+ * process that loads this same library in process (worker.c). Compiled by fmu_build with -DHSI_FMI_VERSION=2
+ * or 3 against the building Python's headers, without linking libpython: every Python function is looked up with
+ * dlsym.
  */
 #define _GNU_SOURCE
 #include <dlfcn.h>

@@ -125,9 +125,12 @@ static int lost(Remote *r, const char *function, int timed_out)
     close(r->channel.fd);
     r->channel.fd = -1;
     if (timed_out)
-        remote_say(r, HSI_FATAL, "out of process: the model's worker (pid %d) did not answer %s within %g s and was killed",
-            (int)r->pid, function, timeout_ms() / 1000.0);
-    else remote_say(r, HSI_FATAL, "out of process: the model's worker (pid %d) %s during %s", (int)r->pid, how, function);
+        remote_say(r, HSI_FATAL,
+                   "out of process: the model's worker (pid %d) did not answer %s within %g s and was killed",
+                   (int)r->pid, function, timeout_ms() / 1000.0);
+    else
+        remote_say(r, HSI_FATAL, "out of process: the model's worker (pid %d) %s during %s", (int)r->pid, how,
+                   function);
     return HSI_FATAL;
 }
 
@@ -166,8 +169,9 @@ int remote_transact(void *c, int id)
     r->deferred = 0;
     wire_clear(&r->pending);
     if (r->generation != remote_generation) {
-        remote_say(r, HSI_ERROR, "out of process: %s refused: this instance's worker belongs to the process that forked "
-            "this one", function);
+        remote_say(r, HSI_ERROR,
+                   "out of process: %s refused: this instance's worker belongs to the process that forked this one",
+                   function);
         return HSI_ERROR;
     }
     if (r->dead) return HSI_FATAL;
@@ -176,7 +180,8 @@ int remote_transact(void *c, int id)
         return HSI_ERROR;
     }
     if (!channel_request(&r->channel, kind, &r->out)) {
-        remote_say(r, HSI_ERROR, "out of process: %s refused: its arguments are larger than %u bytes", function, WIRE_MAX);
+        remote_say(r, HSI_ERROR, "out of process: %s refused: its arguments are larger than %u bytes", function,
+                   WIRE_MAX);
         return HSI_ERROR;
     }
     int got = channel_reply(&r->channel, &r->in, timeout_ms(), spin_ns(), pass_log, r);
@@ -192,8 +197,9 @@ int remote_transact(void *c, int id)
 int remote_set_reals(void *c, int id, const unsigned *vr, size_t nvr, const void *in, size_t size)
 {
     Remote *r = c;
-    if (!r->dead && r->generation == remote_generation && r->deferred < DEFERRED_MAX &&
-        r->pending.size + nvr * sizeof *vr + size < WIRE_MAX / 2 && known_list(r, vr, nvr)) {
+    int known = known_list(r, vr, nvr);
+    if (known && !r->dead && r->generation == remote_generation && r->deferred < DEFERRED_MAX &&
+        r->pending.size + nvr * sizeof *vr + size < WIRE_MAX / 2) {
         put_u64(&r->pending, (uint64_t)id);
         put_array(&r->pending, vr, nvr * sizeof *vr);
         put_array(&r->pending, in, size);
@@ -204,7 +210,7 @@ int remote_set_reals(void *c, int id, const unsigned *vr, size_t nvr, const void
     put_array(w, vr, nvr * sizeof *vr);
     put_array(w, in, size);
     int status = remote_transact(c, id);
-    if (status == HSI_OK && get_u64(&r->in) == 1 && !r->in.bad) remember_list(r, vr, nvr);
+    if (!known && status == HSI_OK && get_u64(&r->in) == 1 && !r->in.bad) remember_list(r, vr, nvr);
     return status;
 }
 
