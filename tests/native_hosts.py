@@ -13,7 +13,9 @@ import numpy as np
 from fmpy import extract
 
 from fmu_build import FMU_TYPES, build_all, native
+from hsi_cosim import scenario
 from hsi_cosim.engine.fmu import interface, open_instance
+from hsi_cosim.scenario import ssp_write
 
 HOSTS = Path(__file__).parent / "native"
 STEPS, H = 10, 0.01
@@ -98,3 +100,23 @@ OWN = f"{sys.version_info[0]}.{sys.version_info[1]}"
 OTHER = "3.12" if OWN != "3.12" else "3.11"
 
 
+PAPER_SIGNALS = [("master_arm", f"X_l[{i}]") for i in (1, 2, 3)] + [("swarm_ctrl", f"X_r[{i}]") for i in (1, 2, 3)]
+
+
+def libcosim_paper(fmu_dir: Path, tmp_path: Path, paper: Path, stop: float, step: float):
+    """The C host on libcosimc (libcosimpy's wheel), the paper's Jacobi scenario and the arguments that run its OSP
+    export for stop s and read X_l and X_r (tests/native/cosim_host.c): (host, scenario, args)."""
+    import xml.etree.ElementTree as ET
+
+    import libcosimpy
+
+    lib = Path(libcosimpy.__file__).parent / "libcosimc"
+    host = compile_host("cosim_host.c", tmp_path / "cosim_host", str(lib / "libcosimc.so"), f"-Wl,-rpath,{lib}")
+    sc = scenario.load(paper, {"experiment.algorithm": "jacobi", "experiment.stop_time": stop,
+                               "experiment.output_interval": step}, fmu_dir)
+    folder = ssp_write.export(sc, tmp_path / "paper_osp", "osp")
+    config = folder / "OspSystemStructure.xml"
+    sources = {s.get("name"): s.get("source") for s in ET.parse(config).getroot().iter()
+               if s.tag.endswith("Simulator")}
+    refs = [f"{inst}:{interface(folder / sources[inst]).variables[var].valueReference}" for inst, var in PAPER_SIGNALS]
+    return host, sc, [str(config), str(round(stop / step)), *refs]

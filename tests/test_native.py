@@ -12,19 +12,29 @@ import shutil
 import subprocess
 import sys
 import sysconfig
-import xml.etree.ElementTree as ET
 import zipfile
 from pathlib import Path
 
 import numpy as np
 import pytest
-from native_hosts import CLEAN, OTHER, OWN, STEPS, Case, H, compile_host, delay_line, other_libpython, rows, run_host
+from native_hosts import (
+    CLEAN,
+    OTHER,
+    OWN,
+    PAPER_SIGNALS,
+    STEPS,
+    Case,
+    H,
+    delay_line,
+    libcosim_paper,
+    other_libpython,
+    rows,
+    run_host,
+)
 
 from fmu_build import FMU_TYPES, build_all, build_fmu, native
 from helpers import PAPER
-from hsi_cosim import scenario
-from hsi_cosim.engine.fmu import interface, open_instance
-from hsi_cosim.scenario import ssp_write
+from hsi_cosim.engine.fmu import open_instance
 from hsi_cosim.studies.run import simulate
 
 
@@ -271,25 +281,14 @@ def test_fmi2_scripts_keep_the_reference_pythonfmu_releases(fmu_dir):
 def test_libcosim_c_api_runs_the_paper_osp_export_and_agrees(fmu_dir, tmp_path):
     """A C program on libcosimc (from the libcosimpy wheel) runs the paper's OSP export for 20 s, in a clean
     environment, and reads X_l and X_r with full double precision (last-value observer)."""
-    import libcosimpy
-
-    lib = Path(libcosimpy.__file__).parent / "libcosimc"
-    host = compile_host("cosim_host.c", tmp_path / "cosim_host", str(lib / "libcosimc.so"), f"-Wl,-rpath,{lib}")
     stop, step = 20.0, 0.005
-    sc = scenario.load(PAPER, {"experiment.algorithm": "jacobi", "experiment.stop_time": stop,
-                                                  "experiment.output_interval": step}, fmu_dir)
-    folder = ssp_write.export(sc, tmp_path / "paper_osp", "osp")
-    signals = [("master_arm", f"X_l[{i}]") for i in (1, 2, 3)] + [("swarm_ctrl", f"X_r[{i}]") for i in (1, 2, 3)]
-    config = folder / "OspSystemStructure.xml"
-    sources = {s.get("name"): s.get("source") for s in ET.parse(config).getroot().iter()
-               if s.tag.endswith("Simulator")}
-    refs = [f"{inst}:{interface(folder / sources[inst]).variables[var].valueReference}" for inst, var in signals]
-    done = run_host(host, [str(config), str(round(stop / step)), *refs])
+    host, sc, args = libcosim_paper(fmu_dir, tmp_path, PAPER, stop, step)
+    done = run_host(host, args)
     assert done.returncode == 0, done.stderr[-3000:]
     theirs = np.array([[float(v) for v in line.split()] for line in done.stdout.splitlines()])
 
     result = simulate(sc)
-    ours = result.values[:, [result.columns.index(f"{i}.{v}") for i, v in signals]]
+    ours = result.values[:, [result.columns.index(f"{i}.{v}") for i, v in PAPER_SIGNALS]]
     assert theirs.shape == (round(stop / step), 6)
     # Both are Jacobi: libcosim's row k is after step k + 1, ours[k + 1].
     print(f"libcosim's C API against our Jacobi run over {stop:g} s: {np.max(np.abs(theirs - ours[1:])):.3g}")

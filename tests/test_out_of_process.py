@@ -10,20 +10,17 @@ import signal
 import subprocess
 import sys
 import time
-import xml.etree.ElementTree as ET
 from pathlib import Path
 
 import numpy as np
 import pytest
 from fmpy.fmi1 import FMICallException
-from native_hosts import CLEAN, STEPS, compile_host, delay_line, rows, run_host
+from native_hosts import CLEAN, STEPS, delay_line, libcosim_paper, rows, run_host
 
 from conftest import Slave
 from fmu_build import build_script
 from helpers import PAPER, ROOT
 from hsi_cosim import scenario
-from hsi_cosim.engine.fmu import interface
-from hsi_cosim.scenario import ssp_write
 
 OUT = {**CLEAN, "HSI_COSIM_OUT_OF_PROCESS": "1"}
 WORKER = re.compile(r"out of process: worker pid (\d+)")
@@ -206,20 +203,9 @@ def test_an_out_of_process_instantiation_that_fails_says_why_in_one_line(hosts, 
 def test_libcosim_c_api_runs_the_paper_out_of_process_as_in_process(fmu_dir, tmp_path):
     """libcosim's C API steps the OSP export's slaves from its worker threads (Jacobi): with each instance in a
     worker of its own they step in parallel; X_l and X_r over 1 s equal the in-process run's bit for bit."""
-    import libcosimpy
-
-    lib = Path(libcosimpy.__file__).parent / "libcosimc"
-    host = compile_host("cosim_host.c", tmp_path / "cosim_host", str(lib / "libcosimc.so"), f"-Wl,-rpath,{lib}")
     stop, step = 1.0, 0.005
-    sc = scenario.load(PAPER, {"experiment.algorithm": "jacobi", "experiment.stop_time": stop,
-                               "experiment.output_interval": step}, fmu_dir)
-    folder = ssp_write.export(sc, tmp_path / "paper_osp", "osp")
-    config = folder / "OspSystemStructure.xml"
-    sources = {s.get("name"): s.get("source") for s in ET.parse(config).getroot().iter()
-               if s.tag.endswith("Simulator")}
-    signals = [("master_arm", f"X_l[{i}]") for i in (1, 2, 3)] + [("swarm_ctrl", f"X_r[{i}]") for i in (1, 2, 3)]
-    refs = [f"{inst}:{interface(folder / sources[inst]).variables[var].valueReference}" for inst, var in signals]
-    runs = [run_host(host, [str(config), str(round(stop / step)), *refs], env=env) for env in (CLEAN, OUT)]
+    host, _, args = libcosim_paper(fmu_dir, tmp_path, PAPER, stop, step)
+    runs = [run_host(host, args, env=env) for env in (CLEAN, OUT)]
     for done in runs:
         assert done.returncode == 0, done.stderr[-3000:]
     assert runs[0].stdout == runs[1].stdout and len(runs[0].stdout.splitlines()) == round(stop / step)
