@@ -18,7 +18,7 @@ from fmpy.fmi1 import FMICallException
 from native_hosts import CLEAN, STEPS, delay_line, libcosim_paper, rows, run_host
 
 from conftest import Slave
-from fmu_build import build_script
+from fmu_build import build_fmu, build_script
 from helpers import PAPER, ROOT
 from hsi_cosim import scenario
 
@@ -71,8 +71,6 @@ def test_our_master_runs_the_paper_out_of_process_bit_for_bit(fmu_dir, tmp_path,
 def test_fmu_states_and_strings_out_of_process_as_in_process(fmu_dir, monkeypatch):
     """getFMUstate, serialize, deserialize, setFMUstate (the worker's states, opaque to the host), a String
     parameter and a status query through FMPy: the same answers as in process."""
-    from fmu_build import build_fmu
-
     path = build_fmu("HumanOperator", fmu_dir)
     answers = []
     for mode in ("0", "1"):
@@ -137,8 +135,6 @@ def test_a_worker_killed_between_calls_is_named_at_the_next_call(fmu_dir, versio
     """SIGKILL to the worker while the host waits between steps: the next call is Fatal and says so. A set of a
     list the worker served directly before answers OK at once and travels with the next call (wire.h, deferred
     sets): the doStep after it is that call."""
-    from fmu_build import build_fmu
-
     monkeypatch.setenv("HSI_COSIM_OUT_OF_PROCESS", "1")
     s = Slave(build_fmu("DelayLine", fmu_dir, fmi_version=version)).init(u=1.0)
     s.step(0.01)
@@ -158,8 +154,6 @@ def test_a_worker_killed_between_calls_is_named_at_the_next_call(fmu_dir, versio
 def test_deferred_sets_take_effect_in_order_in_each_phase(fmu_dir, version, monkeypatch):
     """A DelayLine's y follows u in Initialization Mode and not after: the same values out of process, where each
     set after the first goes with the get or doStep that follows it, as in process."""
-    from fmu_build import build_fmu
-
     path = build_fmu("DelayLine", fmu_dir, fmi_version=version)
     seen = {}
     for mode in ("0", "1"):

@@ -206,10 +206,7 @@ int remote_set_reals(void *c, int id, const unsigned *vr, size_t nvr, const void
         r->deferred++; /* out of memory: the pending words are bad, and the next request is refused */
         return HSI_OK;
     }
-    Wire *w = remote_request(c);
-    put_array(w, vr, nvr * sizeof *vr);
-    put_array(w, in, size);
-    int status = remote_transact(c, id);
+    int status = remote_send_values(c, id, vr, nvr, in, size);
     if (!known && status == HSI_OK && get_u64(&r->in) == 1 && !r->in.bad) remember_list(r, vr, nvr);
     return status;
 }

@@ -37,6 +37,8 @@ void remote_free(void *c, int id);
 /* get/set of values of a fixed size: size bytes for the valueReferences vr */
 int remote_get_values(void *c, int id, const unsigned *vr, size_t nvr, void *out, size_t size);
 int remote_set_values(void *c, int id, const unsigned *vr, size_t nvr, const void *in, size_t size);
+/* A set sent at once (remote_set_values sends every set so but a deferred Real one). */
+int remote_send_values(void *c, int id, const unsigned *vr, size_t nvr, const void *in, size_t size);
 
 /* get/set of n strings (those got point into the reply: valid until the instance's next call) */
 int remote_get_strings(void *c, int id, const unsigned *vr, size_t nvr, const char **out, size_t n);

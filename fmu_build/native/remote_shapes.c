@@ -13,13 +13,18 @@ int remote_get_values(void *c, int id, const unsigned *vr, size_t nvr, void *out
     return remote_take(c, remote_transact(c, id), out, size);
 }
 
-int remote_set_values(void *c, int id, const unsigned *vr, size_t nvr, const void *in, size_t size)
+int remote_send_values(void *c, int id, const unsigned *vr, size_t nvr, const void *in, size_t size)
 {
-    if (id == ID_SET_REAL) return remote_set_reals(c, id, vr, nvr, in, size);
     Wire *w = remote_request(c);
     put_array(w, vr, nvr * sizeof *vr);
     put_array(w, in, size);
     return remote_transact(c, id);
+}
+
+int remote_set_values(void *c, int id, const unsigned *vr, size_t nvr, const void *in, size_t size)
+{
+    if (id == ID_SET_REAL) return remote_set_reals(c, id, vr, nvr, in, size); /* perhaps deferred (remote.c) */
+    return remote_send_values(c, id, vr, nvr, in, size);
 }
 
 int remote_get_strings(void *c, int id, const unsigned *vr, size_t nvr, const char **out, size_t n)

@@ -91,7 +91,7 @@ static int serve_deferred(Wire *in)
     for (uint64_t n = get_u64(in), i = 0; i < n && !in->bad; i++) {
         uint32_t kind = (uint32_t)get_u64(in);
         wire_clear(&discarded);
-        int status = kind == ID_SET_REAL ? serve(kind, in, &discarded) : HSI_ERROR;
+        int status = kind == ID_SET_REAL ? serve_real_set(in, &discarded) : (in->bad = 1, HSI_ERROR);
         if (status > worst) worst = status;
     }
     if (worst != HSI_OK && !in->bad)
