@@ -244,18 +244,21 @@ def _file_hash(path: Path) -> str:
 # releases a reference to its globals that it never took; the appended line, run then too, takes one.
 _KEEP_GLOBALS = "\nfrom components.fmus.slave_base import keep_globals\nkeep_globals(globals())\n"
 # An FMI 2.0 build's script is an entry that imports the model class from the model's own module: pythonfmu
-# 0.7.0 runs the script again at every instantiation and keeps a reference to the MRO of every class that run
-# binds, so a script that defined the class would make (and keep) a new class, its functions and docstrings,
-# at every instantiation (16.4 kB each); the entry binds a stand-in of a short MRO then instead, and pythonfmu
-# takes the model class from the module by its name (components/fmus/slave_base.py, _EntryStandIn).
+# 0.7.0 runs the script again at every instantiation and keeps what its findClass made of every class that run
+# binds (the list of its __mro__, a bytes copy of each entry's repr and of its name), so a script that defined
+# the class would make (and keep) a new class, its functions and docstrings, at every instantiation (16.4 kB
+# each); the entry binds a stand-in named M then instead, and pythonfmu takes M, the model class, from the
+# module (components/fmus/slave_base.py, _EntryStandIn).
 _ENTRY = ('"""hsi-cosim: the FMU\'s entry, run again by pythonfmu at every fmi2Instantiate (fmu_build/build.py)."""\n'
           "from components.fmus.slave_base import entry_class\n"
-          "if locals() is globals():  # imported: the model class, from its module\n"
-          "    from components.{model} import {cls}  # noqa: F401\n"
-          "else:  # pythonfmu's run, with locals of its own: a stand-in (it takes {cls} from the module)\n"
-          "    {cls} = entry_class()\n")
+          "if locals() is globals():  # imported: the model class, from its module, also as M\n"
+          "    from components.{model} import {cls}\n"
+          "    M = {cls}\n"
+          "else:  # pythonfmu's run, with locals of its own: a stand-in named M (it takes M from the module)\n"
+          "    M = entry_class()\n")
 _MODEL_CLASS = re.compile(r"^class\s+(\w+)\s*\(\s*Fmi2Slave\s*\)\s*:", re.MULTILINE)
-LAYOUT = 2  # of the files in an FMU (2: the FMI 2.0 entry and its model module); in the build record
+LAYOUT = 3  # of the files in an FMU (2: the FMI 2.0 entry and its model module; 3: its stand-in M); in the
+# build record
 _BASE_IMPORT = re.compile(r"^(\s*from\s+components\.fmus\.)slave_base(\s+import\b)", re.MULTILINE)
 
 

@@ -342,16 +342,16 @@ def test_a_host_with_a_python_in_its_global_scope_runs_the_fmu_out_of_process(ho
 
 
 def test_instance_after_instance_the_resident_set_stays_bounded(hosts, fmu_dir, tmp_path):
-    """500 instantiate/free cycles of an FMI 2.0 DelayLine in a native host, after 100 to warm up. pythonfmu 0.7.0
-    made a new model class at every fmi2Instantiate and kept it (16.4 kB a cycle); the FMU's entry script now
-    binds a stand-in there (fmu_build/build.py), which leaves what its findClass keeps of the stand-in
-    (1.2 kB a cycle over 2,000 cycles: docs/fmus.md)."""
+    """2,000 instantiate/free cycles of an FMI 2.0 DelayLine in a native host, after 100 to warm up, grow its
+    resident set by less than 1 MB. pythonfmu 0.7.0 made a new model class at every fmi2Instantiate and kept it
+    (16.4 kB a cycle); the FMU's entry script now binds a stand-in there (fmu_build/build.py), of which findClass
+    keeps a list of two and one bytes (868 kB over the 2,000 cycles, then 143 B a cycle: docs/fmus.md)."""
     case = delay_line(fmu_dir, tmp_path)
     args = case.args()
     args[3] = "1"  # one step a cycle
-    done = run_host(hosts[2], ["--runs", "600", "--rss", *args])
+    done = run_host(hosts[2], ["--runs", "2100", "--rss", *args])
     assert done.returncode == 0, done.stderr[-3000:]
     ident, _, before, after, cycles = next(line for line in done.stdout.splitlines() if " rss " in line).split()
     growth_kb = int(after) - int(before)
-    assert int(cycles) == 500
-    assert growth_kb < 1536, f"{growth_kb} kB over 500 cycles"  # 8 MB before
+    assert int(cycles) == 2000
+    assert growth_kb < 1024, f"{growth_kb} kB over 2,000 cycles"  # 2.4 MB with the stand-in before, 32.8 MB first

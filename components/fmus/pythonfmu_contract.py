@@ -49,9 +49,10 @@ ASSUMPTIONS = (
                "its globals that it never took",
                ("fmu_build/build.py (_KEEP_GLOBALS)", "components/fmus/slave_base.py (keep_globals)"),
                "tests/test_native.py::test_fmi2_scripts_keep_the_reference_pythonfmu_releases"),
-    Assumption("pythonfmu 0.7.0 keeps the MRO of every class the script binds at each instantiation and puts the "
-               "resources folder on sys.path again: the entry script binds a stand-in, the slave drops the "
-               "repeated path",
+    Assumption("pythonfmu 0.7.0 keeps a list of the __mro__ of every class the script binds at each "
+               "instantiation, with bytes copies of their reprs and names, and puts the resources folder on "
+               "sys.path again with a reference it never releases: the entry script binds a stand-in M of two "
+               "entries, the slave drops the repeated path and that reference",
                ("fmu_build/build.py (_ENTRY)", "components/fmus/slave_base.py (entry_class, HsiSlave.__init__)"),
                "tests/test_native.py::test_instance_after_instance_the_resident_set_stays_bounded"),
     Assumption("pythonfmu's findClass crashes on a resources folder without the model's script, and pythonfmu3 "

@@ -50,11 +50,35 @@ def keep_globals(namespace: dict) -> None:
         ctypes.pythonapi.Py_IncRef(ctypes.py_object(namespace))
 
 
-class _EntryStandIn(_PythonFmuSlave):
-    """What an FMU's entry script binds under its model class's name when pythonfmu 0.7.0 runs it again at an
-    fmi2Instantiate (fmu_build/build.py). findClass then reads the model class from the module by that name, and
-    keeps a reference to the MRO list of every class the run bound, with a repr and a bytes copy of each entry
-    (a leak of its own): this class's MRO is four entries long, a model class's eight."""
+class _Named:
+    """An entry of the stand-in's __mro__: its repr is the one text given, the same object at every call."""
+
+    def __init__(self, text: str) -> None:
+        self.text = text
+
+    def __repr__(self) -> str:
+        return self.text
+
+
+class _StandInType(type):
+    """The stand-in's type: its __mro__, as an attribute, is two entries that findClass reads as "a class
+    deriving from Fmi2Slave" (its match needs the name at a position past the first)."""
+
+    @property
+    def __mro__(cls) -> tuple[_Named, _Named]:  # what findClass reads; Python itself uses the type's own MRO
+        return _STAND_IN_MRO
+
+
+_STAND_IN_MRO = (_Named(""), _Named("<class 'pythonfmu.Fmi2Slave'>"))
+
+
+class _EntryStandIn(metaclass=_StandInType):
+    """What an FMU's entry script binds as M when pythonfmu 0.7.0 runs it again at an fmi2Instantiate
+    (fmu_build/build.py); findClass then takes M, the model class, from the module. It keeps what it made of
+    every class the run bound: the list of its __mro__ attribute, a bytes copy of each entry's repr (and the
+    repr, unless the entry gives the same text each time) and of the name. Here that is a list of two and one
+    bytes of 29 characters an instantiation: CPython makes no new bytes for an empty text or a one-character
+    name (a model class's __mro__ is eight classes, its name longer)."""
 
 
 def entry_class() -> type:
@@ -70,9 +94,12 @@ class HsiSlave(HsiModel, _PythonFmuSlave):
 
     def __init__(self, **kwargs: Any) -> None:
         # pythonfmu 0.7.0 puts the resources folder first on sys.path at every fmi2Instantiate: the same path
-        # again, which would lengthen every later import's search by one entry per instance ever made
+        # again, which would lengthen every later import's search by one entry per instance ever made; its
+        # text, made for the insert, keeps a reference pythonfmu never releases (PyList_Insert takes its own)
         if _FAULTY_RELEASE and sys.path and sys.path[0] in sys.path[1:]:
-            del sys.path[0]
+            repeated = sys.path.pop(0)
+            if sys.getrefcount(repeated) == 3:  # this name's, the call's and the one pythonfmu never released
+                ctypes.pythonapi.Py_DecRef(ctypes.py_object(repeated))
         super().__init__(**kwargs)
 
     # ---- modelDescription ------------------------------------------------------------
