@@ -464,6 +464,31 @@ def swarm_law(q, dq, X_l_d, dX_l_d, th, Gamma, tasks, r, k, centres, R_o, r_o, w
 
 
 @njit(**_OPTIONS)
+def swarm_law_jacobian(q, dq, X_l_d, dX_l_d, th, Gamma, tasks, r, k, centres, R_o, r_o, w_o, u, K):
+    """K (rn x 2 rn) = du/d(q, dq) by forward differences of swarm_law at (q, dq), whose u is given, each state
+    moved by 1.5e-8 max(1, |x|), th held (the SwarmController's interface Jacobian); returns 0, or -1 (K
+    incomplete: the caller differentiates SwarmLaw.evaluate) where swarm_law declines at a moved state."""
+    rn, m = q.size, X_l_d.size
+    qm, dqm = q.copy(), dq.copy()
+    um, sm, dtheta = np.empty(rn), np.empty(rn), np.empty(2 * rn)
+    X, dX, e, p = np.empty(m), np.empty(m), np.empty(m), np.empty(m)
+    d_obstacle = np.empty(R_o.size)
+    for j in range(2 * rn):
+        moved = qm if j < rn else dqm
+        i = j if j < rn else j - rn
+        value = moved[i]
+        step = 1.5e-8 * max(1.0, abs(value))
+        moved[i] = value + step
+        if swarm_law(qm, dqm, X_l_d, dX_l_d, th, Gamma, tasks, r, k, centres, R_o, r_o, w_o, um, X, dX, e, sm, p,
+                     dtheta, d_obstacle, th, 0.0) < 0.0:
+            return -1.0
+        moved[i] = value
+        for row in range(rn):
+            K[row, j] = (um[row] - u[row]) / step
+    return 0.0
+
+
+@njit(**_OPTIONS)
 def _arm_kinematics(q, dq, l1, l2, J, dJ):
     """J_l and dJ_l/dt along dq (phantom_omni.J_l, dJ_l); returns f_l(q) as a tuple."""
     s1, c1 = math.sin(q[0]), math.cos(q[0])

@@ -126,3 +126,30 @@ class ZohSwarm:
         q_next = self.p11 * q + self.p12 * dq + self.g1 * u
         dq_next = self.p21 * q + self.p22 * dq + self.g2 * u
         return q_next, dq_next
+
+
+def feedback_step(q: np.ndarray, dq: np.ndarray, u: np.ndarray, K: np.ndarray, m_coord: np.ndarray,
+                  c_coord: np.ndarray, h: float, du: np.ndarray | None = None,
+                  d2u: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """(4) over h, exactly, for the input u(t_k + s) = u + du s + d2u s^2/2 + K (x(t_k + s) - x_k).
+
+    x = [q_r, dq_r] (2 rn), K = du/dx (rn x 2 rn): a controller's law linearized at the step's start (the
+    interface Jacobian, docs/master.md), so that the plant follows the loop's own feedback within the step
+    instead of a held command. dx/dt = (A + B K) x + B (u + du s + d2u s^2/2 - K x_k) with A = [[0, I],
+    [0, -diag(c/m)]], B = [0; diag(1/m)]; the matrix exponential of that system augmented with 1, s and
+    s^2/2 as states. du, d2u None: held."""
+    rn = q.size
+    n = 2 * rn
+    x = np.concatenate([q, dq])
+    M = np.zeros((n + 3, n + 3))
+    M[:rn, rn:n] = np.eye(rn)
+    M[rn:n, :n] = K / m_coord[:, None]
+    M[rn:n, rn:n] -= np.diag(c_coord / m_coord)
+    M[rn:n, n] = (u - K @ x) / m_coord
+    for column, rate in ((n + 1, du), (n + 2, d2u)):
+        if rate is not None:
+            M[rn:n, column] = rate / m_coord
+    M[n + 1, n] = M[n + 2, n + 1] = 1.0  # s' = 1, (s^2/2)' = s
+    E = expm(M * h)
+    x = E[:n, :n] @ x + E[:n, n]
+    return x[:rn], x[rn:]

@@ -55,7 +55,9 @@ def default_fmu_dir() -> Path:
         raise ValueError(f"${FMU_DIR_VARIABLE} = {value[:60]!r} is not a folder")
     return path
 # Short names of the structural parameters, for file names.
-STRUCTURE_KEYS = {"robots": "n", "dims": "r", "obstacles": "o", "width": "w"}
+STRUCTURE_KEYS = {"robots": "n", "dims": "r", "obstacles": "o", "width": "w", "jacobian": "j"}
+# Structural switches, 0 or 1 (e.g. the swarm loop's interface Jacobian K_r): left out of file names when 0.
+STRUCTURE_FLAGS = ("jacobian",)
 _IMPORT = re.compile(r"^(\s*(?:from|import)\s+)components\b", re.MULTILINE)
 FMI_VERSIONS = (2, 3)
 MAX_STRUCTURE = 100_000  # robots, coordinates, obstacles or channel width: what an interface is built for at all
@@ -92,7 +94,10 @@ def resolve_structure(fmu_type: str, structure: dict[str, int] | None = None) ->
         if key not in defaults:
             known = ", ".join(defaults) or "none"
             raise ValueError(f"{fmu_type} has no structural parameter {key!r} (it has: {known})")
-        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+        if key in STRUCTURE_FLAGS:
+            if isinstance(value, bool) or value not in (0, 1):
+                raise ValueError(f"structural switch {key!r} must be 0 or 1, got {value!r}")
+        elif isinstance(value, bool) or not isinstance(value, int) or value < 1:
             raise ValueError(f"structural parameter {key!r} must be a positive integer, got {value!r}")
         if value > MAX_STRUCTURE:
             raise ValueError(f"structural parameter {key!r} is at most {MAX_STRUCTURE}, got {value}")
@@ -129,7 +134,7 @@ def fmu_filename(fmu_type: str, structure: dict[str, int] | None = None, fmi_ver
     """E.g. SwarmController_n8_r2_o3.fmu; SwarmController_n8_r2_o3_fmi3.fmu for FMI 3.0; a suffix _s<hash> for
     start values fixed at build time."""
     full = resolve_structure(fmu_type, structure)
-    suffix = "".join(f"_{STRUCTURE_KEYS[k]}{v}" for k, v in full.items())
+    suffix = "".join(f"_{STRUCTURE_KEYS[k]}{v}" for k, v in full.items() if v or k not in STRUCTURE_FLAGS)
     if fmi_version == 3:
         suffix += "_fmi3"
     if start:

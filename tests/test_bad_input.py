@@ -83,6 +83,10 @@ CASES = [  # label, input, command (in-process argv), expected text of the one l
         "robots", 100_000))), RUN, "structure: the run needs about 36"),
     ("10^7 robots", write("s.json", paper(lambda r: r["instances"]["swarm_ctrl"]["structure"].__setitem__(
         "robots", 10_000_000))), RUN, "structural parameter 'robots' is at most 100000, got 10000000"),
+    ("0 robots", write("s.json", paper(lambda r: r["instances"]["swarm_ctrl"]["structure"].__setitem__(
+        "robots", 0))), RUN, "structural parameter 'robots' must be a positive integer, got 0"),
+    ("a structural switch of 2", write("s.json", paper(lambda r: r["instances"]["swarm"]["structure"].__setitem__(
+        "jacobian", 2))), RUN, "structural switch 'jacobian' must be 0 or 1, got 2"),
     ("robot inside r_o", write("s.json", paper(set_q_r({2: [110, 30]}))), RUN,
      "q_r_0: robot 3 starts at [110.0, 30.0], 10 m from the centre of obstacle 1"),
     ("robot at an obstacle's centre", write("s.json", paper(set_q_r({0: [75, -2]}))), ["validate", "{file}"],

@@ -104,6 +104,25 @@ def test_swarm_law_kernel_equals_the_numpy_law(k):
     close(u, at_end.u)
 
 
+@pytest.mark.parametrize("k", [0, 4, 8])
+def test_the_interface_jacobian_kernel_is_the_forward_difference_of_the_numpy_law(k):
+    """swarm_law_jacobian's K = du/d(q, dq) against forward differences of SwarmLaw.evaluate with the same steps,
+    to the rounding of a difference of nearby laws (1e-11 of u's scale over the step, 1.5e-8 |x|)."""
+    law, q, dq, X_l_d, dX_l_d, th = swarm_states()[k]
+    auto, rn = law.autonomous, q.size
+    codes = np.array([j if kind == "mean" else -1 for kind, j in law.tasks], dtype=np.int64)
+    u = law.evaluate(q, dq, X_l_d, dX_l_d, th).u
+    K = np.empty((rn, 2 * rn))
+    assert KERNELS.swarm_law_jacobian(q, dq, X_l_d, dX_l_d, th, law.Gamma, codes, law.r, constants(law),
+                                      auto.centres, auto.R_o, auto.r_o, auto.w_o, u, K) == 0.0
+    x = np.concatenate([q, dq])
+    for j in range(2 * rn):
+        moved = x.copy()
+        moved[j] += (step := 1.5e-8 * max(1.0, abs(x[j])))
+        want = (law.evaluate(moved[:rn], moved[rn:], X_l_d, dX_l_d, th).u - u) / step
+        assert np.max(np.abs(K[:, j] - want)) <= 1e-11 * max(1.0, np.max(np.abs(u))) / step, j
+
+
 def test_swarm_law_kernel_defers_a_rank_deficient_J_r_to_the_pseudo_inverse_law():
     """Coincident robots (FMPy's simulate_ssp starts every connector at 0): the kernel returns -1 and the numpy
     law, with the pseudo-inverse of J_r J_r^T, gives the minimum-norm solution (u_r = 0 at rest, no estimate)."""

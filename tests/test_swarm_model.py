@@ -52,3 +52,28 @@ def test_the_plant_discretization_is_python_controls_zero_order_hold_bit_for_bit
         sampled = control.ss([[0.0, 1.0], [0.0, -c / m]], [[0.0], [1.0 / m]], np.eye(2), np.zeros((2, 1))).sample(
             h, method="zoh")
         assert np.array_equal(Phi, sampled.A) and np.array_equal(Gam, np.asarray(sampled.B)[:, 0])
+
+
+def test_the_feedback_step_is_the_exact_response_of_the_loop_linearized_at_the_step_start():
+    """swarm.feedback_step: m ddq + c dq = u + du s + d2u s^2/2 + K (x - x_k) over h, against an ODE solver;
+    with K = 0 and the input held it is the zero-order hold's step."""
+    from scipy.integrate import solve_ivp
+
+    rng = np.random.default_rng(5)
+    rn, h = 4, 0.04
+    m, c = rng.uniform(1, 3, rn), rng.uniform(0.5, 2, rn)
+    q, dq, u, du, d2u = (rng.normal(size=rn) for _ in range(5))
+    K = rng.normal(scale=20.0, size=(rn, 2 * rn))
+    x0 = np.concatenate([q, dq])
+
+    def rhs(s: float, x: np.ndarray) -> np.ndarray:
+        force = u + du * s + 0.5 * d2u * s * s + K @ (x - x0)
+        return np.concatenate([x[rn:], (force - c * x[rn:]) / m])
+
+    sol = solve_ivp(rhs, (0.0, h), x0, method="DOP853", rtol=1e-13, atol=1e-13)
+    q1, dq1 = swarm.feedback_step(q, dq, u, K, m, c, h, du, d2u)
+    assert np.allclose(np.concatenate([q1, dq1]), sol.y[:, -1], rtol=1e-10, atol=1e-12)
+    q0, dq0 = swarm.feedback_step(q, dq, u, np.zeros((rn, 2 * rn)), m, c, h)
+    for i in range(rn):
+        P, G = swarm.zoh_matrices(m[i], c[i], h)
+        assert np.allclose([q0[i], dq0[i]], P @ [q[i], dq[i]] + G * u[i], rtol=1e-12, atol=1e-14)

@@ -39,10 +39,13 @@ class SwarmController(Fmi2Slave):
     law at the inputs given at t_(k+1), so Theta_hat_r then depends on those inputs
     too (components/fmus/adaptive.py). Initial output: the law on the inputs of Initialization Mode with
     Theta_hat_r_0. The obstacle weights w_o = R_o^2 - r_o^2 reproduce the
-    paper's printed gradient (erratum 5).
+    paper's printed gradient (erratum 5). Built with structure jacobian = 1, it
+    also gives K_r = du_r/d(q_r, dq_r), the interface Jacobian a SwarmPlant built
+    alike steps with (docs/master.md): forward differences of (11), 2 rn more
+    evaluations of the law at every communication point.
     """
 
-    STRUCTURE = {"robots": 8, "dims": 2, "obstacles": 3}
+    STRUCTURE = {"robots": 8, "dims": 2, "obstacles": 3, "jacobian": 0}  # jacobian 1: the output K_r
     model_description = "Swarm-side adaptive task-space controller with null-space tasks (Liu, eqs. 8, 11, 13, 20-24)"
     STATE = ("law", "dtheta", "_task_codes", *adaptive.STATE)
     NOT_STATE = ("_kernel_args",)
@@ -64,6 +67,8 @@ class SwarmController(Fmi2Slave):
             Var("Theta_hat_r", "output", "Adaptive estimate Theta_hat_r, eq. (13)", size=2 * rn, depends=_INPUTS,
                 init_depends=(), init_params=("Theta_hat_r_0",)),
             *distance_outputs(structure),
+            *([Var("K_r", "output", "Interface Jacobian du_r/d(q_r, dq_r) of (11), row-major (rn x 2 rn), by "
+                   "forward differences", size=2 * rn * rn, depends=_INPUTS)] if structure.get("jacobian") else []),
             Var("alpha", "parameter", "Scale between master and swarm task spaces", start=10.0),
             Var("k_t", "parameter", "Task-space gain k_t", "1/s", start=1.0),
             Var("k_s", "parameter", "Gain k_sr on s_r", start=1.0),
@@ -99,6 +104,11 @@ class SwarmController(Fmi2Slave):
             self.s_r, self.p_r, self.dtheta, self.d_obstacle_min, self._theta_base)
 
     def compute_outputs(self) -> None:
+        self._law()
+        if self.structure.get("jacobian"):
+            self._interface_jacobian()
+
+    def _law(self) -> None:
         if compiled_law(self, KERNELS and KERNELS.swarm_law, self._half):
             return
         out = adaptive.evaluate_numpy(self, self.Theta_hat_r, lambda theta: self.law.evaluate(
@@ -112,6 +122,20 @@ class SwarmController(Fmi2Slave):
         self.p_r[:] = out.p
         self.dtheta[:] = out.dtheta
         set_distances(self, out.d2_min, out.do2)
+
+    def _interface_jacobian(self) -> None:
+        """K_r = du_r/d(q_r, dq_r) by forward differences of (11) at the inputs now (X_l(t - T_l), dX_l(t - T_l) and
+        Theta_hat_r held): 2 rn more evaluations of the law, each state moved by 1.5e-8 max(1, |x|)."""
+        rn = self.q_r.size
+        K = self.K_r.reshape(rn, 2 * rn)
+        if KERNELS is not None and KERNELS.swarm_law_jacobian(*self._kernel_args[:13], self.u_r, K) >= 0.0:
+            return
+        x = np.concatenate([self.q_r, self.dq_r])
+        for j in range(2 * rn):
+            moved = x.copy()
+            moved[j] += (step := 1.5e-8 * max(1.0, abs(x[j])))
+            u = self.law.evaluate(moved[:rn], moved[rn:], self.X_l_delayed, self.dX_l_delayed, self.Theta_hat_r).u
+            K[:, j] = (u - self.u_r) / step
 
     def advance(self, t: float, h: float) -> None:
         adaptive.advance(self, self.Theta_hat_r, h)

@@ -14,19 +14,26 @@ class SwarmPlant(Fmi2Slave):
     doStep advances the linear dynamics exactly for u_r + u_e held over the step
     (matrix exponential of the zero-order-hold system), or, where the host gives
     the inputs' derivatives (canInterpolateInputs), exactly for the input polynomial
-    u + du s + d2u s^2/2 over the step (the first- and second-order holds). No output
-    depends directly on an input. Initial output: q_r_0, dq_r_0. Theta_r = [m per
+    u + du s + d2u s^2/2 over the step (the first- and second-order holds). Built
+    with structure jacobian = 1, it takes K_r (the controller's du_r/d(q_r, dq_r)
+    at the step's start, the interface Jacobian) and, where K_r is not zero, steps
+    exactly for u_r + K_r (x - x_k), x = [q_r, dq_r]: the loop's own feedback
+    within the step (docs/master.md, "Interface Jacobian"). No output depends
+    directly on an input. Initial output: q_r_0, dq_r_0. Theta_r = [m per
     coordinate, c per coordinate] is the true parameter vector of Y_r.
     """
 
-    STRUCTURE = {"robots": 8, "dims": 2}
+    STRUCTURE = {"robots": 8, "dims": 2, "jacobian": 0}  # jacobian 1: the input K_r
     model_description = "Swarm of fully actuated point robots (Liu, eqs. 3-4)"
     STATE = ("q", "dq", "zoh")
     INTERPOLATES_INPUTS = True
 
     @classmethod
     def interface(cls, structure: dict[str, int]) -> list[Var]:
+        rn = structure["robots"] * structure["dims"]
         return [*plant_ports(structure),
+                *([Var("K_r", "input", "Interface Jacobian du_r/d(q_r, dq_r) at the step's start, row-major (rn x "
+                       "2 rn; all 0: u_r held)", size=2 * rn * rn)] if structure.get("jacobian") else []),
                 Var("Theta_r", "calculatedParameter", "True dynamic parameters Theta_r = [m..., c...] of Y_r",
                     size=2 * structure["robots"] * structure["dims"], init_params=("m", "c")),
                 *robot_parameters(structure)]
@@ -43,16 +50,29 @@ class SwarmPlant(Fmi2Slave):
         self.dq_r[:] = self.dq
 
     def advance(self, t: float, h: float) -> None:
+        control, external = self.input_rates("u_r"), self.input_rates("u_e")
+        if self.structure.get("jacobian") and self.K_r.any():
+            self._feedback_step(h, control, external)
+        else:
+            self._held_step(h, control, external)
+        if not all_finite(self.q, self.dq):
+            raise FloatingPointError("non-finite swarm state")
+
+    def _held_step(self, h: float, control: tuple | None, external: tuple | None) -> None:
         if KERNELS is not None:
             KERNELS.zoh_step(self.q, self.dq, self.u_r, self.u_e, *self.zoh.coefficients(h))
         else:
             self.q, self.dq = self.zoh.step(self.q, self.dq, self.u_r + self.u_e, h)
-        control, external = self.input_rates("u_r"), self.input_rates("u_e")
         if control is not None:  # the inputs move over the step: their rates' exact response added
             if KERNELS is not None:
                 KERNELS.zoh_rate_step(self.q, self.dq, control[0], external[0], control[1], external[1],
                                       *self.zoh.rate_terms.reshape(4, -1))
             else:
                 self.zoh.rate_step(self.q, self.dq, control[0] + external[0], control[1] + external[1], h)
-        if not all_finite(self.q, self.dq):
-            raise FloatingPointError("non-finite swarm state")
+
+    def _feedback_step(self, h: float, control: tuple | None, external: tuple | None) -> None:
+        rates = (None, None) if control is None else (control[0] + external[0], control[1] + external[1])
+        r = self.structure["dims"]
+        self.q, self.dq = swarm.feedback_step(self.q, self.dq, self.u_r + self.u_e, self.K_r.reshape(self.q.size, -1),
+                                              swarm.coordinate_values(self.m, r), swarm.coordinate_values(self.c, r),
+                                              h, *rates)
