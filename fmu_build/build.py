@@ -262,8 +262,7 @@ _ENTRY = ('"""hsi-cosim: the FMU\'s entry, run again by pythonfmu at every fmi2I
           "else:  # pythonfmu's run, with locals of its own: a stand-in named M (it takes M from the module)\n"
           "    M = entry_class()\n")
 _MODEL_CLASS = re.compile(r"^class\s+(\w+)\s*\(\s*Fmi2Slave\s*\)\s*:", re.MULTILINE)
-LAYOUT = 3  # of the files in an FMU (2: the FMI 2.0 entry and its model module; 3: its stand-in M); in the
-# build record
+LAYOUT = 3  # of an FMU's files (2: the FMI 2.0 entry and its model module; 3: its stand-in M); in the build record
 _BASE_IMPORT = re.compile(r"^(\s*from\s+components\.fmus\.)slave_base(\s+import\b)", re.MULTILINE)
 
 
