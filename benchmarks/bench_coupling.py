@@ -50,9 +50,13 @@ def timed(sc: scenario.Scenario) -> tuple[object, float, float]:
     return run, time.perf_counter() - wall0, time.thread_time() - cpu0
 
 
-def bounded(sc: scenario.Scenario) -> bool:
-    run = simulate(sc)
+def stayed_bounded(run) -> bool:
+    """Whether a run reached its stop with |alpha X_l - X_r| below 100 throughout."""
     return not run.info.partial and bool(np.all(np.abs(run.trajectory.error) < 100.0))
+
+
+def bounded(sc: scenario.Scenario) -> bool:
+    return stayed_bounded(simulate(sc))
 
 
 def accuracy_and_cost(couplings: list[str], stop: float, repeat: int) -> None:

@@ -14,7 +14,7 @@ import argparse
 import os
 from pathlib import Path
 
-from bench_coupling import PAPER, PAPER_5MS, load, timed, worst_error
+from bench_coupling import PAPER, PAPER_5MS, load, stayed_bounded, timed, worst_error
 
 from hsi_cosim.studies.convergence import common_interval
 from hsi_cosim.studies.run import reference
@@ -40,7 +40,7 @@ def main() -> None:
         for algorithm in ("gauss-seidel", "jacobi"):
             for name, path in (("K_r", JACOBIAN), ("held", PAPER_5MS)):
                 run, wall, cpu = timed(load(path, h, "hold", stop, interval, algorithm))
-                bounded = not run.info.partial and bool(abs(run.trajectory.error).max() < 100.0)
+                bounded = stayed_bounded(run)
                 error = f"{100 * worst_error(run, ref):17.4f}%" if bounded else f"{'-':>18}"
                 print(f"{h * 1e3:4g} ms {algorithm:<13} {name:<9} {'yes' if bounded else 'no':>8} {error} "
                       f"{wall:9.2f} {cpu:8.2f}", flush=True)

@@ -1,8 +1,9 @@
 """The swarm loop's interface Jacobian (docs/master.md, "Interface Jacobian"): the controller's K_r against
-differences of its own u_r, the plant's step against an ODE solver, and the paper loop at twice the hold's
-largest bounded step."""
+differences of its own u_r, the plant's step against an ODE solver, both in a C host, and the paper loop at twice
+the hold's largest bounded step."""
 import numpy as np
 import pytest
+from native_hosts import CLEAN, Case, rows, run_host
 
 from fmu_build import build_fmu
 from helpers import PAPER, SCENARIOS
@@ -12,7 +13,7 @@ from hsi_cosim.studies.run import simulate
 JACOBIAN = {"robots": 8, "dims": 2, "jacobian": 1}
 
 
-def test_the_swarm_controller_gives_du_r_dx_as_differences_of_its_own_u_r_say(slave, fmu_dir):
+def test_the_swarm_controller_gives_du_r_dx_as_differences_of_its_own_u_r(slave, fmu_dir):
     """K_r (forward differences inside the FMU) against central differences of the u_r the FMU gives for moved
     q_r, dq_r, through FMPy; a robot pair inside the collision band R_c and one robot inside an obstacle's R_o, so
     that every term of (11) and (24) moves."""
@@ -61,6 +62,23 @@ def test_the_swarm_plant_steps_exactly_for_the_feedback_of_k_r_and_holds_without
         one.set(u_r=u)
         one.step(h)
     assert np.array_equal(held.outputs(), zero.outputs())
+
+
+@pytest.mark.parametrize("fmi_version", [2, 3], ids=["fmi2", "fmi3"])
+def test_the_jacobian_builds_run_in_a_native_host_in_and_out_of_process_alike(hosts, fmu_dir, tmp_path, fmi_version):
+    """SwarmPlant and SwarmController built with K_r in a C host (a clean environment): every output, K_r's 512
+    among the controller's 592, the same bit for bit in process and out of process."""
+    cases = [Case(build_fmu(t, fmu_dir, {**JACOBIAN, **extra}, fmi_version=fmi_version), tmp_path)
+             for t, extra in (("SwarmPlant", {}), ("SwarmController", {"obstacles": 3}))]
+    args = ["--runs", "2", *sum((c.args() for c in cases), [])]
+    seen = []
+    for mode in ("0", "1"):
+        done = run_host(hosts[fmi_version], args, {**CLEAN, "HSI_COSIM_OUT_OF_PROCESS": mode})
+        assert done.returncode == 0, done.stderr[-2000:]
+        seen.append(rows(done.stdout))
+    assert seen[0]["SwarmController", 1].size == 592 and np.all(np.isfinite(seen[0]["SwarmController", 1]))
+    assert seen[0].keys() == seen[1].keys()
+    assert all(np.array_equal(seen[0][k], seen[1][k]) for k in seen[0])
 
 
 def test_the_interface_jacobian_bounds_the_paper_loop_at_twice_the_holds_largest_step(fmu_dir):

@@ -36,7 +36,8 @@
 #include <time.h>
 #include <unistd.h>
 
-#define MAX_VALUES 256
+#define MAX_VALUES 1024 /* a K_r of 8 robots is 512 */
+#define OUT_SIZE (4 * MAX_VALUES * 26) /* two runs' lines of values and their rates, 26 characters each */
 #define WARM_RUNS 100 /* runs before the resident set is first read (allocator arenas, caches) */
 
 typedef struct {
@@ -50,7 +51,7 @@ typedef struct {
     double h;
     unsigned vr[MAX_VALUES];
     size_t count[MAX_VALUES];
-    char out[16384];
+    char out[OUT_SIZE];
     size_t used;
 } Job;
 
@@ -81,6 +82,23 @@ static long resident_kb(void)
     return resident * 4;
 }
 
+/* printf onto the job's output; a line that does not fit fails the job (instead of writing past it) */
+static void append(Job *job, const char *format, ...)
+{
+    if (job->used >= sizeof job->out) return;
+    va_list args;
+    va_start(args, format);
+    int n = vsnprintf(job->out + job->used, sizeof job->out - job->used, format, args);
+    va_end(args);
+    if (n < 0 || (size_t)n >= sizeof job->out - job->used) {
+        fprintf(stderr, "%s: more output than the host keeps (%d bytes)\n", job->id, OUT_SIZE);
+        job->failed = 1;
+        job->used = sizeof job->out;
+        return;
+    }
+    job->used += (size_t)n;
+}
+
 /* After run r of the job: its values (the first and last run only, past WARM_RUNS runs), its resident set. */
 static void print_values(Job *job, int run, const double *values)
 {
@@ -89,10 +107,9 @@ static void print_values(Job *job, int run, const double *values)
     if (run == warm) job->rss[0] = resident_kb();
     if (run == job->runs - 1) job->rss[1] = resident_kb();
     if (job->runs > WARM_RUNS && run != 0 && run != job->runs - 1) return;
-    job->used += snprintf(job->out + job->used, sizeof job->out - job->used, "%s %d", job->id, run);
-    for (int i = 0; i < job->nvalues * (job->rates ? 2 : 1); i++)
-        job->used += snprintf(job->out + job->used, sizeof job->out - job->used, " %.17g", values[i]);
-    job->used += snprintf(job->out + job->used, sizeof job->out - job->used, "\n");
+    append(job, "%s %d", job->id, run);
+    for (int i = 0; i < job->nvalues * (job->rates ? 2 : 1); i++) append(job, " %.17g", values[i]);
+    append(job, "\n");
 }
 
 #if HOST_FMI_VERSION == 2
