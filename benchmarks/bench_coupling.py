@@ -6,8 +6,10 @@
 1. Accuracy: scenarios/paper_5ms.json at 5 ms with each coupling, and scenarios/paper.json at 1 ms with the
    zero-order hold, against the monolithic reference (RK4 at 1 ms, computed once): the largest difference of
    each component of X_l and X_r over the run, relative to its range (the worst of the six is printed).
-2. Cost, interleaved in this process (--repeat rounds): wall time and CPU time of this thread of the 5 ms run
-   of each coupling and of the 1 ms hold run; the ratio is the speed-up over the 1 ms hold run.
+2. Cost, interleaved in this process (--repeat rounds, the order reversed every other round): wall time and
+   CPU time of this thread of the 5 ms run of each coupling and of the 1 ms hold run (the least of the
+   rounds), and the speed-up over the 1 ms hold run as the median (and range) of each round's ratio: the
+   runs of a round are back to back, so a change of the machine's speed between rounds does not enter it.
 3. Stability: the largest step of --stable that stays bounded (|alpha X_l - X_r| below 100 to the end, no
    failure), per coupling, Gauss-Seidel and Jacobi.
 The load average at the start is printed: measure on a quiet machine.
@@ -16,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import statistics
 import time
 from pathlib import Path
 
@@ -68,18 +71,19 @@ def accuracy_and_cost(couplings: list[str], stop: float, repeat: int) -> None:
     walls: dict = {k: [] for k in runs}
     cpus: dict = {k: [] for k in runs}
     errors: dict = {}
-    for _ in range(repeat):  # interleaved: the same load for every configuration
-        for key, sc in runs.items():
+    for r in range(repeat):  # interleaved: the same load for every configuration
+        for key, sc in (runs.items() if r % 2 == 0 else reversed(runs.items())):
             run, wall, cpu = timed(sc)
             walls[key].append(wall)
             cpus[key].append(cpu)
             errors[key] = worst_error(run, ref) if not run.info.partial else float("inf")
-    base = min(walls[("1 ms", "hold")])
+    base = walls[("1 ms", "hold")]
     print(f"{'step':>5} {'coupling':<11} {'max error / range':>18} {'wall [s]':>9} {'CPU [s]':>8} "
-          f"{'speed-up over 1 ms hold':>24}")
+          f"{'speed-up over 1 ms hold (median, range)':>40}")
     for key in runs:
+        ratios = [b / w for b, w in zip(base, walls[key])]
         print(f"{key[0]:>5} {key[1]:<11} {100 * errors[key]:17.4f}% {min(walls[key]):9.2f} {min(cpus[key]):8.2f} "
-              f"{base / min(walls[key]):23.2f}x")
+              f"{statistics.median(ratios):22.2f}x ({min(ratios):.2f}-{max(ratios):.2f})")
 
 
 def stability(couplings: list[str], steps: list[float], stop: float) -> None:

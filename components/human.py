@@ -147,7 +147,8 @@ class HumanOperator:
             out[:] = 0.0
             return
         held = [0.0] * len(out)  # scalar arithmetic, as force_into
-        rx, rv = (held if r is None else r.tolist() for r in (rX_l, rdX_l))
+        rx = held if rX_l is None else rX_l.tolist()
+        rv = held if rdX_l is None else rdX_l.tolist()
         rt = r_target.tolist() if target and r_target is not None else held
         K, damping = self.K, self.B_neg - self.B
         dF = [K * (a - b) + damping * c for a, b, c in zip(rt, rx, rv)]

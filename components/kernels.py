@@ -664,22 +664,15 @@ def arm_outputs(x, l1, l2, q, dq, X, dX):
 
 
 @njit(**_OPTIONS)
-def zoh_step(q, dq, u_r, u_e, p11, p12, p21, p22, g1, g2):
-    """The swarm (4) over one step with u_r + u_e held, in place (swarm.ZohSwarm.step)."""
+def zoh_step(q, dq, u_r, u_e, du_r, du_e, d2u_r, d2u_e, terms):
+    """The swarm (4) over one step, in place, exactly for u = u_r + u_e moving as u + du s + d2u s^2/2 (rates
+    zero: held); terms: swarm.ZohSwarm.terms(h), the rows p11, p12, p21, p22, g1, g2, then the rates' q1, d1,
+    q2, d2 (swarm.ZohSwarm.step)."""
     for i in range(q.size):
-        u = u_r[i] + u_e[i]
+        u, du, d2u = u_r[i] + u_e[i], du_r[i] + du_e[i], d2u_r[i] + d2u_e[i]
         qi, dqi = q[i], dq[i]
-        q[i] = p11[i] * qi + p12[i] * dqi + g1[i] * u
-        dq[i] = p21[i] * qi + p22[i] * dqi + g2[i] * u
-
-
-@njit(**_OPTIONS)
-def zoh_rate_step(q, dq, du_r, du_e, d2u_r, d2u_e, q1, d1, q2, d2):
-    """Add, in place, a held step's exact response to the input's rates (swarm.ZohSwarm.rate_step)."""
-    for i in range(q.size):
-        du, d2u = du_r[i] + du_e[i], d2u_r[i] + d2u_e[i]
-        q[i] += q1[i] * du + q2[i] * d2u
-        dq[i] += d1[i] * du + d2[i] * d2u
+        q[i] = terms[0, i] * qi + terms[1, i] * dqi + terms[4, i] * u + (terms[6, i] * du + terms[8, i] * d2u)
+        dq[i] = terms[2, i] * qi + terms[3, i] * dqi + terms[5, i] * u + (terms[7, i] * du + terms[9, i] * d2u)
 
 
 @njit(**_OPTIONS)

@@ -81,8 +81,8 @@ def hold_matrices(m: float, c: float, h: float) -> np.ndarray:
 
 
 class ZohSwarm:
-    """Exact zero-order-hold integrator of the swarm dynamics (4), cached per step size; with the input's rates,
-    the exact integrator for an input polynomial over the step (``rate_step``)."""
+    """Exact integrator of the swarm dynamics (4) for an input polynomial u + du s + d2u s^2/2 over the step
+    (du = d2u = 0: the zero-order hold), cached per step size."""
 
     def __init__(self, m: np.ndarray, c: np.ndarray, r: int) -> None:
         self.m = np.asarray(m, dtype=float)
@@ -91,40 +91,28 @@ class ZohSwarm:
         self._h: float | None = None
 
     def _discretize(self, h: float) -> None:
-        distinct = {(mi, ci): zoh_matrices(mi, ci, h) for mi, ci in set(zip(self.m.tolist(), self.c.tolist()))}
-        mats = [distinct[mi, ci] for mi, ci in zip(self.m.tolist(), self.c.tolist())]
-        rep = self.r
-        # Per-coordinate coefficients of the 2x2 maps, robot-major like q_r.
-        self.p11 = np.repeat([P[0, 0] for P, _ in mats], rep)
-        self.p12 = np.repeat([P[0, 1] for P, _ in mats], rep)
-        self.p21 = np.repeat([P[1, 0] for P, _ in mats], rep)
-        self.p22 = np.repeat([P[1, 1] for P, _ in mats], rep)
-        self.g1 = np.repeat([G[0] for _, G in mats], rep)
-        self.g2 = np.repeat([G[1] for _, G in mats], rep)
-        holds = {key: hold_matrices(*key, h) for key in distinct}
-        per_robot = np.array([holds[key] for key in zip(self.m.tolist(), self.c.tolist())])  # (n, 2, 3)
-        # [du or d2u][q or dq][coordinate]: the terms of the input's rates, robot-major like q_r
-        self.rate_terms = np.repeat(per_robot[:, :, 1:].transpose(2, 1, 0), rep, axis=2)
+        pairs = list(zip(self.m.tolist(), self.c.tolist()))
+        distinct = {key: (zoh_matrices(*key, h), hold_matrices(*key, h)) for key in set(pairs)}
+        # per coordinate, robot-major like q_r: the 2x2 map, the held input's column and the rates' columns
+        rows = [[P[0, 0], P[0, 1], P[1, 0], P[1, 1], G[0], G[1], H[0, 1], H[1, 1], H[0, 2], H[1, 2]]
+                for (P, G), H in (distinct[key] for key in pairs)]
+        self._terms = np.ascontiguousarray(np.repeat(np.array(rows).T, self.r, axis=1))
         self._h = h
 
-    def coefficients(self, h: float) -> tuple[np.ndarray, ...]:
-        """(p11, p12, p21, p22, g1, g2) per coordinate for the step h (discretized on a change of h)."""
+    def terms(self, h: float) -> np.ndarray:
+        """(10, rn): p11, p12, p21, p22, g1, g2 and the rates' q1, d1, q2, d2 per coordinate for the step h
+        (discretized on a change of h): [q, dq](t + h) = [[p11, p12], [p21, p22]] [q, dq] + [g1, g2] u
+        + [q1, d1] du + [q2, d2] d2u."""
         if self._h is None or abs(h - self._h) > 1e-15 * max(1.0, h):
             self._discretize(h)
-        return self.p11, self.p12, self.p21, self.p22, self.g1, self.g2
+        return self._terms
 
-    def rate_step(self, q: np.ndarray, dq: np.ndarray, du: np.ndarray, d2u: np.ndarray, h: float) -> None:
-        """Add, in place, to a held step's (q_r, dq_r) the exact response to the input's rates du, d2u over h."""
-        self.coefficients(h)
-        (q1, d1), (q2, d2) = self.rate_terms
-        q += q1 * du + q2 * d2u
-        dq += d1 * du + d2 * d2u
-
-    def step(self, q: np.ndarray, dq: np.ndarray, u: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray]:
-        """Advance (q_r, dq_r) over h with u = u_r + u_e held constant."""
-        self.coefficients(h)
-        q_next = self.p11 * q + self.p12 * dq + self.g1 * u
-        dq_next = self.p21 * q + self.p22 * dq + self.g2 * u
+    def step(self, q: np.ndarray, dq: np.ndarray, u: np.ndarray, h: float, du: np.ndarray | float = 0.0,
+             d2u: np.ndarray | float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+        """Advance (q_r, dq_r) over h for u = u_r + u_e moving at du, d2u (default: held constant)."""
+        p11, p12, p21, p22, g1, g2, q1, d1, q2, d2 = self.terms(h)
+        q_next = p11 * q + p12 * dq + g1 * u + (q1 * du + q2 * d2u)
+        dq_next = p21 * q + p22 * dq + g2 * u + (d1 * du + d2 * d2u)
         return q_next, dq_next
 
 

@@ -91,6 +91,29 @@ def test_the_swarm_plant_integrates_a_polynomial_input_exactly(slave):
     assert np.allclose(plant.get("q_r"), expected[0], rtol=1e-12)
 
 
+def test_derivatives_of_a_variable_that_is_not_an_input_are_refused(slave):
+    """FMI defines input derivatives for inputs only: a list with an output in it is refused (fmi2Error) and
+    nothing of it is kept, and derivatives given for one step are gone at the next (the step after is held)."""
+    from fmpy.fmi1 import FMICallException
+
+    plant = slave("SwarmPlant").init(q_r_0=0.0, dq_r_0=0.0)
+    plant.set(u_r=0.7, u_e=0.0)
+    vrs = [plant.vr[f"u_r[{i}]"] for i in range(1, 17)]
+    with pytest.raises(FMICallException):
+        plant.fmu.setRealInputDerivatives([*vrs, plant.vr["q_r[1]"]], [1] * 17, [5.0] * 17)
+    h = 0.05
+    plant.step(h)
+    P, G = swarm.zoh_matrices(2.0, 1.0, h)
+    assert np.allclose(plant.get("q_r"), G[0] * 0.7, rtol=1e-12)  # held: the refused list gave nothing
+    plant.fmu.setRealInputDerivatives(vrs, [1] * 16, [5.0] * 16)
+    plant.step(h)
+    x = np.array([G[0] * 0.7, G[1] * 0.7])
+    moving = P @ x + G * 0.7 + swarm.hold_matrices(2.0, 1.0, h)[:, 1] * 5.0
+    assert np.allclose(plant.get("q_r"), moving[0], rtol=1e-10)
+    plant.step(h)  # no derivatives given: the last ones no longer count
+    assert np.allclose(plant.get("q_r"), (P @ moving + G * 0.7)[0], rtol=1e-10)
+
+
 def test_the_arm_integrates_its_inputs_polynomials_at_each_stage(slave):
     """MasterArm with the torque's derivative: its RK4 stages see u(s) at their own times, so one step of 1 ms
     agrees with a fine reference integration of the moving torque far better than the held one does."""
@@ -184,6 +207,29 @@ def test_the_human_gives_dF_l_dt_for_its_inputs_derivatives(slave, tmp_path):
     recorded.step(0.25)
     assert recorded.fmu.getRealOutputDerivatives(F_vrs, [1, 1, 1]) == [2.0, -4.0, 6.0]
 
+
+
+def test_the_output_derivatives_follow_every_change_after_they_were_computed(slave):
+    """Given input derivatives, the human computes dF_l/dt with F_l, and the binary serves it without Python until
+    something changes: derivatives given after that getReal, and a step (whose input derivatives are then gone),
+    each give the derivative of the new point."""
+    human = slave("HumanOperator")
+    human.init(K=2.0, B=1.5, schedule="0: 8, 2, 4")
+    F_vrs = [human.vr[f"F_l[{i}]"] for i in (1, 2, 3)]
+    X_vrs, dX_vrs = ([human.vr[f"{name}[{i}]"] for i in (1, 2, 3)] for name in ("X_l", "dX_l"))
+    rX, rdX = np.array([0.4, 0.1, -0.3]), np.array([2.0, -1.0, 0.5])
+
+    def rates() -> np.ndarray:
+        return np.array(human.fmu.getRealOutputDerivatives(F_vrs, [1, 1, 1]))
+
+    human.set(X_l=[7.0, 2.5, 3.0], dX_l=[0.1, -0.2, 0.3])
+    human.fmu.setRealInputDerivatives(X_vrs, [1] * 3, rX.tolist())
+    human.get("F_l")  # F_l, and dF_l/dt with it
+    assert np.allclose(rates(), -2.0 * rX, rtol=1e-12)
+    human.fmu.setRealInputDerivatives(dX_vrs, [1] * 3, rdX.tolist())  # more of them, no getReal between
+    assert np.allclose(rates(), -2.0 * rX - 1.5 * rdX, rtol=1e-12)
+    human.step(0.01)
+    assert np.array_equal(rates(), np.zeros(3))  # held inputs on a segment of the schedule
 
 
 def test_an_input_from_an_fmu_with_output_derivatives_is_extrapolated_from_its_slope(test_fmus):

@@ -50,8 +50,8 @@ class Plan:
 
 
 class ValueAccess:
-    """Mixin: plans and batched access (needs ``_refs``, ``_offset``, ``_store``, ``_parameters`` and the
-    feedthrough sets made by HsiModel.__init__)."""
+    """Mixin: plans and batched access (needs ``_refs``, ``_offset``, ``_store``, ``_parameters``, the
+    feedthrough sets and ``_rate_views`` made by HsiModel.__init__)."""
 
     def _plan(self, vrs: list[int], kind: str) -> Plan:
         """The plan of a valueReference list (see :class:`Plan`), made once per list."""
@@ -125,9 +125,10 @@ class ValueAccess:
                             self._direct_list, self.log_queue, self._rates, self.output_rates, self._output_rates)
 
     def _direct_list(self, vrs: list[int], setting: bool) -> tuple[bytes, bytes] | None:
-        """How the loader serves a Real valueReference list: the store positions of its elements (int64) and,
-        for a set, the plan's stale_if (two bytes; zeros for a get); None where it needs Python (a scalar
-        variable, a parameter set, an invalid list)."""
+        """How the loader serves a Real valueReference list: the store positions of its elements (int64) and
+        three bytes: for a set, the plan's stale_if and whether every element is an input (the only ones
+        whose derivatives it takes); zeros for a get. None where it needs Python (a scalar variable, a
+        parameter set, an invalid list)."""
         try:
             plan = self._real_plan(vrs, setting)
         except Exception:  # pythonfmu's path reports it
@@ -135,7 +136,10 @@ class ValueAccess:
         if plan.scalars or (plan.flat is None and vrs) or (setting and plan.parameters):
             return None
         positions = np.arange(self._store.size, dtype=np.int64)[plan.flat if plan.flat is not None else slice(0)]
-        return positions.tobytes(), plan.stale_if if setting else bytes(2)
+        if not setting:
+            return positions.tobytes(), bytes(3)
+        inputs = all(name in self._rate_views for name, _, _ in plan.runs)
+        return positions.tobytes(), plan.stale_if + bytes((inputs,))
 
     def _real_plan(self, vrs: list[int], setting: bool) -> Plan:
         """The plan of a Real valueReference list of the FMI version (raises for an invalid list)."""
@@ -157,6 +161,7 @@ class ValueAccess:
             return False
 
     def _touch(self, plan: Plan) -> None:
+        self._rates_fresh = False  # whatever the list: an output's derivative may depend on any input
         if plan.parameters:
             self._configured = False
             self._stale = True
@@ -164,7 +169,7 @@ class ValueAccess:
             self._stale = True
 
 
-DIRECT_PROTOCOL = 5  # what direct.c expects of _direct_access; a loader of another protocol ignores the offer
+DIRECT_PROTOCOL = 6  # what direct.c expects of _direct_access; a loader of another protocol ignores the offer
 
 
 class DirectAccess(NamedTuple):
@@ -173,7 +178,7 @@ class DirectAccess(NamedTuple):
 
     protocol: int
     store: np.ndarray  # every Real vector, float64, contiguous
-    flags: bytearray  # [stale, initializing, interpolating]
+    flags: bytearray  # [stale, initializing, interpolating, rates fresh]
     refresh: Callable[[], bool]  # recompute stale outputs
     do_step: Callable[[float, float], bool]
     plan: Callable[[list[int], bool], tuple[bytes, bytes] | None]  # _direct_list

@@ -38,7 +38,6 @@ class HumanOperator(Fmi2Slave):
     STATE = ("model",)
     INTERPOLATES_INPUTS = True  # its input derivatives give the output's
     OUTPUT_DERIVATIVE_ORDER = 1
-    INPUTS = ("X_l", "dX_l", "X_target")  # whose derivatives dF_l/dt takes
 
     @classmethod
     def interface(cls, structure: dict[str, int]) -> list[Var]:
@@ -83,8 +82,9 @@ class HumanOperator(Fmi2Slave):
         self.model.force_into(self.F_l, self.time, self.X_l, self.dX_l, target)
 
     def compute_output_rates(self) -> None:
-        X_l, dX_l, X_target = (self.input_rates(n)[0] for n in self.INPUTS) if self._interpolating else (None,) * 3
-        self.model.rate_into(self.output_rate("F_l"), self.time, X_l, dX_l, X_target, self.target_source == "input")
+        rate = self.input_rate_views  # zero where no derivatives were given: the inputs held
+        self.model.rate_into(self.output_rate("F_l"), self.time, rate("X_l")[0], rate("dX_l")[0], rate("X_target")[0],
+                             self.target_source == "input")
 
     def advance(self, t: float, h: float) -> None:
         pass  # memoryless

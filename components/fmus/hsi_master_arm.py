@@ -11,8 +11,6 @@ from components.fmus.slave_base import HsiSlave as Fmi2Slave  # the pythonfmu lo
 from components.fmus.slave_base import Var, all_finite, positive, require
 from components.integrators import rk4_integrate
 
-_HELD = (np.zeros(3), np.zeros(3))  # the rates (du, d2u) of an input held over the step; never written
-
 _PHYSICAL = [
     ("m1", "Mass of the turret (drops out of the dynamics)", "kg", 0.5),
     ("m2", "Mass of the upper arm", "kg", 0.3),
@@ -92,13 +90,15 @@ class MasterArm(Fmi2Slave):
         self.dX_l[:] = omni.J_l(q, self.l1, self.l2) @ dq
 
     def advance(self, t: float, h: float) -> None:
-        th, l1, l2, u, F = self.Theta_l, self.l1, self.l2, self.u_l, self.F_l  # inputs: held over the step, or
-        rates_u, rates_F = self.input_rates("u_l"), self.input_rates("F_l")  # their polynomials where given
+        th, l1, l2, u, F = self.Theta_l, self.l1, self.l2, self.u_l, self.F_l  # held, or their polynomials
         n = max(1, math.ceil(h / self.h_max - 1e-9))
         if KERNELS is not None:
             x = self.x.copy()  # the state stays as it was if the step fails
-            KERNELS.arm_rk4(x, u, *(rates_u or _HELD), F, *(rates_F or _HELD), th, l1, l2, h, n)
+            # the rates' views are zero where none were given: the held inputs
+            KERNELS.arm_rk4(x, u, *self.input_rate_views("u_l"), F, *self.input_rate_views("F_l"), th, l1, l2, h, n)
         else:
+            rates_u, rates_F = self.input_rates("u_l"), self.input_rates("F_l")
+
             def rhs(t_s: float, x: np.ndarray) -> np.ndarray:  # (1) with tau = u_l + J_l^T F_l
                 if rates_u is None:
                     return omni.state_derivative(x, u, F, th, l1, l2)

@@ -251,7 +251,7 @@ class RosSwarm(Fmi2Slave):
         if self._force:
             limit, v = self.f_max, u
         else:  # m ddq + c dq = u over h from the state held, u held: dq(t + h) of the exact discretization
-            p11, p12, p21, p22, g1, g2 = self.zoh.coefficients(h)
+            _, _, p21, p22, _, g2 = self.zoh.terms(h)[:6]
             limit, v = self.v_max, p21 * self.q + p22 * self.dq + g2 * u
         clamped = np.clip(v, -limit, limit)
         if np.any(clamped != v):

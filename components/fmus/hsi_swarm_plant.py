@@ -50,25 +50,21 @@ class SwarmPlant(Fmi2Slave):
         self.dq_r[:] = self.dq
 
     def advance(self, t: float, h: float) -> None:
-        control, external = self.input_rates("u_r"), self.input_rates("u_e")
         if self.structure.get("jacobian") and self.K_r.any():
-            self._feedback_step(h, control, external)
+            self._feedback_step(h, self.input_rates("u_r"), self.input_rates("u_e"))
         else:
-            self._held_step(h, control, external)
+            self._polynomial_step(h)
         if not all_finite(self.q, self.dq):
             raise FloatingPointError("non-finite swarm state")
 
-    def _held_step(self, h: float, control: tuple | None, external: tuple | None) -> None:
+    def _polynomial_step(self, h: float) -> None:
+        """The exact step for the inputs' polynomials: rates zero (the views' values where the host gave none)
+        make it the zero-order hold's."""
+        (du_r, d2u_r), (du_e, d2u_e) = self.input_rate_views("u_r"), self.input_rate_views("u_e")
         if KERNELS is not None:
-            KERNELS.zoh_step(self.q, self.dq, self.u_r, self.u_e, *self.zoh.coefficients(h))
+            KERNELS.zoh_step(self.q, self.dq, self.u_r, self.u_e, du_r, du_e, d2u_r, d2u_e, self.zoh.terms(h))
         else:
-            self.q, self.dq = self.zoh.step(self.q, self.dq, self.u_r + self.u_e, h)
-        if control is not None:  # the inputs move over the step: their rates' exact response added
-            if KERNELS is not None:
-                KERNELS.zoh_rate_step(self.q, self.dq, control[0], external[0], control[1], external[1],
-                                      *self.zoh.rate_terms.reshape(4, -1))
-            else:
-                self.zoh.rate_step(self.q, self.dq, control[0] + external[0], control[1] + external[1], h)
+            self.q, self.dq = self.zoh.step(self.q, self.dq, self.u_r + self.u_e, h, du_r + du_e, d2u_r + d2u_e)
 
     def _feedback_step(self, h: float, control: tuple | None, external: tuple | None) -> None:
         rates = (None, None) if control is None else (control[0] + external[0], control[1] + external[1])

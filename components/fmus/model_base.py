@@ -14,9 +14,9 @@ copy at ``slave_base3``.
 
 Input derivatives (FMI 2.0's canInterpolateInputs): a model with INTERPOLATES_INPUTS = True takes the time
 derivatives of its Real vector inputs at the start of a step (fmi2SetRealInputDerivatives, served by the
-FMU's binary), valid for that step: ``input_rates(name)`` gives them, so that a model can integrate with
-the input's polynomial u + du tau + d2u tau^2/2 as it moves over the step instead of held (docs/master.md,
-"Coupling"). Output derivatives
+FMU's binary), valid for that step: ``input_rates(name)`` gives them (``input_rate_views(name)``: zeros
+where none were given), so that a model can integrate with the input's polynomial u + du tau + d2u tau^2/2
+as it moves over the step instead of held (docs/master.md, "Coupling"). Output derivatives
 (maxOutputDerivativeOrder): a model with OUTPUT_DERIVATIVE_ORDER = 1 fills ``output_rate(name)`` in
 ``compute_output_rates()`` (fmi2GetRealOutputDerivatives, served by the binary too).
 
@@ -113,7 +113,6 @@ class HsiModel(Description, ValueAccess):
         self._store = np.zeros(sum(v.size for v in vectors))
         # the first and second time derivatives of the vector inputs over the step, at the store's positions
         self._rates = np.zeros((2, self._store.size))
-        self._input_mask = np.zeros(self._store.size)  # 1 at the inputs' elements
         # fmi2GetRealOutputDerivatives': one row per order the model gives
         self._output_rates = np.zeros((max(1, self.OUTPUT_DERIVATIVE_ORDER), self._store.size))
         self._offset: dict[str, int] = {}
@@ -123,9 +122,15 @@ class HsiModel(Description, ValueAccess):
             view = self._store[first:first + var.size]
             view[:] = var.initial_value()
             setattr(self, var.name, view)
-            if var.causality == "input":
-                self._input_mask[first:first + var.size] = 1.0
             first += var.size
+        # input_rates' views, made once (the loader writes a list's derivatives only where it is all inputs),
+        # and the held inputs' zero rates
+        self._rate_views = {v.name: (self._rates[0, self._offset[v.name]:self._offset[v.name] + v.size],
+                                     self._rates[1, self._offset[v.name]:self._offset[v.name] + v.size])
+                            for v in vectors if v.causality == "input"}
+        self._held_views = {name: (np.zeros(du.size), np.zeros(du.size)) for name, (du, _) in self._rate_views.items()}
+        self._output_rate_views = {v.name: [row[self._offset[v.name]:self._offset[v.name] + v.size]
+                                            for row in self._output_rates] for v in vectors if v.causality == "output"}
         for var in self._vars:
             if var.name not in self._offset:
                 setattr(self, var.name, var.initial_value())
@@ -140,9 +145,9 @@ class HsiModel(Description, ValueAccess):
         self._parameters = {v.name for v in self._vars if v.causality == "parameter"}
         self._has_outputs = any(v.causality == "output" for v in self._vars)
         self.time = 0.0
-        # [stale, initializing, interpolating]: one bytearray, so that the FMU's loader reads and writes them in C
-        # (see _stale)
-        self._flags = bytearray(3)
+        # [stale, initializing, interpolating, rates fresh]: one bytearray, so that the FMU's loader reads and
+        # writes them in C (see _stale)
+        self._flags = bytearray(4)
         self._configured = False
         self._stale = True
         self._plans: dict[tuple[int, ...], Plan] = {}
@@ -152,9 +157,19 @@ class HsiModel(Description, ValueAccess):
 
     # The outputs are stale when an input they depend on, the time or the state changed since they were
     # computed; the loader's direct access (components/fmus/access.py) reads and sets the flags as well.
-    _stale = _flag(0)
     _initializing = _flag(1)
     _interpolating = _flag(2)  # input derivatives were given for the step to come
+    # the output derivatives are those of the present outputs, inputs and input derivatives: any set, a stale
+    # output and new input derivatives clear it (the loader's fmi2GetRealOutputDerivatives then reads them
+    # without calling Python)
+    _rates_fresh = _flag(3)
+
+    def _set_stale(self, value: bool) -> None:
+        self._flags[0] = value
+        if value:
+            self._flags[3] = 0
+
+    _stale = property(lambda self: self._flags[0] != 0, _set_stale)
 
     # ---- structure ------------------------------------------------------------------
     @classmethod
@@ -219,8 +234,6 @@ class HsiModel(Description, ValueAccess):
             if self._stale:
                 self.compute_outputs()
                 self._stale = False
-            if self._interpolating:
-                self._rates *= self._input_mask  # FMI: derivatives of inputs only; a host's others are dropped
             self.advance(current_time, step_size)
         except Exception as exc:  # every failure must reach the host's logger
             self.log(f"{self.instance_name}: doStep at t={current_time:.9g}: {type(exc).__name__}: {exc}",
@@ -232,9 +245,8 @@ class HsiModel(Description, ValueAccess):
                      "the step did not complete", Status.error)
             return False
         finally:
-            if self._interpolating:  # input derivatives hold for one step
-                self._rates[:] = 0.0
-                self._interpolating = False
+            self._flags[2] = 0  # _interpolating: input derivatives hold for one step (the loader zeroes them
+            # before it writes the next step's)
         self.time = current_time + step_size
         self._stale = True
         return True
@@ -242,23 +254,23 @@ class HsiModel(Description, ValueAccess):
     # ---- input derivatives (canInterpolateInputs) -------------------------------------
     def input_rates(self, name: str) -> tuple[np.ndarray, np.ndarray] | None:
         """(du, d2u) of the vector input ``name`` for the step under way (views), None when none were given."""
-        if not self._interpolating:
-            return None
-        first = self._offset[name]
-        end = first + getattr(self, name).size
-        return self._rates[0, first:end], self._rates[1, first:end]
+        return self._rate_views[name] if self._flags[2] else None  # the flag _interpolating, read directly
+
+    def input_rate_views(self, name: str) -> tuple[np.ndarray, np.ndarray]:
+        """(du, d2u) of the vector input ``name`` as input_rates, but zeros where none were given (held), for a
+        model whose held step is the moving one with zero rates."""
+        return (self._rate_views if self._flags[2] else self._held_views)[name]
 
     # ---- output derivatives (maxOutputDerivativeOrder) ---------------------------------
     def output_rate(self, name: str, order: int = 1) -> np.ndarray:
         """The time derivative of that order of the vector output ``name`` now (a view compute_output_rates
         fills)."""
-        first = self._offset[name]
-        return self._output_rates[order - 1, first:first + getattr(self, name).size]
+        return self._output_rate_views[name][order - 1]
 
     def compute_output_rates(self) -> None:
         """Hook of a model with OUTPUT_DERIVATIVE_ORDER >= 1: write d(output)/dt at the present time, for the
-        present inputs and their derivatives (input_rates; none given: held), into output_rate(name); called
-        with the outputs up to date and every rate zero."""
+        present inputs and their derivatives (input_rates; none given: held), into output_rate(name) of every
+        output (each derivative order the model gives), with the outputs up to date."""
         raise NotImplementedError
 
     def output_rates(self, order: int) -> bool:
@@ -272,8 +284,9 @@ class HsiModel(Description, ValueAccess):
 
     def _fill_output_rates(self) -> None:
         self._refresh()
-        self._output_rates[:] = 0.0
-        self.compute_output_rates()
+        if not self._rates_fresh:
+            self.compute_output_rates()  # writes every output's, so nothing of another instant stays
+            self._rates_fresh = True
 
     def _ensure_configured(self) -> None:
         if not self._configured:
@@ -306,6 +319,9 @@ class HsiModel(Description, ValueAccess):
                 self._ensure_configured()
                 self.compute_outputs()
             self._stale = False
+            if self._flags[2] and self.OUTPUT_DERIVATIVE_ORDER:  # a host that extrapolates asks for them next
+                self.compute_output_rates()
+                self._rates_fresh = True
 
     # ---- FMU state -------------------------------------------------------------------
     # The state is declared: every variable's value, the life cycle below, and the model's own STATE.
@@ -338,7 +354,7 @@ class HsiModel(Description, ValueAccess):
         state = copy.deepcopy(state)
         self._store[:] = state.pop("_store")  # in place: the views stay attached
         self._flags[:] = state.pop("_flags")  # in place: the loader holds the buffers
-        self._rates[:] = 0.0
+        self._flags[2] = self._flags[3] = 0  # input derivatives are not state: a host gives them again
         self.__dict__.update(state)
         if self._configured:
             self.bind_kernels()  # the restored arrays are new objects

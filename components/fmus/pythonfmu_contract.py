@@ -33,7 +33,7 @@ ASSUMPTIONS = (
                "calls, so an empty setReal passes on what a direct call logged",
                ("fmu_build/native/wrapped.c (hsi_flush_log)", "components/fmus/access.py (DirectAccess.log_queue)"),
                "tests/test_paths.py::test_the_direct_path_and_pythonfmus_answer_every_call_alike"),
-    Assumption("the offer's fields are read by position in C (DirectAccess, protocol 5)",
+    Assumption("the offer's fields are read by position in C (DirectAccess, protocol 6)",
                ("components/fmus/access.py (DirectAccess)", "fmu_build/native/direct.c (take_offer)"),
                "tests/test_native.py::test_each_instance_says_which_path_serves_it_once_where_logging_is_on"),
     Assumption("finalizePythonInterpreter, run from pythonfmu's library destructor after exit() freed its shared "

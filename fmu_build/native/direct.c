@@ -3,19 +3,23 @@
  * lookup by name, a log flush that builds strings: 1-2 us a call, and 30 ns a value).
  *
  * Every Real vector of an hsi-cosim FMU lives in one contiguous float64 store (components/fmus/model_base.py).
- * While pythonfmu instantiates the slave, the slave hands over (components/fmus/access.py, protocol 5, its
+ * While pythonfmu instantiates the slave, the slave hands over (components/fmus/access.py, protocol 6, its
  * DirectAccess):
- * the store, its flags [stale, initializing, interpolating] (a bytearray), the callables that recompute
- * stale outputs, step, and plan a valueReference list, the rates (2 x the store's size, float64) that
+ * the store, its flags [stale, initializing, interpolating, rates fresh] (a bytearray), the callables that
+ * recompute stale outputs, step, and plan a valueReference list, the rates (2 x the store's size, float64) that
  * input derivatives are written into, and the callable and buffer of the output derivatives. Then
  * - setReal copies the host's values into the store at the list's positions and marks the outputs stale
  *   where the list's plan says so (its stale_if, which the slave's own _touch reads too): no Python at all;
  * - getReal recomputes stale outputs (one Python call) and copies them out;
  * - doStep calls the slave's do_step directly;
- * - fmi2SetRealInputDerivatives writes the derivatives into the rates at the list's positions and marks the
- *   step to come as interpolating (the slave clears both after it): no Python at all;
+ * - fmi2SetRealInputDerivatives writes the derivatives into the rates at the list's positions (zeroed first
+ *   where the step to come is not yet marked) and marks the step to come as interpolating (the slave clears
+ *   the mark after it, and reads the rates only while it is set): no Python at all; a list with an element
+ *   that is not an input is refused (fmi2Error), as FMI defines derivatives of inputs only;
  * - fmi2GetRealOutputDerivatives has the slave compute its output derivatives into the output rates (one
- *   Python call, which refuses an order above the model's maxOutputDerivativeOrder) and copies them out;
+ *   Python call, which refuses an order above the model's maxOutputDerivativeOrder) and copies them out; no
+ *   Python where they are fresh (the flag rates fresh: the slave computed them with its outputs, for input
+ *   derivatives given, and neither a set, new derivatives nor a stale output came since);
  * - a list seen for the first time is planned once by the slave and kept in a hash table per direction, so any
  *   number of lists is served at the same cost (up to LISTS_MAX per direction; past it the table starts again).
  * Whatever it cannot serve -- a scalar variable, a parameter, another type, a slave of another protocol --
@@ -33,10 +37,10 @@
 #include <stdlib.h>
 #include <string.h>
 
-#define PROTOCOL 5
+#define PROTOCOL 6
 #define TEXT_OF_(x) #x
 #define TEXT_OF(x) TEXT_OF_(x) /* a macro's value as a string literal */
-enum { STALE = 0, INITIALIZING = 1, INTERPOLATING = 2 };
+enum { STALE = 0, INITIALIZING = 1, INTERPOLATING = 2, RATES_FRESH = 3 };
 
 /* ---- the Python functions ------------------------------------------------------------------------ */
 
@@ -191,7 +195,7 @@ static void take_offer(HsiInstance *record)
             if (store->itemsize == 8 && store->format && strchr(store->format, 'd')
                 && py.GetBuffer(py.TupleGet(access, 2), flags, PyBUF_WRITABLE) == 0) {
                 taken = 2;
-                if (flags->len >= 3 && py.GetBuffer(py.TupleGet(access, 7), rates, writable) == 0) {
+                if (flags->len >= 4 && py.GetBuffer(py.TupleGet(access, 7), rates, writable) == 0) {
                     taken = 3;
                     if (rates->len == 2 * store->len && rates->itemsize == 8
                         && py.GetBuffer(py.TupleGet(access, 9), out, writable) == 0) {
@@ -342,10 +346,13 @@ static const VrList *list_of(HsiInstance *record, int setting, const unsigned *v
         if (list->positions) {
             memcpy(list->positions, data, (size_t)size);
             list->count = count;
-            char *stale_if;
-            Py_ssize_t phases;
-            list->served = py.BytesData(py.TupleGet(answer, 1), &stale_if, &phases) == 0 && phases == 2;
-            if (list->served) memcpy(list->stale_if, stale_if, 2);
+            char *flags;
+            Py_ssize_t nflags;
+            list->served = py.BytesData(py.TupleGet(answer, 1), &flags, &nflags) == 0 && nflags == 3;
+            if (list->served) {
+                memcpy(list->stale_if, flags, 2);
+                list->inputs = flags[2] != 0;
+            }
             for (size_t i = 0; i < count; i++) /* never outside the store, whatever the slave said */
                 if (list->positions[i] < 0 || list->positions[i] >= record->store.len / 8) list->served = 0;
         }
@@ -378,6 +385,7 @@ int hsi_set(HsiInstance *record, const unsigned *vr, size_t nvr, const double *v
     double *store = record->values;
     for (size_t i = 0; i < nvalue; i++) store[list->positions[i]] = value[i];
     if (list->stale_if[record->flag[INITIALIZING] != 0]) record->flag[STALE] = 1; /* the slave's rule (access.py) */
+    record->flag[RATES_FRESH] = 0; /* an output's derivative may depend on any input */
     return 1;
 }
 
@@ -403,15 +411,22 @@ int hsi_rates(HsiInstance *record, const unsigned *vr, size_t nvr, const int *or
     const VrList *list = record->access ? list_of(record, 1, vr, nvr) : NULL;
     if (!list || !list->served || list->count != nvr) return 0;
     size_t size = (size_t)record->store.len / sizeof(double);
+    if (!list->inputs) {
+        *status = HSI_ERROR; /* derivatives of inputs only */
+        return 1;
+    }
     for (size_t i = 0; i < nvr; i++) {
         if (order[i] != 1 && order[i] != 2) {
             *status = HSI_ERROR; /* derivatives of the first and second order only */
             return 1;
         }
     }
+    if (!record->flag[INTERPOLATING]) /* the first derivatives given for this step: the last step's are gone */
+        memset(record->rates_of, 0, 2 * size * sizeof(double));
     for (size_t i = 0; i < nvr; i++)
         record->rates_of[(size_t)(order[i] - 1) * size + (size_t)list->positions[i]] = value[i];
     record->flag[INTERPOLATING] = 1;
+    record->flag[RATES_FRESH] = 0;
     *status = HSI_OK;
     return 1;
 }
@@ -425,6 +440,15 @@ int hsi_output_rates(HsiInstance *record, const unsigned *vr, size_t nvr, const 
         below |= order[i] < 1;
         asked = order[i] > asked ? order[i] : asked;
     }
+    const size_t size = (size_t)record->store.len / sizeof(double);
+    int fresh = record->flag[RATES_FRESH] && !record->flag[STALE];
+    if (fresh && !below && asked >= 1 && (size_t)asked <= record->out_orders) {
+        /* computed with the outputs, for these inputs and their derivatives: no Python */
+        for (size_t i = 0; i < nvr; i++)
+            value[i] = record->out_rates_of[(size_t)(order[i] - 1) * size + (size_t)list->positions[i]];
+        *status = HSI_OK;
+        return 1;
+    }
     PyGILState_STATE gil = py.Ensure();
     PyObject *arg = py.FromUnsigned((unsigned long)(below ? 0 : asked));
     PyObject *result = arg ? py.Vectorcall(record->output_rates, &arg, 1, NULL) : NULL;
@@ -432,7 +456,6 @@ int hsi_output_rates(HsiInstance *record, const unsigned *vr, size_t nvr, const 
     *status = finish_call(record, result, gil, HSI_ERROR);
     if (*status == HSI_OK && (size_t)asked > record->out_orders) *status = HSI_ERROR; /* never past its buffer */
     if (*status != HSI_OK) return 1;
-    const size_t size = (size_t)record->store.len / sizeof(double);
     for (size_t i = 0; i < nvr; i++)
         value[i] = record->out_rates_of[(size_t)(order[i] - 1) * size + (size_t)list->positions[i]];
     return 1;

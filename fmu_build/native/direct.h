@@ -25,6 +25,7 @@ typedef struct {
     int64_t *positions; /* of its elements in the store */
     size_t count;
     unsigned char stale_if[2]; /* the slave's Plan.stale_if: a set marks the outputs stale, [running, initializing] */
+    int inputs; /* every element is an input: fmi2SetRealInputDerivatives may give its derivatives */
 } VrList;
 
 typedef struct {

@@ -27,7 +27,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from hsi_cosim.engine.fmu import FmuInstance, ValueBuffers
+from hsi_cosim.engine.fmu import FmuInstance
 
 COUPLINGS = ("hold", "linear", "quadratic", "continuous")
 
@@ -39,12 +39,12 @@ class CoupledTransfer:
 
     Every order is linear in what the transfer remembers, z = [u_k, u_(k-1), u_(k-2), dy_k, dy_(k-1), the
     continuous lines' last ends] (n each): the values, the first and second derivatives it sends and the
-    lines' new ends are one matrix product M z, with one M per history length (one point, two, three or more).
+    lines' new ends are one matrix product M z, with one M per history length (one point, two, three or more),
+    written straight into the buffers of the FMI calls.
     """
 
-    instance: FmuInstance
+    instance: FmuInstance  # an FMI 2.0 one (fmi2SetRealInputDerivatives)
     sources: np.ndarray
-    buffers: ValueBuffers
     names: list[str]  # the inputs
     kinds: list[str]  # per input, one of COUPLINGS
     step: float  # the instance's communication step H
@@ -62,16 +62,17 @@ class CoupledTransfer:
         self.maps = [_map(kinds, given & (kinds != "hold"), self.step, level) for level in range(3)]
         self.z = np.zeros(6 * len(kinds))
         self.out = np.zeros(self.maps[0].shape[0])
-        # one call with every coupled input's first derivative, then the quadratic's second
-        self.first = self.instance.rate_buffers([self.names[i] for i in self.coupled], 1)
-        self.second = self.instance.rate_buffers([self.names[i] for i in self.quadratic], 2)
         n, nc, nq, z, out = len(kinds), len(self.coupled), len(self.quadratic), self.z, self.out
         # views made once: the hot path below is a few numpy calls and the FMI calls
         self._older, self._newer, self._now = z[n:3 * n], z[:2 * n], z[:n]
         self._rate_older, self._rate_now = z[4 * n:5 * n], z[3 * n:4 * n]
-        self._values, self._first = out[:n], out[n:n + nc]
-        self._second, self._ends = out[n + nc:n + nc + nq], out[n + nc + nq:]
+        self._ends = out[n + nc + nq:]
         self._line_ends = 5 * n + self.continuous
+        # the FMI calls' values are out's: the values, every coupled input's first derivative, the quadratic's
+        # second
+        self.buffers = self.instance.buffers(self.names, out[:n])
+        self.first = self.instance.rate_buffers([self.names[i] for i in self.coupled], 1, out[n:n + nc])
+        self.second = self.instance.rate_buffers([self.names[i] for i in self.quadratic], 2, out[n + nc:n + nc + nq])
 
     def apply(self, y: np.ndarray) -> None:
         self._older[:] = self._newer  # the history one point older (numpy buffers the overlapping copy)
@@ -81,15 +82,48 @@ class CoupledTransfer:
             self.dy.take(self.sources, out=self._rate_now, mode="clip")
         self.seen += 1
         np.dot(self.maps[self.seen - 1 if self.seen < 3 else 2], self.z, out=self.out)
-        self.buffers.view[:] = self._values
         self.instance.send(self.buffers)
-        self.first.view[:] = self._first
         self.instance.send_rates(self.first)
         if self.second.size:
-            self.second.view[:] = self._second
             self.instance.send_rates(self.second)
-        if len(self.continuous):
+        if self.continuous.size:
             self.z[self._line_ends] = self._ends
+
+
+@dataclass
+class LinearTransfer:
+    """CoupledTransfer's most common case in a few array operations instead of its matrix product: every input
+    ``linear``, du its source's derivative where ``derived`` (from the first point on), else the backward
+    difference (u_k - u_(k-1))/H of its own points (the first point held). The values go to the FMI call from
+    the buffer the sources are taken into; two such buffers take turns, so u_(k-1) is the other one's."""
+
+    instance: FmuInstance  # an FMI 2.0 one (fmi2SetRealInputDerivatives)
+    sources: np.ndarray
+    names: list[str]  # the inputs
+    step: float  # the instance's communication step H
+    dy: np.ndarray | None = None  # the sources' first derivatives (the master's, where their FMUs give them)
+    derived: np.ndarray | None = None  # per input: whether dy has its source's derivative
+    seen: int = field(init=False, default=0)
+
+    def __post_init__(self) -> None:
+        self.points = (self.instance.buffers(self.names), self.instance.buffers(self.names))  # u_k's, in turn
+        self.first = self.instance.rate_buffers(self.names, 1)
+        self._inverse = 1.0 / self.step
+        derived = np.zeros(len(self.names), dtype=bool) if self.derived is None or self.dy is None else self.derived
+        self._derived = np.flatnonzero(derived)  # the inputs whose du is dy, and dy's positions of them
+        self._derived_sources = self.sources[self._derived]
+
+    def apply(self, y: np.ndarray) -> None:
+        self.seen += 1
+        values, previous, rate = self.points[self.seen & 1], self.points[~self.seen & 1].view, self.first.view
+        y.take(self.sources, out=values.view, mode="clip")
+        if self.seen > 1:
+            np.subtract(values.view, previous, out=rate)
+            rate *= self._inverse
+        if self._derived.size:
+            rate[self._derived] = self.dy.take(self._derived_sources, mode="clip")
+        self.instance.send(values)
+        self.instance.send_rates(self.first)  # the differences zero at the first point: held
 
 
 def _map(kinds: np.ndarray, given: np.ndarray, H: float, level: int) -> np.ndarray:

@@ -40,11 +40,14 @@ class ValueBuffers:
         object.__setattr__(self, "c_size", ctypes.c_size_t(self.size))
 
     @classmethod
-    def of(cls, vrs: list[int], **more: Any) -> ValueBuffers:
+    def of(cls, vrs: list[int], over: np.ndarray | None = None, **more: Any) -> ValueBuffers:
+        """Buffers for the list ``vrs``; with ``over`` (contiguous float64 of its size), the values are its
+        memory, so that what the caller computes there is sent without a copy."""
         n = len(vrs)
-        values = (fmi2Real * n)()
-        return cls((fmi2ValueReference * n)(*vrs), values, np.frombuffer(values, dtype=np.float64) if n
-                   else np.zeros(0), n, **more)
+        if not n:
+            return cls((fmi2ValueReference * 0)(), (fmi2Real * 0)(), np.zeros(0), 0, **more)
+        values = (fmi2Real * n)() if over is None else (fmi2Real * n).from_buffer(over)
+        return cls((fmi2ValueReference * n)(*vrs), values, np.frombuffer(values, dtype=np.float64), n, **more)
 
 
 @dataclass(frozen=True)
@@ -70,7 +73,7 @@ class Fmu2Instance(FmuBase):
         self._in = self._out = ValueBuffers.of([])
         self._out_rates = RateBuffers.of([])
         self._rates = np.zeros(0)  # get_output_rates' answer: every bound output's, 0 for a discrete one
-        self._rated = np.zeros(0, dtype=np.intp)  # the bound outputs' positions that have derivatives
+        self._rated: np.ndarray | None = None  # the bound outputs' positions that have derivatives (None: all)
 
     def instantiate(self, start_time: float, stop_time: float | None) -> None:
         self.call("fmi2Instantiate", self.slave.instantiate, False, self._callbacks, True)
@@ -103,9 +106,9 @@ class Fmu2Instance(FmuBase):
     def _free(self) -> None:
         self.slave.fmi2FreeInstance(self.slave.component)
 
-    def buffers(self, names: list[str]) -> ValueBuffers:
-        """Preallocated buffers for some Real variables (see set_inputs)."""
-        return ValueBuffers.of([self.vars[n].valueReference for n in names])
+    def buffers(self, names: list[str], over: np.ndarray | None = None) -> ValueBuffers:
+        """Preallocated buffers for some Real variables (see set_inputs; ``over``: see ValueBuffers.of)."""
+        return ValueBuffers.of([self.vars[n].valueReference for n in names], over)
 
     def send(self, buf: ValueBuffers) -> None:
         """One batched fmi2SetReal of the values already in ``buf`` (see buffers)."""
@@ -119,9 +122,10 @@ class Fmu2Instance(FmuBase):
         """Whether the FMU takes input derivatives (canInterpolateInputs)."""
         return bool(self.interface.model_description.coSimulation.canInterpolateInputs)
 
-    def rate_buffers(self, names: list[str], order: int) -> RateBuffers:
-        """Preallocated buffers for the derivatives of one order of some Real variables (see send_rates)."""
-        return RateBuffers.of([self.vars[v].valueReference for v in names],
+    def rate_buffers(self, names: list[str], order: int, over: np.ndarray | None = None) -> RateBuffers:
+        """Preallocated buffers for the derivatives of one order of some Real variables (see send_rates;
+        ``over``: see ValueBuffers.of)."""
+        return RateBuffers.of([self.vars[v].valueReference for v in names], over,
                               orders=(fmi2Integer * len(names))(*[order] * len(names)))
 
     def send_rates(self, buf: RateBuffers) -> None:
@@ -138,10 +142,11 @@ class Fmu2Instance(FmuBase):
     def bind(self, inputs: list[str], outputs: list[str]) -> None:
         super().bind(inputs, outputs)
         if self.output_derivative_order:  # FMI 2.0 defines them for continuous Real outputs only
-            self._rated = np.array([i for i, o in enumerate(outputs) if self.vars[o].variability == "continuous"],
-                                   dtype=np.intp)
-            self._out_rates = self.rate_buffers([outputs[i] for i in self._rated], 1)
+            rated = [i for i, o in enumerate(outputs) if self.vars[o].variability == "continuous"]
             self._rates = np.zeros(len(outputs))
+            every = len(rated) == len(outputs)  # then the call writes the answer itself
+            self._rated = None if every else np.array(rated, dtype=np.intp)
+            self._out_rates = self.rate_buffers([outputs[i] for i in rated], 1, self._rates if every else None)
 
     def get_output_rates(self) -> np.ndarray:
         buf = self._out_rates
@@ -149,7 +154,8 @@ class Fmu2Instance(FmuBase):
             status = self._get_rates(self._component, buf.value_references, buf.c_size, buf.orders, buf.values)
             if status > 1:
                 self.check("fmi2GetRealOutputDerivatives", status)
-            self._rates[self._rated] = buf.view
+            if self._rated is not None:
+                self._rates[self._rated] = buf.view
         return self._rates
 
     def get_outputs(self) -> np.ndarray:

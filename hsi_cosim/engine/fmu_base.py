@@ -110,7 +110,7 @@ class FmuBase:
         """Whether the FMU takes input derivatives within a step (FMI 2.0's canInterpolateInputs)."""
         return False
 
-    def rate_buffers(self, names: list[str], order: int) -> Any:
+    def rate_buffers(self, names: list[str], order: int, over: Any = None) -> Any:
         raise NotImplementedError(f"{self.name}: the FMU takes no input derivatives")
 
     @property

@@ -45,7 +45,7 @@ from typing import Protocol
 import numpy as np
 
 from hsi_cosim.engine.algorithms import ALGORITHMS, Algorithm, GaussSeidel, InputTransfer
-from hsi_cosim.engine.coupling import CoupledTransfer
+from hsi_cosim.engine.coupling import CoupledTransfer, LinearTransfer
 from hsi_cosim.engine.fmu import FmuInstance, FmuInterface, interface, open_instance
 from hsi_cosim.engine.graph import Connection, evaluation_plan
 from hsi_cosim.engine.interrupt import Interruption
@@ -202,7 +202,7 @@ class CoSimulation:
 
     # ---- set-up -----------------------------------------------------------------------
     def transfer(self, name: str, conns: list[Connection], coupled: bool = True
-                 ) -> InputTransfer | CoupledTransfer | None:
+                 ) -> InputTransfer | CoupledTransfer | LinearTransfer | None:
         """The batched transfer into instance ``name`` of the given connections (None for none); with
         ``coupled``, following their coupling orders (engine.coupling), else held."""
         if not conns:
@@ -212,10 +212,11 @@ class CoSimulation:
         names = [c.target.variable for c in conns]
         if not coupled or not inst.interpolates or all(c.coupling == "hold" for c in conns):
             return InputTransfer(inst, sources, inst.buffers(names))  # without input derivatives: u_k, held
-        rated = self.rated_sources()
-        return CoupledTransfer(inst, sources, inst.buffers(names), names, [c.coupling for c in conns],
-                               self.experiment.step * self.setups[name].multiple, self.dy,
-                               np.array([c.src in rated for c in conns], dtype=bool))
+        rated, step = self.rated_sources(), self.experiment.step * self.setups[name].multiple
+        derived = np.array([c.src in rated for c in conns], dtype=bool)
+        if all(c.coupling == "linear" for c in conns):
+            return LinearTransfer(inst, sources, names, step, self.dy, derived)
+        return CoupledTransfer(inst, sources, names, [c.coupling for c in conns], step, self.dy, derived)
 
     def rated_sources(self) -> set[str]:
         """The instances whose output derivatives (maxOutputDerivativeOrder) a coupled input takes, instead of

@@ -94,7 +94,7 @@ class SwarmSimulator:
         self.limp = False
         self.reset(0)
         if KERNELS is not None:  # compiled (or loaded) now, not inside a run's first step, which has a timeout
-            KERNELS.zoh_step(self.q.copy(), self.dq.copy(), self._zero, self._zero, *self.zoh.coefficients(1e-3))
+            KERNELS.zoh_step(self.q.copy(), self.dq.copy(), *(self._zero,) * 6, self.zoh.terms(1e-3))
         self.stopped = threading.Event()
 
     def reset(self, t_ns: int) -> None:
@@ -119,16 +119,16 @@ class SwarmSimulator:
         h = (t_ns - self.t_ns) / 1e9
         if time.monotonic() - self._last_command >= self.link_timeout and not self.limp:
             self.limp, self.outages = True, self.outages + 1
-        coefficients = self.zoh.coefficients(h)
+        terms = self.zoh.terms(h)
         if self.limp:
             u = np.zeros_like(self.command)
         elif self.velocity:  # the force that reaches the velocity v at the step's end: v = p21 q + p22 dq + g2 u
-            _, _, p21, p22, _, g2 = coefficients
+            _, _, p21, p22, _, g2 = terms[:6]
             u = (self.command - p21 * self.q - p22 * self.dq) / g2
         else:
             u = self.command
         if KERNELS is not None:
-            KERNELS.zoh_step(self.q, self.dq, u, self._zero, *coefficients)
+            KERNELS.zoh_step(self.q, self.dq, u, *(self._zero,) * 5, terms)
         else:
             self.q, self.dq = self.zoh.step(self.q, self.dq, u, h)
         self.t_ns = t_ns
