@@ -3,7 +3,8 @@
 An FMU author needs this module's :class:`HsiModel` hooks and ``declarations`` (:class:`Var`,
 the parameter checks). The rest of the machinery lives beside it: ``description`` writes the
 modelDescription's common parts from the Var list, ``access`` maps valueReference lists onto the
-attributes, ``guard`` balances pythonfmu's double release after an exception.
+attributes, ``derivatives`` keeps the input and output derivatives, ``guard`` balances pythonfmu's
+double release after an exception.
 
 :class:`HsiModel` imports neither pythonfmu nor pythonfmu3: ``slave_base``
 (FMI 2.0, a vector is one scalar variable per element) and ``slave_base3``
@@ -12,13 +13,7 @@ class, and each writes its own modelDescription from the same declarations.
 The FMU scripts import ``slave_base``; ``fmu_build`` points an FMI 3.0 build's
 copy at ``slave_base3``.
 
-Input derivatives (FMI 2.0's canInterpolateInputs): a model with INTERPOLATES_INPUTS = True takes the time
-derivatives of its Real vector inputs at the start of a step (fmi2SetRealInputDerivatives, served by the
-FMU's binary), valid for that step: ``input_rates(name)`` gives them (``input_rate_views(name)``: zeros
-where none were given), so that a model can integrate with the input's polynomial u + du tau + d2u tau^2/2
-as it moves over the step instead of held (docs/master.md, "Coupling"). Output derivatives
-(maxOutputDerivativeOrder): a model with OUTPUT_DERIVATIVE_ORDER = 1 fills ``output_rate(name)`` in
-``compute_output_rates()`` (fmi2GetRealOutputDerivatives, served by the binary too).
+Input and output derivatives (FMI 2.0): ``derivatives``.
 
 Life cycle and hook order: parameters may be set until exitInitializationMode.
 ``configure()`` runs once the parameters are needed (at exitInitializationMode, or
@@ -64,6 +59,7 @@ from components.fmus.declarations import (
     require,
     robot_labels,
 )
+from components.fmus.derivatives import Derivatives
 from components.fmus.description import Description
 from components.fmus.guard import _balance_release, fmi_call
 
@@ -74,7 +70,7 @@ def _flag(index: int) -> property:
                     lambda self, value: self._flags.__setitem__(index, value))
 
 
-class HsiModel(Description, ValueAccess):
+class HsiModel(Description, ValueAccess, Derivatives):
     """Base class of the hsi-cosim FMUs, before an FMI version's slave class (see the module). Subclasses define:
 
     - ``STRUCTURE``: default structural parameters (fixed when the FMU is built);
@@ -111,10 +107,6 @@ class HsiModel(Description, ValueAccess):
         # getReal/setReal of vector elements is one numpy operation. Models write vectors in place.
         vectors = [v for v in self._vars if v.type == "Real" and v.size is not None]
         self._store = np.zeros(sum(v.size for v in vectors))
-        # the first and second time derivatives of the vector inputs over the step, at the store's positions
-        self._rates = np.zeros((2, self._store.size))
-        # fmi2GetRealOutputDerivatives': one row per order the model gives
-        self._output_rates = np.zeros((max(1, self.OUTPUT_DERIVATIVE_ORDER), self._store.size))
         self._offset: dict[str, int] = {}
         first = 0
         for var in vectors:
@@ -123,14 +115,7 @@ class HsiModel(Description, ValueAccess):
             view[:] = var.initial_value()
             setattr(self, var.name, view)
             first += var.size
-        # input_rates' views, made once (the loader writes a list's derivatives only where it is all inputs),
-        # and the held inputs' zero rates
-        self._rate_views = {v.name: (self._rates[0, self._offset[v.name]:self._offset[v.name] + v.size],
-                                     self._rates[1, self._offset[v.name]:self._offset[v.name] + v.size])
-                            for v in vectors if v.causality == "input"}
-        self._held_views = {name: (np.zeros(du.size), np.zeros(du.size)) for name, (du, _) in self._rate_views.items()}
-        self._output_rate_views = {v.name: [row[self._offset[v.name]:self._offset[v.name] + v.size]
-                                            for row in self._output_rates] for v in vectors if v.causality == "output"}
+        self._make_rates(vectors)
         for var in self._vars:
             if var.name not in self._offset:
                 setattr(self, var.name, var.initial_value())
@@ -250,43 +235,6 @@ class HsiModel(Description, ValueAccess):
         self.time = current_time + step_size
         self._stale = True
         return True
-
-    # ---- input derivatives (canInterpolateInputs) -------------------------------------
-    def input_rates(self, name: str) -> tuple[np.ndarray, np.ndarray] | None:
-        """(du, d2u) of the vector input ``name`` for the step under way (views), None when none were given."""
-        return self._rate_views[name] if self._flags[2] else None  # the flag _interpolating, read directly
-
-    def input_rate_views(self, name: str) -> tuple[np.ndarray, np.ndarray]:
-        """(du, d2u) of the vector input ``name`` as input_rates, but zeros where none were given (held), for a
-        model whose held step is the moving one with zero rates."""
-        return (self._rate_views if self._flags[2] else self._held_views)[name]
-
-    # ---- output derivatives (maxOutputDerivativeOrder) ---------------------------------
-    def output_rate(self, name: str, order: int = 1) -> np.ndarray:
-        """The time derivative of that order of the vector output ``name`` now (a view compute_output_rates
-        fills)."""
-        return self._output_rate_views[name][order - 1]
-
-    def compute_output_rates(self) -> None:
-        """Hook of a model with OUTPUT_DERIVATIVE_ORDER >= 1: write d(output)/dt at the present time, for the
-        present inputs and their derivatives (input_rates; none given: held), into output_rate(name) of every
-        output (each derivative order the model gives), with the outputs up to date."""
-        raise NotImplementedError
-
-    def output_rates(self, order: int) -> bool:
-        """fmi2GetRealOutputDerivatives (served by the FMU's binary): fill the output derivatives up to
-        ``order``; False (the cause logged) when the model gives none of that order or computing them fails."""
-        if not 1 <= order <= self.OUTPUT_DERIVATIVE_ORDER:
-            self.log(f"{self.instance_name}: output derivatives of order {order} asked; this FMU gives orders 1 to "
-                     f"{self.OUTPUT_DERIVATIVE_ORDER} (maxOutputDerivativeOrder)", Status.error)
-            return False
-        return self._reported("output derivatives", self._fill_output_rates)
-
-    def _fill_output_rates(self) -> None:
-        self._refresh()
-        if not self._rates_fresh:
-            self.compute_output_rates()  # writes every output's, so nothing of another instant stays
-            self._rates_fresh = True
 
     def _ensure_configured(self) -> None:
         if not self._configured:
