@@ -89,6 +89,13 @@ def test_ros_device_against_the_emulated_driver_closes_the_loop_and_goes_limp_wh
         assert device.get("received")[0] >= 1 and device.get("link_lost")[0] == 0.0
         assert np.allclose(device.get("q_l"), [-0.2, 0.1, 0.2], atol=1e-12)  # the emulator's arm at its start
         u = np.array([20.0, -10.0, 5.0])
+        # the device has found the emulator's states; the emulator's reader may find the device's forces later on
+        # a busy machine (CI once took over 0.5 s): step until its run has started, 5 s at most
+        deadline = time.monotonic() + 5.0
+        while emulator.runs == 0 and time.monotonic() < deadline:
+            device.set(u_l=u)
+            device.step(h)
+            time.sleep(h)
         for _ in range(250):  # 0.5 s of wall time
             device.set(u_l=u)
             device.step(h)
