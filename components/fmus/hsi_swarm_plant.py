@@ -51,7 +51,7 @@ class SwarmPlant(Fmi2Slave):
 
     def advance(self, t: float, h: float) -> None:
         if self.structure.get("jacobian") and self.K_r.any():
-            self._feedback_step(h, self.input_rates("u_r"), self.input_rates("u_e"))
+            self._feedback_step(h)
         else:
             self._polynomial_step(h)
         if not all_finite(self.q, self.dq):
@@ -66,7 +66,8 @@ class SwarmPlant(Fmi2Slave):
         else:
             self.q, self.dq = self.zoh.step(self.q, self.dq, self.u_r + self.u_e, h, du_r + du_e, d2u_r + d2u_e)
 
-    def _feedback_step(self, h: float, control: tuple | None, external: tuple | None) -> None:
+    def _feedback_step(self, h: float) -> None:
+        control, external = self.input_rates("u_r"), self.input_rates("u_e")
         rates = (None, None) if control is None else (control[0] + external[0], control[1] + external[1])
         r = self.structure["dims"]
         self.q, self.dq = swarm.feedback_step(self.q, self.dq, self.u_r + self.u_e, self.K_r.reshape(self.q.size, -1),

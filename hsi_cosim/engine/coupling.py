@@ -54,7 +54,7 @@ class CoupledTransfer:
 
     def __post_init__(self) -> None:
         kinds = np.array(self.kinds)
-        given = np.zeros(len(kinds), dtype=bool) if self.derived is None or self.dy is None else self.derived
+        given = _derived(self.derived, self.dy, len(kinds))
         self.source_rates = bool(np.any(given & (kinds != "hold")))  # whether any input takes dy
         self.coupled = np.flatnonzero(kinds != "hold")
         self.quadratic = np.flatnonzero(kinds == "quadratic")
@@ -109,8 +109,8 @@ class LinearTransfer:
         self.points = (self.instance.buffers(self.names), self.instance.buffers(self.names))  # u_k's, in turn
         self.first = self.instance.rate_buffers(self.names, 1)
         self._inverse = 1.0 / self.step
-        derived = np.zeros(len(self.names), dtype=bool) if self.derived is None or self.dy is None else self.derived
-        self._derived = np.flatnonzero(derived)  # the inputs whose du is dy, and dy's positions of them
+        # the inputs whose du is dy, and dy's positions of them
+        self._derived = np.flatnonzero(_derived(self.derived, self.dy, len(self.names)))
         self._derived_sources = self.sources[self._derived]
 
     def apply(self, y: np.ndarray) -> None:
@@ -124,6 +124,11 @@ class LinearTransfer:
             rate[self._derived] = self.dy.take(self._derived_sources, mode="clip")
         self.instance.send(values)
         self.instance.send_rates(self.first)  # the differences zero at the first point: held
+
+
+def _derived(derived: np.ndarray | None, dy: np.ndarray | None, n: int) -> np.ndarray:
+    """Per input of a transfer, whether its du is its source's derivative (none without the master's dy)."""
+    return np.zeros(n, dtype=bool) if derived is None or dy is None else derived
 
 
 def _map(kinds: np.ndarray, given: np.ndarray, H: float, level: int) -> np.ndarray:
