@@ -246,3 +246,44 @@ def test_an_input_from_an_fmu_with_output_derivatives_is_extrapolated_from_its_s
     times, x = rec.data()[0], rec.data()[1][:, 0]
     s = np.maximum(times - t_s, 0.0)
     assert np.allclose(x, c * s + b * s * s / 2, rtol=1e-12, atol=1e-12)
+
+
+def test_a_linear_transfer_sends_the_values_and_their_differences_or_the_sources_derivatives():
+    """LinearTransfer against its definition, over points of random outputs: u_k = y[sources]; du the source's
+    derivative dy where derived, from the first point on, else (u_k - u_(k-1))/H, 0 at the first point."""
+    from hsi_cosim.engine.coupling import LinearTransfer
+    from hsi_cosim.engine.fmu2 import RateBuffers, ValueBuffers
+
+    class Recorder:  # an FMU instance's side of the transfer: what the FMI calls would send
+        def __init__(self):
+            self.sent, self.rates = [], []
+
+        def buffers(self, names, over=None):
+            return ValueBuffers.of(list(range(len(names))), over)
+
+        def rate_buffers(self, names, order, over=None):
+            return RateBuffers.of(list(range(len(names))), over, orders=None)
+
+        def send(self, buf):
+            self.sent.append(buf.view.copy())
+
+        def send_rates(self, buf):
+            self.rates.append(buf.view.copy())
+
+    rng = np.random.default_rng(3)
+    H, n_y = 0.005, 7
+    y_dy = np.zeros(2 * n_y)
+    sources, derived = np.array([4, 0, 6, 2, 5]), np.array([False, True, False, True, False])
+    fmu = Recorder()
+    transfer = LinearTransfer(fmu, sources, [f"u{i}" for i in range(5)], H, y_dy, derived)
+    points = []
+    for _ in range(5):
+        y_dy[:] = rng.normal(size=2 * n_y)
+        points.append(y_dy.copy())
+        transfer.apply(y_dy[:n_y])
+    for k, p in enumerate(points):
+        u, dy = p[:n_y][sources], p[n_y:][sources]
+        assert np.array_equal(fmu.sent[k], u)
+        difference = np.zeros(5) if k == 0 else (u - points[k - 1][:n_y][sources]) / H
+        assert np.allclose(fmu.rates[k], np.where(derived, dy, difference), rtol=1e-12, atol=0.0)
+        assert np.array_equal(fmu.rates[k][derived], dy[derived])  # passed on exactly

@@ -36,6 +36,7 @@ class HumanOperator(Fmi2Slave):
 
     model_description = "Human operator: spring-damper towards a scheduled end-effector target"
     STATE = ("model",)
+    NOT_STATE = ("_rates_of_inputs", "_rate_of_F_l")
     INTERPOLATES_INPUTS = True  # its input derivatives give the output's
     OUTPUT_DERIVATIVE_ORDER = 1
 
@@ -77,13 +78,16 @@ class HumanOperator(Fmi2Slave):
         self.model = HumanModel(self.K, self.B, segments, self.B_neg, tuple(self.F_ext.tolist()), self.f_ext,
                                 table)
 
+    def bind_kernels(self) -> None:
+        self._rates_of_inputs = self.first_rate_views("X_l", "dX_l", "X_target")  # zeros (held), given
+        self._rate_of_F_l = self.output_rate("F_l")
+
     def compute_outputs(self) -> None:
         target = self.X_target if self.target_source == "input" else None
         self.model.force_into(self.F_l, self.time, self.X_l, self.dX_l, target)
 
     def compute_output_rates(self) -> None:
-        rate = self.input_rate_views  # zero where no derivatives were given: the inputs held
-        self.model.rate_into(self.output_rate("F_l"), self.time, rate("X_l")[0], rate("dX_l")[0], rate("X_target")[0],
+        self.model.rate_into(self._rate_of_F_l, self.time, *self._rates_of_inputs[self._flags[2]],
                              self.target_source == "input")
 
     def advance(self, t: float, h: float) -> None:

@@ -92,38 +92,57 @@ class CoupledTransfer:
 
 @dataclass
 class LinearTransfer:
-    """CoupledTransfer's most common case in a few array operations instead of its matrix product: every input
-    ``linear``, du its source's derivative where ``derived`` (from the first point on), else the backward
-    difference (u_k - u_(k-1))/H of its own points (the first point held). The values go to the FMI call from
-    the buffer the sources are taken into; two such buffers take turns, so u_(k-1) is the other one's."""
+    """CoupledTransfer's most common case in two array operations instead of its five: every input ``linear``,
+    du its source's derivative where ``derived`` (from the first point on), else the backward difference
+    (u_k - u_(k-1))/H of its own points (the first point held).
+
+    z = [u (n) | the derived inputs' dy (nd) | u (n)]: u_k goes into the two u blocks in turn, so that
+    u_(k-1) is in the other; one gather from ``y_dy`` (the master's y and dy in one array, dy's positions y's
+    plus len(y)) fills u_k's block and the dy beside it, du is one product D z (a D per block, and one for
+    the first point), and the block's FMI buffer sends u_k.
+    """
 
     instance: FmuInstance  # an FMI 2.0 one (fmi2SetRealInputDerivatives)
     sources: np.ndarray
     names: list[str]  # the inputs
     step: float  # the instance's communication step H
-    dy: np.ndarray | None = None  # the sources' first derivatives (the master's, where their FMUs give them)
+    y_dy: np.ndarray  # the master's outputs y and their derivatives dy, in one array
     derived: np.ndarray | None = None  # per input: whether dy has its source's derivative
     seen: int = field(init=False, default=0)
 
     def __post_init__(self) -> None:
-        self.points = (self.instance.buffers(self.names), self.instance.buffers(self.names))  # u_k's, in turn
-        self.first = self.instance.rate_buffers(self.names, 1)
-        self._inverse = 1.0 / self.step
-        # the inputs whose du is dy, and dy's positions of them
-        self._derived = np.flatnonzero(_derived(self.derived, self.dy, len(self.names)))
-        self._derived_sources = self.sources[self._derived]
+        n = len(self.names)
+        derived = np.flatnonzero(self.derived) if self.derived is not None else np.zeros(0, dtype=np.intp)
+        nd, dy_positions = derived.size, self.sources[derived] + self.y_dy.size // 2
+        self.z, self.rate = np.zeros(2 * n + nd), np.zeros(n)
+        self.first = self.instance.rate_buffers(self.names, 1, self.rate)
+        starts, rows = (0, n + nd), np.arange(n)
 
-    def apply(self, y: np.ndarray) -> None:
+        def derivative_map(now: int | None) -> np.ndarray:
+            """D for u_k in block ``now`` (None: the first point, held)."""
+            D = np.zeros((n, 2 * n + nd))
+            if now is not None:
+                D[rows, starts[now] + rows] = 1.0 / self.step
+                D[rows, starts[1 - now] + rows] = -1.0 / self.step
+            D[derived] = 0.0
+            D[derived, n + np.arange(nd)] = 1.0
+            return D
+
+        # per block of u_k: the gather's positions in y_dy and target (the block and the dy beside it), D and the
+        # block's FMI buffer
+        gathers = (np.concatenate([self.sources, dy_positions]), np.concatenate([dy_positions, self.sources]))
+        into = (self.z[:n + nd], self.z[n:])
+        values = tuple(self.instance.buffers(self.names, self.z[b:b + n]) for b in starts)
+        self._plans = tuple((gathers[b], into[b], derivative_map(b), values[b]) for b in (0, 1))
+        self._first_plan = (gathers[1], into[1], derivative_map(None), values[1])  # seen 1: block 1
+
+    def apply(self, y: np.ndarray) -> None:  # y is y_dy's first half
         self.seen += 1
-        values, previous, rate = self.points[self.seen & 1], self.points[~self.seen & 1].view, self.first.view
-        y.take(self.sources, out=values.view, mode="clip")
-        if self.seen > 1:
-            np.subtract(values.view, previous, out=rate)
-            rate *= self._inverse
-        if self._derived.size:
-            rate[self._derived] = self.dy.take(self._derived_sources, mode="clip")
+        gather, into, D, values = self._plans[self.seen & 1] if self.seen > 1 else self._first_plan
+        self.y_dy.take(gather, out=into, mode="clip")
+        np.dot(D, self.z, out=self.rate)
         self.instance.send(values)
-        self.instance.send_rates(self.first)  # the differences zero at the first point: held
+        self.instance.send_rates(self.first)
 
 
 def _derived(derived: np.ndarray | None, dy: np.ndarray | None, n: int) -> np.ndarray:

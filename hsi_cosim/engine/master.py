@@ -184,8 +184,10 @@ class CoSimulation:
             for var in wanted[n]:
                 self.index[Signal(n, var)] = len(self.index)
             self.output_slice[n] = slice(first, len(self.index))
-        self.y = np.zeros(len(self.index))
-        self.dy = np.zeros(len(self.index))  # d/dt of y, where the FMU gives it and a coupled input uses it
+        # y and dy (d/dt of y, where the FMU gives it and a coupled input uses it) in one array, so that a
+        # transfer gathers values and derivatives at once (coupling.LinearTransfer)
+        self.y_dy = np.zeros(2 * len(self.index))
+        self.y, self.dy = self.y_dy[:len(self.index)], self.y_dy[len(self.index):]
         self.run_info = RunInfo()
         self.instances: dict[str, FmuInstance] = {}
 
@@ -215,7 +217,7 @@ class CoSimulation:
         rated, step = self.rated_sources(), self.experiment.step * self.setups[name].multiple
         derived = np.array([c.src in rated for c in conns], dtype=bool)
         if all(c.coupling == "linear" for c in conns):
-            return LinearTransfer(inst, sources, names, step, self.dy, derived)
+            return LinearTransfer(inst, sources, names, step, self.y_dy, derived)
         return CoupledTransfer(inst, sources, names, [c.coupling for c in conns], step, self.dy, derived)
 
     def rated_sources(self) -> set[str]:
