@@ -54,7 +54,7 @@ class CoupledTransfer:
 
     def __post_init__(self) -> None:
         kinds = np.array(self.kinds)
-        given = _derived(self.derived, self.dy, len(kinds))
+        given = np.zeros(len(kinds), dtype=bool) if self.derived is None or self.dy is None else self.derived
         self.source_rates = bool(np.any(given & (kinds != "hold")))  # whether any input takes dy
         self.coupled = np.flatnonzero(kinds != "hold")
         self.quadratic = np.flatnonzero(kinds == "quadratic")
@@ -143,11 +143,6 @@ class LinearTransfer:
         np.dot(D, self.z, out=self.rate)
         self.instance.send(values)
         self.instance.send_rates(self.first)
-
-
-def _derived(derived: np.ndarray | None, dy: np.ndarray | None, n: int) -> np.ndarray:
-    """Per input of a transfer, whether its du is its source's derivative (none without the master's dy)."""
-    return np.zeros(n, dtype=bool) if derived is None or dy is None else derived
 
 
 def _map(kinds: np.ndarray, given: np.ndarray, H: float, level: int) -> np.ndarray:
