@@ -3,9 +3,11 @@
     python benchmarks/bench_coupling.py [--couplings hold,linear,quadratic,continuous] [--stop-time 140]
                                         [--stable 0.004,0.005,0.007,0.008,0.01,0.02] [--repeat 2] [--slice 10]
 
-1. Accuracy: scenarios/paper_5ms.json at 5 ms with each coupling, and scenarios/paper.json at 1 ms with the
-   zero-order hold, against the monolithic reference (RK4 at 1 ms, computed once): the largest difference of
-   each component of X_l and X_r over the run, relative to its range (the worst of the six is printed).
+1. Accuracy: scenarios/paper_5ms.json at 5 ms with each coupling, scenarios/paper_linear.json (5 ms, the
+   best coupling: linear but for the master controller's inputs, one RK4 step of the arm a step; when
+   --couplings names linear) and scenarios/paper.json at 1 ms with the zero-order hold, against the
+   monolithic reference (RK4 at 1 ms, computed once): the largest difference of each component of X_l and
+   X_r over the run, relative to its range (the worst of the six is printed).
 2. Cost, in turns (--repeat rounds): the runs of a round go on in turns of --slice simulated seconds,
    each in its thread, one running at a time, so that every run sees the machine's speed of the same
    minutes (this machine changes speed within a run); wall time and CPU time of each run's thread (the least
@@ -33,6 +35,7 @@ from hsi_cosim.studies.run import reference, simulate
 
 ROOT = Path(__file__).resolve().parents[1]
 PAPER_5MS, PAPER = ROOT / "scenarios" / "paper_5ms.json", ROOT / "scenarios" / "paper.json"
+PAPER_LINEAR = ROOT / "scenarios" / "paper_linear.json"
 
 
 def load(path: Path, step: float, coupling: str, stop: float, interval: float,
@@ -139,17 +142,20 @@ def accuracy_and_cost(couplings: list[str], stop: float, repeat: int, slice: flo
     interval = common_interval([0.005, 0.001], 0.05)
     ref = reference(load(PAPER, 0.001, "hold", stop, interval), 0.001)
     runs = {("5 ms", c): load(PAPER_5MS, 0.005, c, stop, interval) for c in couplings}
+    if "linear" in couplings:
+        runs[("5 ms", PAPER_LINEAR.name)] = scenario.load(PAPER_LINEAR, {"experiment.stop_time": stop,
+                                                                        "experiment.output_interval": interval}, None)
     runs[("1 ms", "hold")] = load(PAPER, 0.001, "hold", stop, interval)
     errors = {}
     for key, sc in runs.items():  # one run each, alone: also loads the FMUs before the rounds
         run = simulate(sc)
         errors[key] = worst_error(run, ref) if not run.info.partial else float("inf")
     rounds = [dict(zip(runs, in_turns(list(runs.values()), slice))) for _ in range(repeat)]
-    print(f"{'step':>5} {'coupling':<11} {'max error / range':>18} {'wall [s]':>9} {'CPU [s]':>8} "
+    print(f"{'step':>5} {'coupling':<17} {'max error / range':>18} {'wall [s]':>9} {'CPU [s]':>8} "
           f"{'speed-up over 1 ms hold (median, range)':>40}")
     for key in runs:
         ratios = [r[("1 ms", "hold")][1] / r[key][1] for r in rounds]
-        print(f"{key[0]:>5} {key[1]:<11} {100 * errors[key]:17.4f}% {min(r[key][0] for r in rounds):9.2f} "
+        print(f"{key[0]:>5} {key[1]:<17} {100 * errors[key]:17.4f}% {min(r[key][0] for r in rounds):9.2f} "
               f"{min(r[key][1] for r in rounds):8.2f} {statistics.median(ratios):22.2f}x "
               f"({min(ratios):.2f}-{max(ratios):.2f})")
 

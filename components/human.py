@@ -100,6 +100,10 @@ class HumanOperator:
         self._targets = [target.tolist() for _, target in self.segments]
         self._F_ext = [float(x) for x in self.F_ext]
         self.passive = self.B_neg == 0.0 and not any(self._F_ext)
+        eye = np.eye(len(self._F_ext))
+        # rate_into's d/dt of the spring and the damper, per target source (schedule, input): [-K, B_neg - B, 0 or K]
+        self._rate_map = tuple(np.hstack([-self.K * eye, (self.B_neg - self.B) * eye, t * self.K * eye])
+                               for t in (0.0, 1.0))
         if self.table is not None:
             times, forces = self.table
             self._table = (times.tolist(), forces.tolist())
@@ -132,30 +136,24 @@ class HumanOperator:
         dt = times[i] - times[i - 1]
         return [(b - a) / dt for a, b in zip(rows[i - 1], rows[i])]
 
-    def rate_into(self, out: np.ndarray, t: float, rX_l: np.ndarray | None, rdX_l: np.ndarray | None,
-                  r_target: np.ndarray | None = None, target: bool = False) -> None:
-        """dF_l/dt at t written into ``out``, for inputs moving at rX_l, rdX_l and r_target (None: held).
+    def rate_into(self, out: np.ndarray, t: float, rates: np.ndarray, target: bool = False) -> None:
+        """dF_l/dt at t written into ``out``, for inputs moving at ``rates`` = [dX_l/dt, d(dX_l)/dt, dX_d/dt]
+        (3 m; zeros: held).
 
         dF_l/dt = K (dX_d/dt - dX_l/dt) + (B_neg - B) d(dX_l)/dt + 2 pi f_ext F_ext cos(2 pi f_ext t): the
         derivative of force_into's F_l between the schedule's switches (X_d is constant on a segment; with
-        ``target``, X_d is the input, moving at r_target); 0 in free motion; a table's slope.
+        ``target``, X_d is the input, moving at dX_d/dt); 0 in free motion; a table's slope. The first two
+        terms are one product with the rates (half the cost of these 9 products in scalar arithmetic).
         """
         if self.table is not None:
             out[:] = self._recorded_rate(t)
-            return
-        if not target and self._segment(t) < 0:
+        elif not target and self._segment(t) < 0:  # free motion
             out[:] = 0.0
-            return
-        held = [0.0] * len(out)  # scalar arithmetic, as force_into
-        rx = held if rX_l is None else rX_l.tolist()
-        rv = held if rdX_l is None else rdX_l.tolist()
-        rt = r_target.tolist() if target and r_target is not None else held
-        K, damping = self.K, self.B_neg - self.B
-        dF = [K * (a - b) + damping * c for a, b, c in zip(rt, rx, rv)]
-        if self.f_ext and any(self._F_ext):
-            w = 2.0 * math.pi * self.f_ext
-            dF = [d + w * math.cos(w * t) * e for d, e in zip(dF, self._F_ext)]
-        out[:] = dF
+        else:
+            np.dot(self._rate_map[target], rates, out=out)
+            if self.f_ext and any(self._F_ext):
+                w = 2.0 * math.pi * self.f_ext
+                out += [w * math.cos(w * t) * e for e in self._F_ext]
 
     def force(self, t: float, X_l: np.ndarray, dX_l: np.ndarray, segment_time: float | None = None) -> np.ndarray:
         """F_l(t); ``segment_time``: the time whose schedule segment applies (default t; an integrator's stages

@@ -175,8 +175,8 @@ def test_the_master_controller_integrates_13_by_the_trapezoidal_rule(slave, inte
 def test_the_human_gives_dF_l_dt_for_its_inputs_derivatives(slave, tmp_path):
     """HumanOperator's output derivative (fmi2GetRealOutputDerivatives, served by the FMU's binary) against a
     forward difference of F_l over a step of 1e-7 s with the inputs moved along their derivatives: the spring,
-    the damper, the negative damping and the force's cosine; 0 in free motion; a force table's slope; an order
-    above maxOutputDerivativeOrder refused with one line."""
+    the damper, the negative damping and the force's cosine; 0 in free motion; a target dragged as an input,
+    moving; a force table's slope; an order above maxOutputDerivativeOrder refused with one line."""
     from fmpy.fmi1 import FMICallException
 
     human = slave("HumanOperator")
@@ -199,6 +199,16 @@ def test_the_human_gives_dF_l_dt_for_its_inputs_derivatives(slave, tmp_path):
     with pytest.raises(FMICallException):
         human.fmu.getRealOutputDerivatives(F_vrs, [2, 2, 2])
     assert any("order 2 asked" in m and "maxOutputDerivativeOrder" in m for m in human.messages)
+
+    dragged = slave("HumanOperator", "dragged")  # X_d the input X_target, moving too: from t = 0
+    dragged.init(K=2.0, B=1.5, target_source="input")
+    rT = np.array([-0.6, 0.2, 0.9])
+    dragged.set(X_l=X, dX_l=dX, X_target=[8.0, 2.0, 4.0])
+    target_vrs = [dragged.vr[f"X_target[{i}]"] for i in (1, 2, 3)]
+    dragged.fmu.setRealInputDerivatives(vrs + target_vrs, [1] * 9, [*rX, *rdX, *rT])
+    dragged.get("F_l")
+    expected = 2.0 * (rT - rX) - 1.5 * rdX
+    assert np.allclose(dragged.fmu.getRealOutputDerivatives(F_vrs, [1, 1, 1]), expected, rtol=1e-12)
 
     table = tmp_path / "force.csv"
     table.write_text("t,Fx,Fy,Fz\n0,0,0,0\n1,2,-4,6\n")

@@ -48,10 +48,14 @@ class Derivatives:
         model whose held step is the moving one with zero rates."""
         return (self._rate_views if self._flags[2] else self._held_views)[name]
 
-    def first_rate_views(self, *names: str) -> tuple[tuple[np.ndarray, ...], tuple[np.ndarray, ...]]:
-        """The first derivatives of the vector inputs ``names``, made once for a model's hot path: (zeros, the
-        given ones), to index by the flag interpolating (``self._flags[2]``) as input_rate_views chooses."""
-        return tuple(self._held_views[n][0] for n in names), tuple(self._rate_views[n][0] for n in names)
+    def first_rates(self, *names: str) -> tuple[np.ndarray, np.ndarray]:
+        """The first derivatives of the vector inputs ``names``, consecutive in the store, as one array made once
+        for a model's hot path: (zeros, the given ones), to index by the flag interpolating (``self._flags[2]``)
+        as input_rate_views chooses."""
+        first, last = self._offset[names[0]], self._offset[names[-1]] + self._rate_views[names[-1]][0].size
+        if last - first != sum(self._rate_views[n][0].size for n in names):
+            raise ValueError(f"inputs {', '.join(names)} are not consecutive in the store")
+        return np.zeros(last - first), self._rates[0, first:last]
 
     def output_rate(self, name: str, order: int = 1) -> np.ndarray:
         """The time derivative of that order of the vector output ``name`` now (a view compute_output_rates

@@ -36,7 +36,7 @@ class HumanOperator(Fmi2Slave):
 
     model_description = "Human operator: spring-damper towards a scheduled end-effector target"
     STATE = ("model",)
-    NOT_STATE = ("_rates_of_inputs", "_rate_of_F_l")
+    NOT_STATE = ("_input_rates", "_rate_of_F_l")
     INTERPOLATES_INPUTS = True  # its input derivatives give the output's
     OUTPUT_DERIVATIVE_ORDER = 1
 
@@ -79,7 +79,7 @@ class HumanOperator(Fmi2Slave):
                                 table)
 
     def bind_kernels(self) -> None:
-        self._rates_of_inputs = self.first_rate_views("X_l", "dX_l", "X_target")  # zeros (held), given
+        self._input_rates = self.first_rates("X_l", "dX_l", "X_target")  # zeros (held), given
         self._rate_of_F_l = self.output_rate("F_l")
 
     def compute_outputs(self) -> None:
@@ -87,7 +87,7 @@ class HumanOperator(Fmi2Slave):
         self.model.force_into(self.F_l, self.time, self.X_l, self.dX_l, target)
 
     def compute_output_rates(self) -> None:
-        self.model.rate_into(self._rate_of_F_l, self.time, *self._rates_of_inputs[self._flags[2]],
+        self.model.rate_into(self._rate_of_F_l, self.time, self._input_rates[self._flags[2]],
                              self.target_source == "input")
 
     def advance(self, t: float, h: float) -> None:
